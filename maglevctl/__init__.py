@@ -1,0 +1,3 @@
+"""maglevctl: hierarchical dual-rate control design for maglev platforms."""
+
+__version__ = "0.1.0"
