@@ -1,0 +1,52 @@
+"""The ``maglevctl`` command-line entry point.
+
+Heavy libraries (numpy, control, cvxpy, h5py) are imported inside the command
+bodies, never here, so ``maglevctl --help`` starts fast.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from maglevctl import __version__
+from maglevctl.cli._common import STATE
+
+app = typer.Typer(
+    name="maglevctl",
+    help="Plant description to certified dual-rate networked controller coefficients.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"maglevctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks for errors."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+) -> None:
+    """maglevctl: identify, design-local, design-remote, verify, codegen, simulate."""
+    STATE["debug"] = debug
+
+
+def _register() -> None:
+    # Each command lives in its own module; importing them is cheap because
+    # they import numerics lazily inside the command body.
+    import importlib
+
+    for module_name, command_name in _COMMANDS:
+        module = importlib.import_module(f"maglevctl.cli.{module_name}")
+        app.command(command_name)(getattr(module, module_name))
+
+
+#: (module in maglevctl.cli, command name).  The module defines a function of
+#: the module's name.
+_COMMANDS: list[tuple[str, str]] = []
+
+_register()
