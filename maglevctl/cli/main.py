@@ -47,6 +47,9 @@ def _register() -> None:
 
 #: (module in maglevctl.cli, command name).  The module defines a function of
 #: the module's name.
-_COMMANDS: list[tuple[str, str]] = []
+_COMMANDS: list[tuple[str, str]] = [
+    ("check", "check"),
+    ("schema", "schema"),
+]
 
 _register()

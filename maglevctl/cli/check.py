@@ -1,0 +1,55 @@
+"""``maglevctl check``: validate a plant spec and summarise its model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from maglevctl.cli._common import echo_json, run
+
+
+def check(
+    plant: Path = typer.Argument(..., help="Plant spec (YAML)."),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
+) -> None:
+    """Validate a plant spec; print open-loop poles, controllability and observability."""
+
+    def body() -> None:
+        from maglevctl.cli.format import complex_list, format_poles
+        from maglevctl.core.analysis import summarise
+        from maglevctl.spec import load_spec_file
+
+        loaded = load_spec_file(plant)
+        s = summarise(loaded.spec)
+        if json_out:
+            echo_json({
+                "name": s.name,
+                "plant_sha256": loaded.sha256,
+                "n_actuators": s.n_actuators,
+                "n_states": s.n_states,
+                "model": s.model_source,
+                "single_maglev_poles": {k: complex_list(v) for k, v in s.single_poles.items()},
+                "platform_poles": complex_list(s.platform_poles),
+                "platform_discrete_poles": complex_list(s.platform_discrete_poles),
+                "unstable_poles": complex_list(s.unstable_poles),
+                "controllable": s.controllable,
+                "observable": s.observable,
+                "T0": s.T0,
+                "N": s.N,
+            })
+            return
+        typer.echo(f"plant {s.name}: {s.n_actuators} actuator(s), {s.n_states} states, model {s.model_source}")
+        typer.echo(f"sampling: T0 = {s.T0 * 1e3:g} ms, N = {s.N}, T = {s.N * s.T0 * 1e3:g} ms")
+        typer.echo("single-maglev open-loop poles [1/s]:")
+        for name, poles in s.single_poles.items():
+            typer.echo(f"  {name:<12} {format_poles(poles)}")
+        typer.echo(f"platform open-loop poles [1/s]:  {format_poles(s.platform_poles)}")
+        typer.echo(f"  unstable: {len(s.unstable_poles)}  {format_poles(s.unstable_poles)}")
+        typer.echo(f"platform discrete poles at T0:   {format_poles(s.platform_discrete_poles)}")
+        typer.echo(f"controllable: {'yes' if s.controllable else 'NO, modes ' + format_poles(s.uncontrollable_modes)}")
+        typer.echo(f"observable:   {'yes' if s.observable else 'NO, modes ' + format_poles(s.unobservable_modes)}")
+        if s.model_source.startswith("explicit"):
+            typer.echo("note: explicit platform model; its physical consistency is the spec author's responsibility")
+
+    run(body)

@@ -1,0 +1,18 @@
+"""``maglevctl schema``: print the plant spec's JSON schema."""
+
+from __future__ import annotations
+
+import typer
+
+from maglevctl.cli._common import echo_json, run
+
+
+def schema() -> None:
+    """Print the JSON schema of the plant spec (fields, types, units, bounds)."""
+
+    def body() -> None:
+        from maglevctl.spec.model import PlantSpec
+
+        echo_json(PlantSpec.model_json_schema())
+
+    run(body)
