@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 import typer
@@ -53,3 +54,22 @@ def run(body: Callable[[], T]) -> T:
 def echo_json(payload: Any) -> None:
     """Print a JSON document (sorted keys, stable for machines and diffs)."""
     sys.stdout.write(json.dumps(payload, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def guard_design_output(path: Path) -> None:
+    """Refuse to replace a file at ``path`` that maglevctl did not write.
+
+    Our own design files are replaced (atomically, and the command says so);
+    anything else a user put there is never overwritten.
+    """
+    from maglevctl.artefacts.design_h5 import is_maglevctl_artefact
+    from maglevctl.errors import InputFileError
+
+    if path.exists() and (path.is_dir() or not is_maglevctl_artefact(path)):
+        raise InputFileError(f"{path}: exists and is not a maglevctl design file; refusing to overwrite it")
+
+
+def note_replaced(path: Path, existed: bool) -> None:
+    """Tell the user (on stderr) that an earlier artefact was replaced."""
+    if existed:
+        typer.echo(f"note: replaced the earlier {path}", err=True)

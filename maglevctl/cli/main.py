@@ -50,6 +50,8 @@ def _register() -> None:
 _COMMANDS: list[tuple[str, str]] = [
     ("check", "check"),
     ("schema", "schema"),
+    ("design_local", "design-local"),
+    ("pipeline", "pipeline"),
 ]
 
 _register()

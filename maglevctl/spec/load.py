@@ -110,11 +110,15 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return out
 
 
+def _num(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+
+
 _MESSAGES = {
-    "greater_than": lambda ctx: f"must be > {ctx['gt']}",
-    "greater_than_equal": lambda ctx: f"must be >= {ctx['ge']}",
-    "less_than": lambda ctx: f"must be < {ctx['lt']}",
-    "less_than_equal": lambda ctx: f"must be <= {ctx['le']}",
+    "greater_than": lambda ctx: f"must be > {_num(ctx['gt'])}",
+    "greater_than_equal": lambda ctx: f"must be >= {_num(ctx['ge'])}",
+    "less_than": lambda ctx: f"must be < {_num(ctx['lt'])}",
+    "less_than_equal": lambda ctx: f"must be <= {_num(ctx['le'])}",
     "finite_number": lambda ctx: "must be a finite number (not NaN or infinity)",
     "extra_forbidden": lambda ctx: "unknown key",
     "missing": lambda ctx: "required field missing",

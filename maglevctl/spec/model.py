@@ -85,6 +85,15 @@ class Actuator(_Frozen):
     Q: float = Field(ge=0, description="Motional-EMF constant [V s/m].")
     voltage_limit: PositiveFloat = Field(10.0, description="Actuator saturation |v| <= limit [V].")
 
+    @field_validator("name")
+    @classmethod
+    def _storable_name(cls, value: str) -> str:
+        # Names become HDF5 group names (/local/<name>); code generators
+        # sanitise everything else.
+        if "/" in value or "\0" in value or value.strip() in ("", ".", ".."):
+            raise ValueError("must not contain '/' or NUL, nor be blank, '.' or '..'")
+        return value
+
     @field_validator("K1", "K3")
     @classmethod
     def _nonzero(cls, value: float) -> float:

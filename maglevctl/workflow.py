@@ -1,0 +1,135 @@
+"""The stages of the pipeline, from a loaded spec to design objects.
+
+Each function here is what one command does between loading its inputs and
+writing its outputs; the CLI commands and ``maglevctl pipeline`` both call
+them, so there is one way to run each stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from maglevctl.core.closed_loop import LocalClosedLoop, decay_rate, local_closed_loop, spectral_radius, static_offset
+from maglevctl.core.design import Array, Design, LocalController
+from maglevctl.core.hinf import MixsynDesign, mixsyn_discrete
+from maglevctl.core.model import (
+    actuator_model,
+    discretise,
+    load_generalised_force,
+    local_design_mass,
+    platform_matrices,
+    zoh_disturbance,
+)
+from maglevctl.errors import DesignError, InputFileError
+from maglevctl.spec import LoadedSpec, PlantSpec, sha256_text, validate_spec
+from maglevctl.spec.model import DiscreteTF
+
+
+def spec_weight(weight: float | DiscreteTF, T0: float) -> float | control.TransferFunction:
+    """A spec weight as the H-infinity code takes it: a constant or a discrete TF at T0."""
+    if isinstance(weight, DiscreteTF):
+        return control.tf(weight.num, weight.den, T0)
+    return float(weight)
+
+
+def _weight_record(weight: float | DiscreteTF) -> object:
+    return weight.model_dump() if isinstance(weight, DiscreteTF) else float(weight)
+
+
+def actuator_discrete_model(spec: PlantSpec, index: int, T0: float | None = None) -> control.StateSpace:
+    """ZOH model (at T0, or another period) of actuator ``index`` alone, as the local design sees it."""
+    act = spec.actuators[index]
+    return discretise(actuator_model(act, local_design_mass(spec)), T0 if T0 is not None else spec.sampling.T0)
+
+
+def design_local_controllers(spec: PlantSpec, T0: float | None = None) -> list[MixsynDesign]:
+    """Mixed-sensitivity H-infinity controller per actuator (DESIGN.md 3), at T0 by default."""
+    period = T0 if T0 is not None else spec.sampling.T0
+    ld = spec.local_design
+    weights = [spec_weight(w, period) for w in (ld.W1, ld.W2, ld.W3)]
+    out = []
+    for i, act in enumerate(spec.actuators):
+        try:
+            out.append(mixsyn_discrete(actuator_discrete_model(spec, i, period), *weights, backoff=ld.gamma_backoff))
+        except DesignError as exc:
+            raise DesignError(f"actuator {act.name}: {exc}") from None
+    return out
+
+
+@dataclass(frozen=True)
+class LocalOnlyAnalysis:
+    """What the local level alone does on the whole platform (DESIGN.md 3, 7)."""
+
+    loop: LocalClosedLoop
+    spectral_radius: float
+    decay_rate: float
+    stable: bool
+    load_offset_y: Array | None  # steady sensor deviation under the spec's load [V]
+    load_offset_gap: Array | None  # the same as air-gap displacement per actuator [m]
+
+
+def local_only_analysis(spec: PlantSpec, controllers: list[LocalController] | tuple[LocalController, ...]) -> LocalOnlyAnalysis:
+    """Couple the local controllers with the platform model and analyse chi+ = A0 chi + B0 r."""
+    T0 = spec.sampling.T0
+    m = platform_matrices(spec)
+    sysd = discretise(control.ss(m.A, m.B, m.C, 0), T0)
+    loop = local_closed_loop(sysd.A, sysd.B, sysd.C, [(c.A, c.B, c.C, c.D) for c in controllers])
+    rho = spectral_radius(loop.A0)
+    stable = rho < 1.0
+    offset_y = offset_gap = None
+    if stable and spec.disturbances.load is not None:
+        Ed = zoh_disturbance(m.A, m.E, T0)
+        offset_y = static_offset(loop, Ed, load_generalised_force(spec))
+        offset_gap = offset_y / np.array([a.K3 for a in spec.actuators])
+    return LocalOnlyAnalysis(loop, rho, decay_rate(rho, T0), stable, offset_y, offset_gap)
+
+
+def to_local_controller(name: str, d: MixsynDesign, spec: PlantSpec) -> LocalController:
+    ld = spec.local_design
+    return LocalController(
+        name=name, A=np.array(d.A), B=np.array(d.B), C=np.array(d.C), D=np.array(d.D), T0=d.T0,
+        gamma_opt=d.gamma_opt, gamma=d.gamma, gamma_achieved=d.gamma_achieved, backoff=d.backoff,
+        method=d.method,
+        weights={"W1": _weight_record(ld.W1), "W2": _weight_record(ld.W2), "W3": _weight_record(ld.W3)},
+    )
+
+
+@dataclass(frozen=True)
+class LocalStage:
+    design: Design
+    syntheses: list[MixsynDesign]
+    analysis: LocalOnlyAnalysis
+
+
+def run_design_local(loaded: LoadedSpec) -> LocalStage:
+    """design-local: controllers, local-only analysis, and the /local part of a design."""
+    spec = loaded.spec
+    syntheses = design_local_controllers(spec)
+    local = tuple(to_local_controller(a.name, d, spec) for a, d in zip(spec.actuators, syntheses))
+    analysis = local_only_analysis(spec, local)
+    loop = analysis.loop
+    design = Design(
+        plant_name=spec.name, plant_sha256=loaded.sha256, plant_text=loaded.text,
+        plant_json=spec.model_dump_json(), local=local,
+        local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0},
+    )
+    return LocalStage(design, syntheses, analysis)
+
+
+def spec_of_design(design: Design, plant: LoadedSpec | None = None) -> PlantSpec:
+    """The plant spec a design came from: the embedded copy, or ``plant`` if its hash matches."""
+    if plant is not None:
+        if plant.sha256 != design.plant_sha256:
+            raise InputFileError(
+                f"{plant.path}: plant spec sha256 {plant.sha256[:12]}... does not match the one the design was "
+                f"made from ({design.plant_sha256[:12]}...); re-run design-local with this spec"
+            )
+        return plant.spec
+    if sha256_text(design.plant_text) != design.plant_sha256:
+        raise InputFileError("design file's embedded plant spec does not match its recorded sha256")
+    import json
+
+    return validate_spec(json.loads(design.plant_json))
