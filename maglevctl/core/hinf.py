@@ -130,6 +130,7 @@ _SB10AD_NOT_ADMISSIBLE = frozenset({6, 7, 8, 12})
 _SB10DD_NOT_ADMISSIBLE = frozenset({5, 6, 7, 8})
 
 _N_GRID_DEFAULT = 4000
+_SWEEP_CHUNK = 2048  # frequencies per batched solve
 _THETA_MIN = 1e-7  # rad/sample: lowest log-grid point; theta = 0 is added exactly
 _N_PEAKS_REFINED = 5  # local maxima of the base grid refined by golden section
 _GOLDEN_ITERS = 60  # bracket shrinks by 0.618**60 ~ 3e-13 of the grid spacing
@@ -172,17 +173,18 @@ class MixsynDesign:
         (plant states first, then controller states; weights excluded).
     closed_loop_spectral_radius : float
         ``max |closed_loop_poles|``; always < 1 for a returned design.
-    gain_margin : float
-        Gain margin of the loop ``L = G K`` (absolute ratio, not dB), from
-        :func:`control.stability_margins`; ``inf`` if none.  For an
-        open-loop unstable plant the relevant margin may be a gain
-        *reduction* (value < 1).
+    gain_margin_low, gain_margin_high : float
+        Gain margins of the loop ``L = G K`` as absolute ratios (not dB):
+        the loop stays stable for loop gains ``k`` in
+        ``(gain_margin_low, gain_margin_high)`` around the nominal 1.  The
+        plant is open-loop unstable, so there is a gain-*reduction* margin
+        (< 1; 0 if none) as well as the usual increase margin (> 1; ``inf``
+        if none).  From :func:`control.stability_margins` (``returnall``).
     phase_margin_deg : float
-        Phase margin of ``L`` [deg]; ``inf`` if no gain crossover.
-    gain_crossover_phase_rad : float
-        Frequency of the phase-margin crossing [rad/s] (``nan`` if none).
-    phase_crossover_gain_rad : float
-        Frequency of the gain-margin crossing [rad/s] (``nan`` if none).
+        Smallest phase margin of ``L`` [deg]; ``inf`` if no gain crossover.
+    crossover_frequency_rad_s : float
+        Gain-crossover frequency of that phase margin [rad/s] (``nan`` if
+        none).
     """
 
     A: NDArray[np.float64]
@@ -197,10 +199,10 @@ class MixsynDesign:
     method: str
     closed_loop_poles: NDArray[np.complex128]
     closed_loop_spectral_radius: float
-    gain_margin: float
+    gain_margin_low: float
+    gain_margin_high: float
     phase_margin_deg: float
-    gain_crossover_phase_rad: float
-    phase_crossover_gain_rad: float
+    crossover_frequency_rad_s: float
 
     @property
     def order(self) -> int:
@@ -664,16 +666,15 @@ def _sigma_max(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
     if n == 0:
         H = np.broadcast_to(D.astype(complex), (zs.size,) + D.shape)
     else:
-        # Schur form keeps the per-frequency solves triangular and accurate.
-        import scipy.linalg as sla
-        T, Z = sla.schur(A.astype(complex), output="complex")
-        Bt = Z.conj().T @ B
-        Ct = C @ Z
+        # Batched dense LU solves, in chunks to bound memory (n is small here:
+        # plant + controller + weights, typically < 20 states).
         H = np.empty((zs.size,) + D.shape, complex)
         eye = np.eye(n)
-        for i, z in enumerate(zs):
-            X = sla.solve_triangular(z * eye - T, Bt)
-            H[i] = Ct @ X + D
+        for k in range(0, zs.size, _SWEEP_CHUNK):
+            zc = zs[k:k + _SWEEP_CHUNK]
+            X = np.linalg.solve(zc[:, None, None] * eye - A, np.broadcast_to(
+                B.astype(complex), (zc.size,) + B.shape))
+            H[k:k + zc.size] = C @ X + D
     if H.shape[1] == 1 or H.shape[2] == 1:
         return np.sqrt(np.sum(np.abs(H) ** 2, axis=(1, 2)))
     return np.linalg.svd(H, compute_uv=False)[:, 0]
@@ -843,7 +844,19 @@ def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
         # fallback is what we want, the message is noise for a core module.
         warnings.filterwarnings("ignore", message="stability_margins",
                                 category=UserWarning)
-        gm, pm, _sm, wpc, wgc, _wms = control.stability_margins(Gss * K)
+        gms, pms, _sms, _wpc, wgc, _wms = control.stability_margins(
+            Gss * K, returnall=True)
+    gms = np.atleast_1d(np.asarray(gms, float))
+    pms = np.atleast_1d(np.asarray(pms, float))
+    wgc = np.atleast_1d(np.asarray(wgc, float))
+    below, above = gms[gms < 1.0], gms[gms > 1.0]
+    gm_low = float(below.max()) if below.size else 0.0
+    gm_high = float(above.min()) if above.size else math.inf
+    if pms.size:
+        j = int(np.argmin(np.abs(pms)))
+        pm, w_c = float(pms[j]), float(wgc[j])
+    else:
+        pm, w_c = math.inf, math.nan
 
     def _ro(M: NDArray) -> NDArray:
         M = np.array(M, copy=True)
@@ -855,6 +868,6 @@ def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
         gamma_opt=gopt, gamma=gamma, gamma_achieved=float(achieved),
         backoff=float(backoff), method=method,
         closed_loop_poles=_ro(cl_poles), closed_loop_spectral_radius=rho,
-        gain_margin=float(gm), phase_margin_deg=float(pm),
-        gain_crossover_phase_rad=float(wgc), phase_crossover_gain_rad=float(wpc),
+        gain_margin_low=gm_low, gain_margin_high=gm_high,
+        phase_margin_deg=pm, crossover_frequency_rad_s=w_c,
     )
