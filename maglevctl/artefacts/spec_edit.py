@@ -133,7 +133,14 @@ def edit_q_text(text: str, actuator: str, q_text: str, path: Path | None = None)
     if match is None or text[start] in "&*!|>[{":
         raise SpecError(f"{where}: actuators[{index}].Q is not a plain number; edit it by hand")
     old = match.group(0)
-    new_text = text[: match.start()] + q_text + text[match.end() :]
+    end = match.end()
+    # Keep a trailing comment in its column: absorb or add spaces after the
+    # scalar (never fewer than one before the '#').
+    gap = re.match(r"[ \t]*", text[end:]).group(0)  # type: ignore[union-attr]
+    after = text[end + len(gap) :]
+    if after.startswith("#") and "\t" not in gap:
+        gap = " " * max(1, len(gap) + len(old) - len(q_text))
+    new_text = text[: match.start()] + q_text + gap + after
 
     # The splice must change exactly that one value and nothing else.
     expected = _plain(data)
