@@ -85,8 +85,13 @@ def paper_plant(i: int) -> control.StateSpace:
     return discretise(single_maglev(*PAPER_MAGLEVS[i], MASS_LOCAL), T0)
 
 
-@lru_cache(maxsize=None)
 def paper_design(i: int, integral: bool, method: str = "bilinear") -> MixsynDesign:
+    """The paper's design for maglev ``i`` (cached: designs are immutable)."""
+    return _paper_design(i, integral, method)
+
+
+@lru_cache(maxsize=None)
+def _paper_design(i: int, integral: bool, method: str) -> MixsynDesign:
     W1 = W1_INTEGRAL if integral else 1.0
     return mixsyn_discrete(paper_plant(i), W1, W2_PAPER, W3_PAPER, method=method)
 
@@ -291,9 +296,12 @@ def test_margins_by_brute_force(integral):
     assert rho(lo * (1 + GAIN_MARGIN_PROBE)) < 1 < rho(lo * (1 - GAIN_MARGIN_PROBE))
     assert rho(hi * (1 - GAIN_MARGIN_PROBE)) < 1 < rho(hi * (1 + GAIN_MARGIN_PROBE))
 
-    L = G * d.controller
+    # L(e^{j theta}) from the polynomial ratio (np.polyval), not from the
+    # state-space evaluation used inside the module
+    Ltf = control.tf(G * d.controller)
     theta = np.linspace(1e-5, math.pi, 200001)
-    Lj = L(np.exp(1j * theta)).ravel()
+    zt = np.exp(1j * theta)
+    Lj = np.polyval(Ltf.num[0][0], zt) / np.polyval(Ltf.den[0][0], zt)
     k = np.flatnonzero(np.diff(np.sign(np.abs(Lj) - 1.0)))
     pm_brute = [(180.0 + np.degrees(np.angle(Lj[j])) + 180.0) % 360.0 - 180.0 for j in k]
     j = int(np.argmin(np.abs(pm_brute)))
@@ -391,7 +399,7 @@ def test_hinf_norm_resonance_closed_form():
     sys = control.tf([1.0], den, 1.0)
     peak, theta = hinf_norm_discrete(sys)
     # brute force on a very fine grid around the resonance
-    th = np.linspace(phi - 0.05, phi + 0.05, 2_000_001)
+    th = np.linspace(phi - 0.05, phi + 0.05, 200_001)  # spacing 5e-7 << width 5e-3
     zt = np.exp(1j * th)
     ref = np.max(1.0 / np.abs((zt - p) * (zt - np.conj(p))))
     assert peak == pytest.approx(ref, rel=HINF_NORM_RTOL)

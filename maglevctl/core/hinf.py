@@ -22,14 +22,19 @@ Two routes to the same optimum are provided:
     norm is invariant under the map (it only re-parametrises the boundary of
     the stability region: ``z = e^{j theta}`` <-> ``s = j tan(theta/2)``), so
     ``gamma_opt`` is the discrete optimum.  The *normalised* map is used, not
-    the ``2/T0``-scaled Tustin map: it does not depend on ``T0``, keeps the
-    continuous matrices on the scale of the discrete ones (``(A + I)^{-1}``
-    is well conditioned for the plant and weights, whose poles are far from
-    ``z = -1``), and makes SB10AD's absolute tolerances (its closed-loop
-    stability test and ``sqrt(eps)`` rank tests) behave the same for every
-    sampling period.  It also explains the controller zero at ``z = -1`` that
-    such designs show: a strictly proper continuous factor maps to a factor
-    ``(z + 1)``.
+    the ``2/T0``-scaled Tustin map ``s = (2/T0)(z - 1)/(z + 1)``.  The two
+    differ only by a frequency scaling ``s -> (2/T0) s``, which leaves gamma
+    unchanged (checked: identical gamma_opt and Riccati condition estimates
+    on the paper's maglevs), but the normalised map does not depend on
+    ``T0`` and keeps the continuous state matrix at the scale of the
+    discrete one (||A_c|| = 1.7 for maglev 1 with constant weights, against
+    700 with the 2/T0 scaling; 34 vs 13600 with the integral weight).  That
+    matters for what SB10AD does not scale for us: the absolute closed-loop
+    stability test of its gamma-iteration and the bilinear map's own
+    ``(I +- A)`` solves, whose conditioning is then the same for every
+    sampling period.  The map also explains the controller zero near
+    ``z = -1`` such designs show: a continuous controller that is (nearly)
+    strictly proper maps to one with a factor (nearly) ``(z + 1)``.
 
 ``method="discrete"``
     SLICOT's discrete routine ``SB10DD`` is called directly; since it only
@@ -239,11 +244,12 @@ class MixsynDesign:
     @property
     def dc_gain(self) -> float:
         """``K(z = 1)``; ``inf`` if the controller has a pole at z = 1."""
+        if self.order == 0:
+            return float(self.D[0, 0])
         M = np.eye(self.order) - self.A
-        if self.order and np.linalg.cond(M) > 1 / np.finfo(float).eps:
+        if np.linalg.cond(M) > 1 / np.finfo(float).eps:  # singular to working precision
             return math.inf
-        return float((self.C @ np.linalg.solve(M, self.B) + self.D)[0, 0]) if self.order \
-            else float(self.D[0, 0])
+        return float((self.C @ np.linalg.solve(M, self.B) + self.D)[0, 0])
 
 
 # --- input checking -------------------------------------------------------------
@@ -299,11 +305,16 @@ def _weight_ss(W: Weight | None, name: str, dt: float) -> control.StateSpace | N
     bad = poles[np.abs(poles) >= 1 - UNIT_CIRCLE_TOL]
     if bad.size:
         p = bad[np.argmax(np.abs(bad))]
-        ptxt = f"{p.real:.6g}" if abs(p.imag) < 1e-12 else f"{p:.6g}"
-        raise DesignError(f"weight {name} is unstable (pole at z={ptxt}, |z|="
+        raise DesignError(f"weight {name} is unstable (pole at z={_fmt_z(p)}, |z|="
                           f"{abs(p):.6g}); weights must have all poles strictly "
                           f"inside the unit circle")
     return control.ss(Wss.A, Wss.B, Wss.C, Wss.D, dt)
+
+
+def _fmt_z(z: complex) -> str:
+    """A z-plane point for a message: real if it is real, else a+bj."""
+    z = complex(z)
+    return f"{z.real:.6g}" if z.imag == 0 else f"{z.real:.6g}{z.imag:+.6g}j"
 
 
 def _pbh_defect(A: NDArray, M: NDArray, *, columns: bool) -> complex | None:
@@ -328,11 +339,11 @@ def _check_plant(G: control.StateSpace | control.TransferFunction) -> control.St
         raise DesignError("plant G has no states")
     lam = _pbh_defect(Gss.A, Gss.B, columns=True)
     if lam is not None:
-        raise DesignError(f"plant G is not stabilisable: mode at z={lam:.6g} is "
+        raise DesignError(f"plant G is not stabilisable: mode at z={_fmt_z(lam)} is "
                           f"uncontrollable from v")
     lam = _pbh_defect(Gss.A, Gss.C, columns=False)
     if lam is not None:
-        raise DesignError(f"plant G is not detectable: mode at z={lam:.6g} is "
+        raise DesignError(f"plant G is not detectable: mode at z={_fmt_z(lam)} is "
                           f"unobservable from y")
     return control.ss(Gss.A, Gss.B, Gss.C, Gss.D, dt)
 
