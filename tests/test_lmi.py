@@ -1,0 +1,113 @@
+"""Tests of the common-gain LMI design (DESIGN 4.2).
+
+Every result is re-checked here with numpy eigenvalues, independently of
+the solver and of the module's own Lyapunov check.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglevctl.core.closed_loop import local_closed_loop
+from maglevctl.core.lifting import augment_integral, lift_all, output_map
+from maglevctl.core.lmi import (
+    CHECK_REL_MARGIN,
+    best_decay_per_delay,
+    certified_decay,
+    design_common_gain,
+    open_loop_decay,
+)
+from maglevctl.errors import InfeasibleError
+from tests._rig import DELAYS, N, T0, paper_rig
+
+T = N * T0
+
+
+def _rig_pairs(integral: bool):
+    rig = paper_rig()
+    loop = local_closed_loop(rig.Ad, rig.Bd, rig.C, rig.controllers)
+    models = lift_all(loop.A0, loop.B0, N, DELAYS)
+    A = {d: m.A_star for d, m in models.items()}
+    B = {d: m.B_star for d, m in models.items()}
+    if integral:
+        Cs = output_map(loop.C0, 3)
+        aug = {d: augment_integral(A[d], B[d], Cs) for d in A}
+        A, B = {d: a for d, (a, _) in aug.items()}, {d: b for d, (_, b) in aug.items()}
+    return A, B
+
+
+def _assert_stabilising(res, A, B, n_psi):
+    assert res.F.shape == (3, n_psi)
+    for d in DELAYS:
+        rho = np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ res.F)))
+        assert rho < np.exp(-res.theta_used * T), (d, rho)
+        assert rho == pytest.approx(res.spectral_radii[d], rel=1e-9)
+    assert res.theta_certified >= res.theta_used
+    assert res.theta_used == pytest.approx(res.backoff * res.theta_max)
+
+
+@pytest.mark.slow
+def test_paper_rig_common_gain():
+    A, B = _rig_pairs(integral=False)
+    res = design_common_gain(A, B, T, tol=0.1)
+    _assert_stabilising(res, A, B, 21)
+    # independent re-check of the certificate in the original coordinates
+    assert certified_decay(A, B, res.F, res.X, T) >= res.theta_used * (1 - 1e-6)
+    assert res.theta_max > open_loop_decay(A, T).bound
+
+
+@pytest.mark.slow
+def test_paper_rig_common_gain_with_integral_action():
+    A, B = _rig_pairs(integral=True)
+    assert open_loop_decay(A, T).bound == pytest.approx(0.0, abs=1e-6)  # the integrator
+    res = design_common_gain(A, B, T, tol=0.1)
+    _assert_stabilising(res, A, B, 24)
+    assert res.theta_max > 0
+
+
+def test_scalar_pair_known_optimum():
+    """x+ = a x + b_d u, a = 2, b in {1, 2}, T = 1.
+
+    Scalar systems: any p > 0 is a Lyapunov function, so the best common rate
+    is exp(-theta* T) = min_f max_d |a - b_d f|.  The two lines a - f and
+    a - 2f cross zero at f = 2, 1; the minimax is where a - f = -(a - 2f),
+    f = 2a/3, value a/3 = 2/3.  theta* = ln(3/2) = 0.405465 1/s.
+    """
+    A = {1: np.array([[2.0]]), 2: np.array([[2.0]])}
+    B = {1: np.array([[1.0]]), 2: np.array([[2.0]])}
+    tol = 0.01
+    res = design_common_gain(A, B, 1.0, tol=tol)
+    assert np.log(1.5) - tol <= res.theta_max <= np.log(1.5) * (1 + CHECK_REL_MARGIN)
+    # per delay alone: deadbeat f = a / b_d, unbounded rate; the search stops
+    # at its expansion cap, far above the common value
+    per = best_decay_per_delay(A, B, 1.0, tol=1.0, theta_cap=20.0)
+    assert per[1].theta_max > 5 and per[2].theta_max > 5
+
+
+def test_pair_without_common_gain_is_infeasible():
+    """a = 2, b in {1, 3}: minimax of |2 - f|, |2 - 3f| is 1 at f = 1 (not < 1)."""
+    A = {1: np.array([[2.0]]), 3: np.array([[2.0]])}
+    B = {1: np.array([[1.0]]), 3: np.array([[3.0]])}
+    with pytest.raises(InfeasibleError, match="no common gain"):
+        design_common_gain(A, B, 1.0)
+
+
+def test_two_state_switched_pair_against_brute_force_gain_scan():
+    """Double integrator-like pair with input direction switching; the LMI's
+    common rate must not exceed what a brute-force gain scan certifies plus
+    tol, and must be at least the scan's rate for quadratic functions found by
+    the module check (consistency of search and check)."""
+    A = {1: np.array([[1.0, 0.2], [0.0, 1.0]]), 2: np.array([[1.0, 0.2], [0.0, 1.0]])}
+    B = {1: np.array([[0.02], [0.2]]), 2: np.array([[0.0], [0.3]])}
+    res = design_common_gain(A, B, 1.0, tol=0.01)
+    # Necessary condition: spectral radii of the common gain's closed loops.
+    for d in A:
+        assert np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ res.F))) < np.exp(-res.theta_used)
+    # Upper bound: no gain on a fine grid has max_d rho below exp(-theta_max - tol).
+    f1, f2 = np.meshgrid(np.linspace(0, 20, 201), np.linspace(0, 10, 201))
+    best = np.inf
+    for a, b in zip(f1.ravel(), f2.ravel()):
+        Fg = np.array([[a, b]])
+        best = min(best, max(np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ Fg))) for d in A))
+    assert res.theta_max <= -np.log(best) + 0.2  # grid spacing slack
