@@ -296,6 +296,13 @@ def test_margins_by_brute_force(integral):
     assert rho(lo * (1 + GAIN_MARGIN_PROBE)) < 1 < rho(lo * (1 - GAIN_MARGIN_PROBE))
     assert rho(hi * (1 - GAIN_MARGIN_PROBE)) < 1 < rho(hi * (1 + GAIN_MARGIN_PROBE))
 
+    # the single "gain_margin" is the tighter one, as python-control reports it
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm_control = control.stability_margins(G * d.controller)[0]
+    assert d.gain_margin == pytest.approx(gm_control, rel=1e-9)
+    assert d.gain_margin in (lo, hi)
+
     # L(e^{j theta}) from the polynomial ratio (np.polyval), not from the
     # state-space evaluation used inside the module
     Ltf = control.tf(G * d.controller)

@@ -215,6 +215,18 @@ class MixsynDesign:
         return int(self.A.shape[0])
 
     @property
+    def gain_margin(self) -> float:
+        """The tighter of the two gain margins (closest to 1 in dB), as
+        :func:`control.stability_margins` reports it without ``returnall``:
+        a value < 1 is a gain-reduction margin."""
+        lo, hi = self.gain_margin_low, self.gain_margin_high
+        if lo <= 0.0:
+            return hi
+        if math.isinf(hi):
+            return lo
+        return lo if abs(math.log(lo)) <= abs(math.log(hi)) else hi
+
+    @property
     def controller(self) -> control.StateSpace:
         """The controller ``e -> v`` as a discrete StateSpace at ``dt = T0``."""
         return control.ss(self.A, self.B, self.C, self.D, self.T0)
