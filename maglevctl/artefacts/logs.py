@@ -91,7 +91,7 @@ def _check(path: Path, columns: dict[str, np.ndarray]) -> None:
     if bad.size:
         i = int(bad[0]) + 1
         kind = "repeated" if steps[bad[0]] == 0 else "goes backwards"
-        raise _fail(path, f"time {kind} at sample {i} (t = {columns['time'][i]!r} s); time stamps must increase")
+        raise _fail(path, f"time {kind} at sample {i} (t = {float(columns['time'][i])!r} s); time stamps must increase")
 
 
 def _read_hdf5(path: Path, position_units: str | None) -> QLogData:

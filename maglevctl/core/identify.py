@@ -283,7 +283,7 @@ def _validate(time: np.ndarray, position: np.ndarray, voltage: np.ndarray) -> fl
     if bad.size:
         i = int(bad[0])
         kind = "repeated" if steps[i] == 0 else "decreasing"
-        raise DesignError(f"time stamps are not strictly increasing: {kind} at sample {i + 1} (t = {time[i + 1]!r} s)")
+        raise DesignError(f"time stamps are not strictly increasing: {kind} at sample {i + 1} (t = {float(time[i + 1])!r} s)")
     dt = float(np.median(steps))
     jitter = float(np.max(np.abs(steps - dt))) / dt
     if jitter > MAX_DT_JITTER:
