@@ -81,7 +81,6 @@ def test_coverage_of_the_95_percent_interval_across_noise_levels():
     assert lo <= hits_total <= hi, f"pooled: {hits_total}/{n} (band {lo}..{hi})"
 
 
-@pytest.mark.slow
 def test_coverage_with_offset_fitted_and_a_lower_sample_rate():
     # 200 Hz (the rig's T0 = 5 ms): the default window is 5 samples (25 ms).
     n = 300

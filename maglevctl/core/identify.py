@@ -111,10 +111,11 @@ class QFit:
     Q : float
         Motional-EMF constant [V s/m], corrected for errors in variables.
     stderr : float
-        Standard error of ``Q`` [V s/m] (HAC, errors-in-variables scaled).
+        Standard error of ``Q`` [V s/m]: sandwich variance of the corrected
+        estimating equation with a flat-top HAC long-run variance.
     ci95 : tuple of float
-        95 % confidence interval of ``Q`` [V s/m] (Student t, ``n_eff - k``
-        degrees of freedom).
+        95 % confidence interval of ``Q`` [V s/m] (Student t, the smaller of
+        ``n_eff - k`` and the kernel's equivalent degrees of freedom).
     offset : float or None
         Fitted voltage offset [V], ``None`` when no offset was fitted.
     offset_stderr : float or None
@@ -140,8 +141,8 @@ class QFit:
     position_noise : float
         Estimated position noise standard deviation [m].
     eiv_attenuation : float
-        Estimated errors-in-variables attenuation of the OLS slope (1 = none);
-        the OLS slope was divided by it.
+        Estimated errors-in-variables attenuation of the OLS slope (1 = none),
+        which the corrected estimating equation removes.
     filter_gain_error : float
         Power-weighted relative gain error of the derivative filter on this
         log's motion spectrum (negative: under-reads).
