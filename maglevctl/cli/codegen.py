@@ -1,0 +1,78 @@
+"""``maglevctl codegen``: C headers or LabVIEW-ready files from a certified design."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from maglevctl.cli._common import echo_json, run
+
+
+def codegen(
+    design: Path = typer.Argument(..., help="Design file (design.h5)."),
+    target: str = typer.Option(..., "--target", help="What to generate: c or labview."),
+    output: Path = typer.Option(..., "-o", "--output", help="Output directory (created if missing)."),
+    certificate: Path | None = typer.Option(
+        None, "--certificate",
+        help="certificate.json for this design; default: <design>.certificate.json or certificate.json beside it.",
+    ),
+    force: bool = typer.Option(
+        False, "--force",
+        help="Generate without a passing certificate, or despite float32 instability (marked NOT CERTIFIED).",
+    ),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
+) -> None:
+    """Generate embedded-target artefacts from a design, gated on its certificate.
+
+    --target c: <plant>_local.h (per-actuator state-space and second-order
+    sections, double and float, static inline step functions) and, with a
+    remote design, <plant>_remote.h (lifted models, Kalman gains, observer
+    step).  --target labview: <plant>.ini and tab-delimited .tsv matrices.
+    Both write float_safety.json.  Refuses (exit 1) without a passing
+    certificate for this exact design, or when float32 rounding of the
+    coefficients breaks stability, unless --force.
+    """
+
+    def body() -> None:
+        from maglevctl.artefacts.codegen import TARGETS, generate
+        from maglevctl.errors import InputFileError
+
+        if target not in TARGETS:
+            raise InputFileError(f"--target: unknown target {target!r}; expected one of {', '.join(TARGETS)}")
+        result = generate(design, target, output, certificate=certificate, force=force)
+        summary = {
+            "output": str(output),
+            "target": target,
+            "files": list(result.files),
+            "certified": result.gate.certified,
+            "certificate": None if result.gate.certificate_path is None else str(result.gate.certificate_path),
+            "design_sha256": result.design_sha256,
+            "prefix": result.prefix,
+            "float_safety": result.float_safety.as_dict(),
+        }
+        if json_out:
+            echo_json(summary)
+        else:
+            _print_summary(summary)
+
+    run(body)
+
+
+def _print_summary(s: dict) -> None:  # type: ignore[type-arg]
+    if not s["certified"]:
+        typer.echo("WARNING: no passing certificate for this design; output marked NOT CERTIFIED (--force)", err=True)
+    fs = s["float_safety"]
+    typer.echo(f"float32 rounding of the coefficients ({'stable' if fs['stable'] else 'BREAKS STABILITY'}):")
+    for r in fs["local"]:
+        typer.echo(f"  {r['actuator']}: pole shift {r['ss_pole_shift']:.3g} (state space), "
+                   f"{r['sos_pole_shift']:.3g} (sections); largest pole modulus "
+                   f"{r['max_pole_modulus_double']:.9f} -> {r['max_pole_modulus_float']:.9f}")
+    lo = fs["local_loop_spectral_radius"]
+    if lo["double"] is not None:
+        typer.echo(f"  local-only platform loop spectral radius {lo['double']:.9f} -> {lo['float']:.9f}")
+    for d, v in fs["lifted_spectral_radius"].items():
+        typer.echo(f"  lifted closed loop, d = {d}: spectral radius {v['double']:.9f} -> {v['float']:.9f}")
+    for p in fs["problems"]:
+        typer.echo(f"  problem: {p}")
+    typer.echo(f"wrote {len(s['files'])} files to {s['output']} ({s['prefix']}_*)")
