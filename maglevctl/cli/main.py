@@ -51,6 +51,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("check", "check"),
     ("schema", "schema"),
     ("design_local", "design-local"),
+    ("identify", "identify"),
     ("pipeline", "pipeline"),
 ]
 
