@@ -6,10 +6,17 @@ bodies, never here, so ``maglevctl --help`` starts fast.
 
 from __future__ import annotations
 
-import typer
+import os
 
-from maglevctl import __version__
-from maglevctl.cli._common import STATE
+# The matrices here are small (tens of states): multithreaded OpenBLAS only
+# oversubscribes the cores (measured: one SB10AD call 0.5 s threaded, 3 ms
+# single-threaded on a loaded 2-core machine).  A user's setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import typer  # noqa: E402
+
+from maglevctl import __version__  # noqa: E402
+from maglevctl.cli._common import STATE  # noqa: E402
 
 app = typer.Typer(
     name="maglevctl",
