@@ -283,14 +283,16 @@ def check_delay_trace(trace: Sequence[int], remote: RemoteController) -> tuple[i
 
 
 @dataclass(frozen=True)
-class _LinearPlant:
+class LinearPlant:
+    """The spec's linear platform, ZOH at T0: x+ = Ad x + Bd v + Ed w, y = C x."""
+
     Ad: Array
     Bd: Array
     Ed: Array
     C: Array
 
 
-def _linear_plant(spec: PlantSpec) -> _LinearPlant:
+def linear_plant(spec: PlantSpec) -> LinearPlant:
     from maglevctl.core.model import platform_matrices, zoh_disturbance
     from scipy.linalg import expm
 
@@ -301,7 +303,7 @@ def _linear_plant(spec: PlantSpec) -> _LinearPlant:
     big[:nx, :nx] = m.A * T0
     big[:nx, nx:] = m.B * T0
     E = expm(big)
-    return _LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
+    return LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
 
 
 def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False) -> BatchResult:
@@ -330,7 +332,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     factors, d_idx, noise = _draws(exp, runs_arr, seed)
     plant = nonlinear_platform(spec, factors if exp.uncertainty else None, runs=K,
                                fall_gap_fraction=exp.fall_gap_fraction)
-    linear = _linear_plant(spec) if exp.plant_model == "linear" else None
+    linear = linear_plant(spec) if exp.plant_model == "linear" else None
     nx = plant.n_x
     bank = _local_bank(exp.local)
     lim = plant.voltage_limit
@@ -582,7 +584,7 @@ def static_prediction(spec: PlantSpec, local: Sequence[LocalController], remote:
     from maglevctl.core.lifting import lift_dual_rate
     from maglevctl.core.model import load_generalised_force
 
-    lp = _linear_plant(spec)
+    lp = linear_plant(spec)
     loop = local_closed_loop(lp.Ad, lp.Bd, lp.C, [(c.A, c.B, c.C, c.D) for c in local])
     A0, B0, C0 = loop.A0, loop.B0, loop.C0
     n_chi, n = B0.shape

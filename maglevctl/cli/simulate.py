@@ -1,0 +1,229 @@
+"""``maglevctl simulate``: the paper's experiments, and Monte Carlo (locally or on Dask)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from maglevctl.cli._common import echo_json, run
+
+
+def simulate(
+    plant: Path = typer.Argument(..., help="Plant spec (YAML) the design was made from."),
+    design: Path = typer.Argument(..., help="Design file (design.h5)."),
+    scenario: str = typer.Option(..., "--scenario", help="single, local-only, local-only-integral, hierarchical "
+                                                         "or hierarchical-integral (DESIGN.md 7)."),
+    output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
+    duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s."),
+    seed: int = typer.Option(0, "--seed", help="Seed of delays, noise and parameter draws."),
+    runs: int = typer.Option(0, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address for the Monte Carlo."),
+    plant_model: str = typer.Option("nonlinear", "--plant", help="nonlinear (force law, RK4) or linear (the spec's "
+                                                                 "linear model, ZOH)."),
+    delay_trace: Path | None = typer.Option(None, "--delay-trace", help="Text file of delays (units of T0), one per "
+                                                                        "remote period, used cyclically."),
+    noise: bool = typer.Option(True, "--noise/--no-noise", help="Sensor noise of variance kalman.W."),
+    plots: Path | None = typer.Option(None, "--plots", help="Directory for PNG plots."),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
+) -> None:
+    """Simulate a design on the nonlinear platform with its network, noise and load.
+
+    Reports whether the platform stays up (or when it falls), the peak and
+    final centre-of-mass position error, and what the linear model predicts
+    for the offset.  With --runs K, a Monte Carlo over delay sequences, noise
+    and the spec's parameter spreads reports the share that stays up.
+    """
+
+    def body() -> None:
+        summary = simulate_command(plant, design, scenario, output, duration, seed, runs, scheduler, plant_model,
+                                   delay_trace, noise, plots, progress=not json_out)
+        if json_out:
+            echo_json(summary)
+        else:
+            print_summary(summary)
+
+    run(body)
+
+
+def read_delay_trace(path: Path) -> list[int]:
+    """Delays from a text file: integers separated by whitespace or commas, '#' comments."""
+    from maglevctl.errors import InputFileError
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (FileNotFoundError, IsADirectoryError):
+        raise InputFileError(f"{path}: no such delay trace file") from None
+    out = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        for tok in line.split("#", 1)[0].replace(",", " ").split():
+            try:
+                out.append(int(tok))
+            except ValueError:
+                raise InputFileError(f"{path}: line {lineno}: '{tok}' is not an integer delay") from None
+    return out
+
+
+def simulate_command(
+    plant: Path, design_path: Path, scenario: str, output: Path, duration: float | None, seed: int, runs: int,
+    scheduler: str | None, plant_model: str, delay_trace: Path | None, noise: bool, plots: Path | None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Everything ``simulate`` does but printing; returns the JSON summary."""
+    import math
+
+    from maglevctl.artefacts.design_h5 import read_design
+    from maglevctl.artefacts.traces import plot_monte_carlo, plot_scenario, write_traces
+    from maglevctl.core.sim_scenarios import build_scenario, run_scenario
+    from maglevctl.core.simulate import check_delay_trace
+    from maglevctl.errors import InputFileError
+    from maglevctl.spec import load_spec_file
+    from maglevctl.workflow import spec_of_design
+
+    if plant_model not in ("nonlinear", "linear"):
+        raise InputFileError(f"--plant must be 'nonlinear' or 'linear', got '{plant_model}'")
+    if runs < 0:
+        raise InputFileError(f"--runs must be >= 0, got {runs}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputFileError(f"--duration must be > 0 [s], got {duration}")
+    if scheduler is not None and runs == 0:
+        raise InputFileError("--scheduler runs the Monte Carlo: give --runs K as well")
+    loaded = load_spec_file(plant)
+    d = read_design(design_path)
+    spec = spec_of_design(d, loaded)
+    sc = build_scenario(scenario, spec, d)
+    load = spec.disturbances.load
+    dur = duration if duration is not None else (load.time if load is not None else 1.0) + 4.0
+    trace = None
+    if delay_trace is not None:
+        subject_remote = sc.variants[0].remote
+        trace = read_delay_trace(delay_trace)
+        if subject_remote is None:
+            raise InputFileError(f"--delay-trace: scenario '{scenario}' has no remote level and no network delays")
+        trace = list(check_delay_trace(trace, subject_remote))
+    result = run_scenario(sc, spec, dur, seed=seed, plant_model=plant_model, noise=noise, delay_trace=trace)
+    mc = None
+    if runs > 0:
+        mc = _monte_carlo(result.variants[0].experiment, runs, seed, scheduler, plant_model, progress)
+    write_traces(output, result, plant_sha256=loaded.sha256, seed=seed, plant_model=plant_model, monte_carlo=mc)
+    summary = scenario_summary(result, seed, plant_model)
+    summary["output"] = str(output)
+    if mc is not None:
+        summary["monte_carlo"] = monte_carlo_summary(mc, scheduler, plant_model)
+    if plots is not None:
+        plot_scenario(result, plots / f"{scenario}.png")
+        summary["plots"] = [str(plots / f"{scenario}.png")]
+        if mc is not None:
+            plot_monte_carlo(mc, f"{spec.name}: {scenario}", plots / f"{scenario}_monte_carlo.png")
+            summary["plots"].append(str(plots / f"{scenario}_monte_carlo.png"))
+    return summary
+
+
+def _monte_carlo(exp: Any, runs: int, seed: int, scheduler: str | None, plant_model: str, progress: bool) -> Any:
+    from dataclasses import replace
+
+    from maglevctl.core.simulate import monte_carlo
+
+    mc_exp = replace(exp, uncertainty=plant_model == "nonlinear")
+    label = f"Monte Carlo ({runs} runs{' on ' + scheduler if scheduler else ''})"
+    with typer.progressbar(length=runs, label=label, file=None if progress else _Null()) as bar:
+        if scheduler is None:
+            return monte_carlo(mc_exp, runs, seed, progress=bar.update)
+        from maglevctl.core.sim_dask import monte_carlo_dask
+
+        return monte_carlo_dask(mc_exp, runs, seed, scheduler, progress=bar.update)
+
+
+class _Null:
+    """A sink for the progress bar under --json (stdout carries the JSON)."""
+
+    def write(self, _text: str) -> int:
+        return 0
+
+    def flush(self) -> None:
+        return None
+
+    def isatty(self) -> bool:
+        return False
+
+
+def _num(x: float | None) -> float | None:
+    import math
+
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def scenario_summary(result: Any, seed: int, plant_model: str) -> dict[str, Any]:
+    """JSON-ready summary of a simulated scenario."""
+    rows = []
+    for vr in result.variants:
+        res = vr.result
+        rows.append({
+            "label": vr.variant.label,
+            "remote": vr.variant.remote is not None,
+            "remote_integral": bool(vr.variant.remote is not None and vr.variant.remote.integral),
+            "stays_up": bool(res.stays_up[0]),
+            "fall_time_s": _num(float(res.fall_time[0])),
+            "peak_position_error_m": _num(float(res.peak_error[0])),
+            "final_position_error_m": _num(float(res.final_error[0])),
+            "predicted_offset_m": _num(vr.predicted_offset),
+        })
+    first = result.variants[0]
+    return {
+        "scenario": result.scenario.name,
+        "plant": first.experiment.spec.name,
+        "plant_model": plant_model,
+        "duration_s": first.experiment.duration,
+        "seed": seed,
+        "rk4_substeps": first.experiment.substeps if plant_model == "nonlinear" else None,
+        "stays_up": rows[0]["stays_up"],
+        "fall_time_s": rows[0]["fall_time_s"],
+        "peak_position_error_m": rows[0]["peak_position_error_m"],
+        "final_position_error_m": rows[0]["final_position_error_m"],
+        "agrees_with_paper": result.agrees_with_paper,
+        "variants": rows,
+        "notes": list(result.notes),
+    }
+
+
+def _dist(d: Any) -> dict[str, Any]:
+    return {k: _num(getattr(d, k)) if k != "count" else d.count for k in ("count", "mean", "std", "p05", "p50", "p95", "max")}
+
+
+def monte_carlo_summary(mc: Any, scheduler: str | None, plant_model: str) -> dict[str, Any]:
+    """JSON-ready Monte Carlo summary."""
+    return {
+        "runs": mc.runs,
+        "seed": mc.seed,
+        "where": scheduler or "local",
+        "parameter_spreads": plant_model == "nonlinear",
+        "stays_up_share": mc.stays_up_share,
+        "peak_position_error_m": _dist(mc.peak),
+        "final_position_error_m": _dist(mc.final),
+        "fall_time_s": _dist(mc.falls),
+    }
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    def mm(x: float | None) -> str:
+        return "n/a" if x is None else f"{x * 1e3:.4f} mm"
+
+    typer.echo(f"scenario {s['scenario']} on {s['plant']} ({s['plant_model']} plant, {s['duration_s']:g} s, seed {s['seed']})")
+    for r in s["variants"]:
+        state = "stays up" if r["stays_up"] else f"FALLS at t = {r['fall_time_s']:.3f} s"
+        typer.echo(f"  {r['label']}: {state}; peak |z| {mm(r['peak_position_error_m'])}, final z "
+                   f"{mm(r['final_position_error_m'])}; linear static prediction {mm(r['predicted_offset_m'])}")
+    for note in s["notes"]:
+        typer.echo(f"  note: {note}")
+    if "monte_carlo" in s:
+        m = s["monte_carlo"]
+        typer.echo(f"Monte Carlo: {m['runs']} runs ({m['where']}), {100 * m['stays_up_share']:.1f} % stay up")
+        for key, name in (("peak_position_error_m", "peak |z|"), ("final_position_error_m", "final z")):
+            dd = m[key]
+            if dd["count"]:
+                typer.echo(f"  {name}: median {mm(dd['p50'])}, 5-95 % [{mm(dd['p05'])}, {mm(dd['p95'])}], "
+                           f"max {mm(dd['max'])}")
+    typer.echo(f"wrote {s['output']}")
+    for p in s.get("plots", []):
+        typer.echo(f"wrote {p}")
