@@ -522,7 +522,8 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
     hi = hi0
     if hi is not None and hi <= lo:
         return lo, hi
-    step = max(lo, 10.0 * tol, float(np.log(2.0)) / S.T)
+    # From a positive lo, double it; from ~0, jump by ln(2)/T (halving per period).
+    step = max(lo, 10.0 * tol) if lo > 10.0 * tol else float(np.log(2.0)) / S.T
     while hi is None:  # expand (doubling) until a solve fails or the cap
         if lo >= cap:
             return lo, lo
