@@ -42,6 +42,7 @@ import numpy as np
 import maglevctl
 from maglevctl import __version__
 from maglevctl.core.design import Array, Design, LocalController
+from maglevctl.core.float_safety import FloatSafetyReport, analyse_float_safety
 from maglevctl.errors import DesignError, GateError, InputFileError
 
 __all__ = [
@@ -287,8 +288,6 @@ def check_gate(design_path: Path, design_sha256: str, certificate: Path | None, 
         names = " or ".join(p.format(stem=design_path.stem) for p in CERTIFICATE_NAMES)
         problem = f"no certificate given and none found beside {design_path} ({names})"
     else:
-        if certificate is not None and not path.exists():
-            raise InputFileError(f"{path}: certificate not found")
         cert = read_certificate(path)
         cert_sha = hashlib.sha256(path.read_bytes()).hexdigest()
         certified_hash = _cert_field(cert, "hashes", "design_sha256")
@@ -505,7 +504,7 @@ class CodegenResult:
 
     files: dict[str, bytes]
     gate: GateResult
-    float_safety: Any
+    float_safety: FloatSafetyReport
     design_sha256: str
     prefix: str
     actuator_ids: list[str]
@@ -533,8 +532,6 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult, fo
     GateError
         float32 rounding breaks stability and not ``force``.
     """
-    from maglevctl.core.float_safety import analyse_float_safety
-
     if target not in TARGETS:
         raise DesignError(f"unknown codegen target {target!r}; expected one of {', '.join(TARGETS)}")
     if not design.local:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -59,7 +60,7 @@ def codegen(
     run(body)
 
 
-def _print_summary(s: dict) -> None:  # type: ignore[type-arg]
+def _print_summary(s: dict[str, Any]) -> None:
     if not s["certified"]:
         typer.echo("WARNING: no passing certificate for this design; output marked NOT CERTIFIED (--force)", err=True)
     fs = s["float_safety"]
