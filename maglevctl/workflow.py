@@ -133,3 +133,96 @@ def spec_of_design(design: Design, plant: LoadedSpec | None = None) -> PlantSpec
     import json
 
     return validate_spec(json.loads(design.plant_json))
+
+
+@dataclass(frozen=True)
+class LiftedFamily:
+    """The lifted models of a design's local loop, per delay, and what the gain acts on."""
+
+    A_star: dict[int, Array]
+    B_star: dict[int, Array]
+    C_star: Array
+    A_aug: dict[int, Array]
+    B_aug: dict[int, Array]
+
+    def pairs(self, integral: bool) -> tuple[dict[int, Array], dict[int, Array]]:
+        return (self.A_aug, self.B_aug) if integral else (self.A_star, self.B_star)
+
+
+def local_loop_of(spec: PlantSpec, design: Design) -> LocalClosedLoop:
+    """Rebuild chi+ = A0 chi + B0 r from the spec's platform model and the design's /local."""
+    if not design.local:
+        raise InputFileError("design file has no /local controllers; run design-local first")
+    names = [a.name for a in spec.actuators]
+    have = [c.name for c in design.local]
+    if have != names:
+        raise InputFileError(f"design's local controllers {have} do not match the spec's actuators {names}")
+    return local_only_analysis(spec, design.local).loop
+
+
+def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
+    """A*(d), B*(d) for every delay of the spec (DESIGN.md 4.1) and the integral augmentation."""
+    from maglevctl.core.lifting import augment_integral, lift_dual_rate, output_map
+
+    N = spec.sampling.N
+    n = spec.n_actuators
+    C_star = output_map(loop.C0, n)
+    A_star, B_star, A_aug, B_aug = {}, {}, {}, {}
+    for d in spec.network.delays:
+        A_star[d], B_star[d] = lift_dual_rate(loop.A0, loop.B0, N, d)
+        A_aug[d], B_aug[d] = augment_integral(A_star[d], B_star[d], C_star)
+    return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug)
+
+
+@dataclass(frozen=True)
+class RemoteStage:
+    design: Design
+    result: object  # maglevctl.core.lmi.CommonGainResult
+    per_delay: dict[int, object]  # d -> DelayDecay
+    open_loop: object  # OpenLoopDecay
+
+
+def run_design_remote(
+    spec: PlantSpec,
+    design: Design,
+    *,
+    integral: bool | None = None,
+    solver: str | None = None,
+    per_delay: bool = True,
+    on_step=None,
+) -> RemoteStage:
+    """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (DESIGN.md 4)."""
+    from maglevctl.core.kalman import design_kalman
+    from maglevctl.core.lmi import best_decay_per_delay, design_common_gain, open_loop_decay
+
+    opts = spec.remote_design
+    use_integral = opts.integral if integral is None else integral
+    use_solver = opts.solver if solver is None else solver
+    loop = local_loop_of(spec, design)
+    fam = lift_design(spec, loop)
+    A, B = fam.pairs(use_integral)
+    T = spec.remote_period
+    result = design_common_gain(A, B, T, theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance,
+                                solver=use_solver, on_step=on_step)
+    limits = best_decay_per_delay(A, B, T, tol=opts.tolerance, solver=use_solver) if per_delay else {}
+    ol = open_loop_decay(A, T)
+    n_psi = next(iter(fam.A_star.values())).shape[0]
+    kal = design_kalman(fam.A_star, fam.C_star, spec.kalman.V * np.eye(n_psi), spec.kalman.W * np.eye(spec.n_actuators))
+    from maglevctl.core.design import KalmanGains, RemoteController
+
+    remote = RemoteController(
+        F=result.F, X=result.X, theta=result.theta_used, theta_max=result.theta_max, backoff=result.backoff,
+        lam=result.lam, N=spec.sampling.N, T0=spec.sampling.T0, delays=tuple(sorted(fam.A_star)),
+        probabilities=tuple(p for _, p in sorted(zip(spec.network.delays, spec.network.delay_probabilities))),
+        A_star=fam.A_star, B_star=fam.B_star, C_star=fam.C_star, integral=use_integral,
+        A_aug=fam.A_aug if use_integral else {}, B_aug=fam.B_aug if use_integral else {},
+        solver=result.solver, n_solves=result.n_solves, solve_time_s=result.solve_time_s,
+        theta_certified=result.theta_certified,
+        theta_open_loop=ol.bound, theta_per_delay={d: v.theta_max for d, v in limits.items()},
+    )
+    kalman = KalmanGains(V=kal.V, W=kal.W, C=kal.C, L=kal.L, P=kal.P)
+    from dataclasses import replace
+
+    new = replace(design, remote=remote, kalman=kalman,
+                  local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
+    return RemoteStage(new, result, limits, ol)

@@ -90,7 +90,7 @@ def _write_remote(g: Any, r: RemoteController) -> None:
     if r.integral:
         _write_by_delay(g, "A_aug", r.A_aug)
         _write_by_delay(g, "B_aug", r.B_aug)
-    for key in ("theta_max", "backoff", "lam", "T0", "solve_time_s", "theta_open_loop"):
+    for key in ("theta_max", "backoff", "lam", "T0", "theta_open_loop", "theta_certified"):
         g.attrs[key] = float(getattr(r, key))
     g.attrs["integral"] = bool(r.integral)
     g.attrs["solver"] = r.solver
@@ -172,7 +172,8 @@ def _read_remote(g: Any) -> RemoteController:
         integral=integral,
         A_aug=_read_by_delay(g["A_aug"]) if integral else {},
         B_aug=_read_by_delay(g["B_aug"]) if integral else {},
-        solver=str(a["solver"]), n_solves=int(a["n_solves"]), solve_time_s=float(a["solve_time_s"]),
+        solver=str(a["solver"]), n_solves=int(a["n_solves"]), solve_time_s=0.0,
+        theta_certified=float(a["theta_certified"]),
         theta_open_loop=float(a["theta_open_loop"]),
         theta_per_delay={int(k): float(v) for k, v in json.loads(a["theta_per_delay"]).items()},
     )

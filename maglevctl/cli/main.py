@@ -58,7 +58,9 @@ _COMMANDS: list[tuple[str, str]] = [
     ("check", "check"),
     ("schema", "schema"),
     ("design_local", "design-local"),
+    ("design_remote", "design-remote"),
     ("identify", "identify"),
+    ("codegen", "codegen"),
     ("pipeline", "pipeline"),
 ]
 

@@ -68,9 +68,13 @@ class RemoteController:
     B_aug: dict[int, Array]
     solver: str
     n_solves: int
+    #: Wall time of the design [s]; reported, never stored in design.h5 (it
+    #: would break byte-reproducibility), so 0.0 when read back.
     solve_time_s: float
     theta_open_loop: float
     theta_per_delay: dict[int, float]
+    #: Decay rate [1/s] the written (F, X) certifies by design-remote's own check.
+    theta_certified: float = float("nan")
 
     @property
     def T(self) -> float:

@@ -1,0 +1,131 @@
+"""``maglevctl design-remote``: the remote coordinating level (DESIGN.md 4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from maglevctl.cli._common import echo_json, guard_design_output, note_replaced, run
+
+
+def design_remote(
+    plant: Path = typer.Argument(..., help="Plant spec (YAML)."),
+    design: Path | None = typer.Argument(
+        None, help="Design file with /local (from design-local). Omitted: the local level is designed first."
+    ),
+    output: Path | None = typer.Option(
+        None, "-o", "--output", help="Design file to write [default: DESIGN in place, or design.h5]."
+    ),
+    integral: bool | None = typer.Option(
+        None, "--integral/--no-integral", help="Remote integral action [default: the spec's remote_design.integral]."
+    ),
+    solver: str | None = typer.Option(None, "--solver", help="SDP solver: auto, CVXOPT, CLARABEL or SCS."),
+    per_delay: bool = typer.Option(True, "--per-delay/--no-per-delay", help="Also report each delay's best rate alone."),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
+) -> None:
+    """Design the common remote gain over the delay set, and the delay-dependent Kalman gains.
+
+    Gridded LMIs (one gain for every delay) with a search for the largest
+    certified decay rate theta; every accepted theta is re-checked with numpy,
+    and the written gain is re-solved at a backed-off fraction of theta_max.
+    Writes /remote and /kalman (and /local when no design file is given).
+    """
+
+    def body() -> None:
+        from maglevctl.artefacts.design_h5 import read_design, write_design
+        from maglevctl.errors import InputFileError
+        from maglevctl.spec import load_spec_file
+        from maglevctl.workflow import run_design_local, run_design_remote
+
+        if solver is not None and solver.upper() not in ("AUTO", "CVXOPT", "CLARABEL", "SCS"):
+            raise InputFileError(f"--solver: unknown solver '{solver}' (choose auto, CVXOPT, CLARABEL or SCS)")
+        loaded = load_spec_file(plant)
+        out = output if output is not None else (design if design is not None else Path("design.h5"))
+        guard_design_output(out)
+        if design is not None:
+            base = read_design(design)
+            if base.plant_sha256 != loaded.sha256:
+                raise InputFileError(
+                    f"{design}: made from another plant spec (sha256 {base.plant_sha256[:12]}..., "
+                    f"{plant} is {loaded.sha256[:12]}...); re-run design-local with {plant}"
+                )
+        else:
+            base = run_design_local(loaded).design
+        stage = run_design_remote(
+            loaded.spec, base, integral=integral,
+            solver=None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper()),
+            per_delay=per_delay, on_step=None if json_out else _progress,
+        )
+        existed = out.exists()
+        write_design(out, stage.design)
+        note_replaced(out, existed)
+        summary = remote_summary(loaded.spec, stage)
+        summary["output"] = str(out)
+        if json_out:
+            echo_json(summary)
+        else:
+            print_remote_summary(summary)
+
+    run(body)
+
+
+def _progress(step: Any) -> None:
+    mark = "verified" if step.verified else "rejected"
+    cert = f", certifies {step.theta_certified:.3f} 1/s" if step.theta_certified > float("-inf") else ""
+    typer.echo(f"  solve: theta {step.theta:8.3f} 1/s  {mark:<9} (solver: {step.status}{cert})", err=True)
+
+
+def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
+    """JSON-ready summary of a remote design stage."""
+    r = stage.design.remote
+    res = stage.result
+    return {
+        "plant": spec.name,
+        "N": r.N,
+        "T": r.T,
+        "delays": list(r.delays),
+        "integral": r.integral,
+        "n_states": int(r.F.shape[1]),
+        "F_shape": list(r.F.shape),
+        "theta_max": r.theta_max,
+        "theta_used": r.theta,
+        "theta_certified": r.theta_certified,
+        "backoff": r.backoff,
+        "spectral_radius": {str(d): v for d, v in sorted(res.spectral_radii.items())},
+        "bound_exp_minus_theta_T": float(__import__("math").exp(-r.theta * r.T)),
+        "theta_open_loop": r.theta_open_loop,
+        "theta_per_delay_alone": {str(d): v.theta_max for d, v in sorted(stage.per_delay.items())},
+        "per_delay_gain_radii": {
+            str(d): {str(k): x for k, x in sorted(v.spectral_radii.items())} for d, v in sorted(stage.per_delay.items())
+        },
+        "solver": r.solver,
+        "n_solves": r.n_solves,
+        "solve_time_s": round(res.solve_time_s, 3),
+    }
+
+
+def print_remote_summary(s: dict[str, Any]) -> None:
+    typer.echo(f"remote design for {s['plant']}: N = {s['N']}, T = {s['T'] * 1e3:g} ms, delays {s['delays']}, "
+               f"{'with' if s['integral'] else 'without'} integral action, F is {s['F_shape'][0]} x {s['F_shape'][1]}")
+    typer.echo(f"  theta_max {s['theta_max']:.3f} 1/s (largest verified); gain written at theta "
+               f"{s['theta_used']:.3f} 1/s ({s['backoff'] * 100:.0f} %), which certifies {s['theta_certified']:.3f} 1/s")
+    radii = ", ".join(f"d={d}: {v:.4f}" for d, v in s["spectral_radius"].items())
+    typer.echo(f"  closed-loop spectral radius per delay: {radii} (bound exp(-theta T) = {s['bound_exp_minus_theta_T']:.4f})")
+    typer.echo(f"  what limits theta: open loop (F = 0) {s['theta_open_loop']:.3f} 1/s", nl=False)
+    if s["theta_per_delay_alone"]:
+        alone = ", ".join(f"d={d}: {v:.2f}" for d, v in s["theta_per_delay_alone"].items())
+        typer.echo(f"; each delay alone {alone} 1/s; common {s['theta_max']:.2f} 1/s")
+        worst = []
+        for d, radii_d in s["per_delay_gain_radii"].items():
+            bad = [k for k, x in radii_d.items() if x >= 1.0]
+            if bad:
+                worst.append(f"the d={d} gain is unstable at d={','.join(bad)}")
+        if worst:
+            typer.echo("  single-delay gains do not survive the other delays (" + "; ".join(worst)
+                       + "): the delay uncertainty, not the plant, is the bottleneck")
+    else:
+        typer.echo("")
+    typer.echo(f"  solver {s['solver']}, {s['n_solves']} solves, {s['solve_time_s']:.2f} s")
+    typer.echo(f"wrote {s['output']}")
