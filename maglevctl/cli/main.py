@@ -60,7 +60,9 @@ _COMMANDS: list[tuple[str, str]] = [
     ("design_local", "design-local"),
     ("design_remote", "design-remote"),
     ("identify", "identify"),
+    ("verify", "verify"),
     ("codegen", "codegen"),
+    ("simulate", "simulate"),
     ("pipeline", "pipeline"),
 ]
 
