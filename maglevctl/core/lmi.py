@@ -93,14 +93,16 @@ __all__ = [
     "SOLVERS",
 ]
 
-Solver = Literal["auto", "CVXOPT", "CLARABEL", "SCS"]
-SOLVERS: tuple[str, ...] = ("CVXOPT", "CLARABEL", "SCS")
+Solver = Literal["auto", "IPM", "CVXOPT", "CLARABEL", "SCS"]
+SOLVERS: tuple[str, ...] = ("IPM", "CVXOPT", "CLARABEL", "SCS")
 
 #: Default backend, chosen by measurement on the paper's rig (benchmarks/
-#: bench_remote.py): CVXOPT called directly is the fastest backend whose
-#: answers pass the independent check; SCS is faster per iteration but its
-#: first-order accuracy fails the check on the badly scaled lifted model.
-DEFAULT_SOLVER = "CVXOPT"
+#: bench_remote.py): the tailored interior-point method of
+#: :mod:`maglevctl.core.lmi_ipm` is ~4x faster per solve than CVXOPT called
+#: directly and its primal iterates are feasible by construction, so its
+#: answers certify up to the true optimum (CVXOPT's stop short of it); SCS is
+#: faster per iteration but its first-order accuracy fails the check.
+DEFAULT_SOLVER = "IPM"
 
 #: Fraction of theta_max at which the returned gain is re-solved: far enough
 #: inside the feasible set that X is well conditioned and the gain has margin,
@@ -317,7 +319,11 @@ class _MarginProblem:
         self.n = A_list[0].shape[0]
         self.m = B_list[0].shape[1]
         self.solver = solver
-        if solver == "CVXOPT":
+        if solver == "IPM":
+            from maglevctl.core.lmi_ipm import MarginSDP
+
+            self._ipm = MarginSDP(A_list, B_list)
+        elif solver == "CVXOPT":
             self._build_cvxopt()
         else:
             self._build_cvxpy()
@@ -413,6 +419,9 @@ class _MarginProblem:
                 np.array(self._Xv.value), np.array(self._Mv.value))
 
     def solve(self, lam: float) -> tuple[str, float, np.ndarray | None, np.ndarray | None]:
+        if self.solver == "IPM":
+            r = self._ipm.solve(lam)
+            return r.status, r.t, r.X, r.M
         if self.solver == "CVXOPT":
             return self._solve_cvxopt(lam)
         return self._solve_cvxpy(lam)
