@@ -22,10 +22,14 @@ from maglevctl.core.design import Array, Design
 from maglevctl.errors import InputFileError
 from maglevctl.spec import LoadedSpec, PlantSpec, sha256_text
 
-#: Stored and recomputed model matrices must agree to this relative
-#: (Frobenius) tolerance: both come from the same double-precision formulas,
-#: so anything above rounding noise means the file or the spec changed.
-MODEL_MATCH_RTOL = 1e-10
+#: Stored and recomputed model matrices must agree entry by entry to this
+#: relative tolerance: both come from the same double-precision formulas, so
+#: anything above rounding noise means the file or the spec changed.
+MODEL_MATCH_RTOL = 1e-9
+
+#: Entries below this fraction of a matrix's largest entry are compared
+#: against that floor instead of their own (rounding-noise) magnitude.
+MODEL_MATCH_FLOOR = 1e-13
 
 #: Longest switching products enumerated for the JSR lower bound.
 JSR_MAX_LENGTH = 6
@@ -42,11 +46,14 @@ class Verification:
 
 
 def _rel_diff(a: Array, b: Array) -> float:
+    """Largest entrywise difference relative to each recomputed entry (floored, see MODEL_MATCH_FLOOR)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape:
         return float("inf")
-    scale = max(np.linalg.norm(a), np.linalg.norm(b), 1e-300)
-    return float(np.linalg.norm(a - b) / scale)
+    if b.size == 0:
+        return 0.0
+    floor = MODEL_MATCH_FLOOR * max(float(np.max(np.abs(b))), 1e-300)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), floor)))
 
 
 def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> tuple[dict[str, Any], Any]:
@@ -83,7 +90,7 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
     entry = {
         "passed": not problems,
         "method": "A0, B0, C0 rebuilt from the plant spec and /local; A*(d), B*(d) rebuilt by lifting; "
-                  "relative Frobenius differences against the stored matrices",
+                  "largest entrywise relative differences against the stored matrices",
         "tolerances": {"rtol": MODEL_MATCH_RTOL},
         "numbers": {"relative_differences": diffs, "problems": problems},
     }

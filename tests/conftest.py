@@ -34,3 +34,29 @@ def printed_spec():
     from maglevctl.spec import load_spec
 
     return load_spec(PLANTS / "triple_maglev_paper_printed.yaml")
+
+
+def _paper_design(tmp_path_factory, integral: bool) -> Path:
+    """The paper's hierarchical design, built once per session (design-local + design-remote)."""
+    from maglevctl.artefacts.design_h5 import write_design
+    from maglevctl.spec import load_spec_file
+    from maglevctl.workflow import run_design_local, run_design_remote
+
+    loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
+    local = run_design_local(loaded).design
+    stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False)
+    path = tmp_path_factory.mktemp("paper") / ("design_integral.h5" if integral else "design.h5")
+    write_design(path, stage.design)
+    return path
+
+
+@pytest.fixture(scope="session")
+def paper_design(tmp_path_factory) -> Path:
+    """design.h5 of the paper's rig without remote integral action (read-only: copy before changing)."""
+    return _paper_design(tmp_path_factory, integral=False)
+
+
+@pytest.fixture(scope="session")
+def paper_design_integral(tmp_path_factory) -> Path:
+    """design.h5 of the paper's rig with remote integral action (read-only: copy before changing)."""
+    return _paper_design(tmp_path_factory, integral=True)

@@ -1,0 +1,129 @@
+"""verify on the paper's rig, and tampered designs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from maglevctl.cli.main import app
+from tests.conftest import PLANTS
+
+
+def _verify(path, *extra):
+    return CliRunner().invoke(app, ["verify", str(path), "-o", str(path.with_suffix(".cert.json")), *extra])
+
+
+@pytest.mark.parametrize("fixture", ["paper_design", "paper_design_integral"])
+def test_paper_rig_verifies(request, fixture, tmp_path):
+    design = tmp_path / "design.h5"
+    shutil.copy(request.getfixturevalue(fixture), design)
+    result = _verify(design, "--plant", str(PLANTS / "triple_maglev.yaml"))
+    assert result.exit_code == 0, result.output
+    cert = json.loads(design.with_suffix(".cert.json").read_text())
+    assert cert["verdict"]["passed"] is True
+    names = {c["name"]: c for c in cert["checks"]}
+    assert {"model_match", "spectral_radius", "lyapunov_float", "lyapunov_exact", "mean_square", "jsr",
+            "observer", "out_of_grid"} <= set(names)
+    # Independent of the certificate's own arithmetic: numpy eigenvalues of the
+    # stored closed loops against the claimed exp(-theta T).
+    with h5py.File(design, "r") as f:
+        F = f["remote/F"][()]
+        theta, T = float(f["remote/theta"][()]), 4 * 0.005
+        key = "A_aug" if f["remote"].attrs["integral"] else "A_star"
+        bkey = "B_aug" if key == "A_aug" else "B_star"
+        for d in ("1", "2", "3"):
+            Acl = f[f"remote/{key}/{d}"][()] - f[f"remote/{bkey}/{d}"][()] @ F
+            assert np.max(np.abs(np.linalg.eigvals(Acl))) < np.exp(-theta * T)
+        assert F.shape == ((3, 24) if key == "A_aug" else (3, 21))
+
+
+def test_certificate_is_byte_reproducible(paper_design, tmp_path):
+    design = tmp_path / "design.h5"
+    shutil.copy(paper_design, design)
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"c{i}.json"
+        assert CliRunner().invoke(app, ["verify", str(design), "-o", str(out)]).exit_code == 0
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+
+
+def _tampered(src, tmp_path, dataset, index, factor):
+    design = tmp_path / "tampered.h5"
+    shutil.copy(src, design)
+    with h5py.File(design, "r+") as f:
+        data = f[dataset][()]
+        data[index] *= factor
+        f[dataset][...] = data
+    return design
+
+
+def test_tampered_F_fails(paper_design, tmp_path):
+    # Make the largest entry of F 30 % larger.
+    with h5py.File(paper_design, "r") as f:
+        idx = np.unravel_index(np.argmax(np.abs(f["remote/F"][()])), f["remote/F"].shape)
+    design = _tampered(paper_design, tmp_path, "remote/F", idx, 1.3)
+    result = _verify(design)
+    assert result.exit_code == 1
+    assert result.stderr.strip().startswith("Error: verification failed: ")
+    assert "lyapunov_exact" in result.stderr or "spectral_radius" in result.stderr
+
+
+def test_tampered_X_fails(paper_design, tmp_path):
+    with h5py.File(paper_design, "r") as f:
+        n = f["remote/X"].shape[0]
+    design = _tampered(paper_design, tmp_path, "remote/X", (n - 1, n - 1), 50.0)
+    result = _verify(design)
+    assert result.exit_code == 1
+    assert "lyapunov_exact" in result.stderr
+
+
+def test_tampered_lifted_model_fails_model_match(paper_design, tmp_path):
+    design = _tampered(paper_design, tmp_path, "remote/A_star/2", (0, 0), 1.0 + 1e-6)
+    result = _verify(design)
+    assert result.exit_code == 1
+    assert "model_match" in result.stderr
+
+
+def test_plant_spec_changed_after_design_fails(paper_design, tmp_path):
+    design = tmp_path / "design.h5"
+    shutil.copy(paper_design, design)
+    changed = tmp_path / "plant.yaml"
+    changed.write_text((PLANTS / "triple_maglev.yaml").read_text().replace("R: 5.0", "R: 5.2"))
+    result = _verify(design, "--plant", str(changed))
+    assert result.exit_code == 1
+    assert "model_match" in result.stderr
+    cert = json.loads(design.with_suffix(".cert.json").read_text())
+    problems = next(c for c in cert["checks"] if c["name"] == "model_match")["numbers"]["problems"]
+    assert any("spec changed after design" in p for p in problems)
+
+
+def test_embedded_spec_edited_fails(paper_design, tmp_path):
+    design = tmp_path / "design.h5"
+    shutil.copy(paper_design, design)
+    with h5py.File(design, "r+") as f:
+        text = f["plant/spec_yaml"][()].decode()
+        del f["plant/spec_yaml"]
+        f["plant"].create_dataset("spec_yaml", data=text.replace("R: 5.0", "R: 5.2"))
+    result = _verify(design)
+    assert result.exit_code == 1
+    assert "model_match" in result.stderr
+
+
+def test_require_unknown_check_is_bad_input(paper_design, tmp_path):
+    result = _verify(paper_design, "--require", "nonsense")
+    assert result.exit_code == 2
+    assert result.stderr.startswith("Error: --require: unknown check(s) ['nonsense']")
+
+
+def test_design_without_remote_is_bad_input(tmp_path):
+    out = tmp_path / "local.h5"
+    assert CliRunner().invoke(app, ["design-local", str(PLANTS / "triple_maglev.yaml"), "-o", str(out)]).exit_code == 0
+    result = _verify(out)
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "Error: design file has no /remote: run design-remote first"
