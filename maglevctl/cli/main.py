@@ -64,6 +64,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("codegen", "codegen"),
     ("simulate", "simulate"),
     ("pipeline", "pipeline"),
+    ("new_plant", "new-plant"),
 ]
 
 _register()
