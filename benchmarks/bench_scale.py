@@ -1,0 +1,194 @@
+"""Design-remote and verify at scale: n maglevs at N = 4, and N = 2..8 on the paper's rig.
+
+Run from the repository root::
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_scale.py [--n 3,4,6,8,12] [--N 2,4,6,8]
+        [--timeout 1800] [--json results.json] [--plot benchmarks/plots/scale_time.png]
+
+Each case runs in its own fresh process (``--case``): new-plant (or the
+paper's rig with its rate ratio changed and delays 1..N-1, uniform), then
+design-local, design-remote and verify (with its exact rational Lyapunov
+check) through the CLI code.  Reported per case: lifted state dimension,
+wall time per stage, the common-gain SDP solve time inside design-remote,
+peak resident memory of the case's process, and the certified theta.  A case
+that exceeds ``--timeout`` seconds is killed and reported as such.
+
+The plot is wall time of design-remote + verify against the lifted state
+dimension (log-log) for the cases that finished, with the least-squares
+exponent of ``time ~ dim^k``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_RIG = ROOT / "plants" / "triple_maglev.yaml"
+#: Default case lists of the scale issue.
+DEFAULT_NS = "3,4,6,8,12"
+DEFAULT_RATE_RATIOS = "2,4,6,8"
+#: Rate ratio of the n sweep.
+SWEEP_N = 4
+#: Per-case wall-clock limit [s].
+DEFAULT_TIMEOUT_S = 1800.0
+KIB_PER_MIB = 1024.0
+
+
+def _invoke(args: list[str]) -> tuple[float, str]:
+    from typer.testing import CliRunner
+
+    from maglevctl.cli.main import app
+
+    t0 = time.perf_counter()
+    result = CliRunner().invoke(app, args)
+    dt = time.perf_counter() - t0
+    if result.exit_code != 0:
+        raise RuntimeError(f"{args[0]} exited {result.exit_code}: {result.output.strip().splitlines()[-1:]}")
+    return dt, result.stdout
+
+
+def _paper_rig_at(N: int, path: Path) -> None:
+    import yaml
+
+    data = yaml.safe_load(PAPER_RIG.read_text())
+    data["sampling"]["N"] = N
+    data["network"] = {"delays": list(range(1, N))}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def run_case(kind: str, value: int) -> dict[str, object]:
+    """One case in this process: ``kind`` is ``"n"`` (generated, N = 4) or ``"N"`` (paper's rig)."""
+    with tempfile.TemporaryDirectory(prefix="bench_scale_") as tmp:
+        d = Path(tmp)
+        plant, design, cert = d / "plant.yaml", d / "design.h5", d / "certificate.json"
+        if kind == "n":
+            t_gen, _ = _invoke(["new-plant", "--actuators", str(value), "--N", str(SWEEP_N), "-o", str(plant)])
+        else:
+            t0 = time.perf_counter()
+            _paper_rig_at(value, plant)
+            t_gen = time.perf_counter() - t0
+        t_local, _ = _invoke(["design-local", str(plant), "-o", str(design)])
+        t_remote, out = _invoke(["design-remote", str(plant), str(design), "--json"])
+        remote = json.loads(out)
+        t_verify, _ = _invoke(["verify", str(design), "-o", str(cert)])
+        passed = json.loads(cert.read_text())["verdict"]["passed"]
+        import h5py
+
+        with h5py.File(design, "r") as f:
+            F = f["remote/F"][()]
+            n_act, dim = F.shape
+            N = int(f["remote/N"][()])
+    return {
+        "case": f"{kind}={value}", "n": n_act, "N": N, "lifted_dim": dim,
+        "t_generate_s": t_gen, "t_local_s": t_local, "t_remote_s": t_remote,
+        "t_remote_common_sdp_s": remote["solve_time_s"], "n_solves": remote["n_solves"],
+        "solver": remote["solver"], "t_verify_s": t_verify,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / KIB_PER_MIB,
+        "theta_certified": remote["theta_certified"], "theta_max": remote["theta_max"], "verified": passed,
+    }
+
+
+def _spawn(kind: str, value: int, timeout: float) -> dict[str, object]:
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.run([sys.executable, __file__, "--case", kind, str(value)], cwd=ROOT,
+                              capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"case": f"{kind}={value}", "error": f"timeout after {timeout:.0f} s"}
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["?"])[-1]
+        return {"case": f"{kind}={value}", "error": f"exit {proc.returncode}: {last}",
+                "wall_s": time.perf_counter() - t0}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+HEADER = (f"{'case':<6} {'n':>3} {'N':>2} {'dim':>4} {'local s':>8} {'remote s':>9} {'(SDP s)':>8} "
+          f"{'solves':>6} {'verify s':>9} {'peak MiB':>9} {'theta_cert':>10} {'pass':>5}")
+
+
+def format_row(r: dict[str, object]) -> str:
+    if "error" in r:
+        return f"{r['case']:<6} {r['error']}"
+    return (f"{r['case']:<6} {r['n']:>3} {r['N']:>2} {r['lifted_dim']:>4} {r['t_local_s']:>8.2f} "
+            f"{r['t_remote_s']:>9.2f} {r['t_remote_common_sdp_s']:>8.2f} {r['n_solves']:>6} "
+            f"{r['t_verify_s']:>9.2f} {r['peak_rss_mib']:>9.0f} {r['theta_certified']:>10.3f} "
+            f"{'yes' if r['verified'] else 'NO':>5}")
+
+
+def fit_exponent(rows: list[dict[str, object]]) -> float | None:
+    """Least-squares k in (remote + verify time) ~ dim^k over the finished n-sweep cases."""
+    import numpy as np
+
+    pts = [(r["lifted_dim"], r["t_remote_s"] + r["t_verify_s"]) for r in rows
+           if "error" not in r and str(r["case"]).startswith("n=")]
+    if len(pts) < 2:
+        return None
+    x, y = np.log(np.array(pts, dtype=float)).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def plot(rows: list[dict[str, object]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for prefix, label, marker in (("n=", "n sweep at N = 4 (generated)", "o"), ("N=", "N sweep, paper's rig", "s")):
+        pts = sorted((r["lifted_dim"], r["t_remote_s"] + r["t_verify_s"]) for r in rows
+                     if "error" not in r and str(r["case"]).startswith(prefix))
+        if pts:
+            ax.loglog(*zip(*pts), marker=marker, linestyle="-", label=label)
+    k = fit_exponent(rows)
+    ax.set_xlabel("lifted state dimension")
+    ax.set_ylabel("design-remote + verify wall time [s]")
+    ax.set_title("remote design at scale" + (f" (n sweep: time ~ dim^{k:.1f})" if k is not None else ""))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", nargs=2, metavar=("KIND", "VALUE"), help=argparse.SUPPRESS)
+    ap.add_argument("--n", default=DEFAULT_NS, help="Actuator counts of the N = 4 sweep (comma-separated; '' for none).")
+    ap.add_argument("--N", dest="rate_ratios", default=DEFAULT_RATE_RATIOS,
+                    help="Rate ratios of the paper's-rig sweep (comma-separated; '' for none).")
+    ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="Per-case limit [s].")
+    ap.add_argument("--json", type=Path, help="Also write the rows as JSON here.")
+    ap.add_argument("--plot", type=Path, help="Write the log-log plot (PNG) here.")
+    args = ap.parse_args(argv)
+    if args.case:
+        print(json.dumps(run_case(args.case[0], int(args.case[1]))))
+        return
+    cases = [("n", int(v)) for v in args.n.split(",") if v.strip()]
+    cases += [("N", int(v)) for v in args.rate_ratios.split(",") if v.strip()]
+    print(HEADER, flush=True)
+    rows = []
+    for kind, value in cases:
+        rows.append(_spawn(kind, value, args.timeout))
+        print(format_row(rows[-1]), flush=True)
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    k = fit_exponent(rows)
+    print(f"fitted exponent (n sweep, remote + verify time ~ dim^k): {'n/a' if k is None else f'{k:.2f}'}")
+    if args.plot:
+        plot(rows, args.plot)
+        print(f"wrote {args.plot}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

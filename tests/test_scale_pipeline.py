@@ -1,0 +1,70 @@
+"""Every stage on generated plants of 4 and 6 maglevs, through the CLI.
+
+new-plant -> check -> design-local -> design-remote -> verify -> codegen ->
+simulate.  The expected facts come from elsewhere than the code under test:
+verify's exact rational Lyapunov check (exit 0 only if it holds) and an
+independent numpy re-computation of the closed-loop spectral radius per delay
+from the stored A*(d), B*(d) and F.
+
+Measured on the shared 2-core machine (OPENBLAS_NUM_THREADS=1, CVXOPT, while
+other sessions ran): design-remote with per-delay limits took 83 s for n = 4
+(26 lifted states) and 451 s for n = 6 (36 states), of which the common-gain
+bisection was 47 s and 247 s.  The n = 6 run therefore skips the per-delay
+report (``--no-per-delay``); it does not change the designed gain.
+"""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from maglevctl.cli.main import app
+
+#: Lifted state dimension with order-3 local controllers: (n + 6) plant
+#: states, 3 n controller states, n held references (DESIGN.md 4.1).
+def lifted_states(n: int) -> int:
+    return (n + 6) + 3 * n + n
+
+
+def _ok(args: list[str]) -> str:
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, f"{args[0]}: exit {result.exit_code}\n{result.output}"
+    return result.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("n", "remote_options"), [(4, []), (6, ["--no-per-delay"])])
+def test_full_pipeline_verifies(tmp_path, n, remote_options):
+    plant, design, cert = tmp_path / "plant.yaml", tmp_path / "design.h5", tmp_path / "certificate.json"
+    _ok(["new-plant", "--actuators", str(n), "-o", str(plant)])
+    check = json.loads(_ok(["check", str(plant), "--json"]))
+    assert check["controllable"] and check["n_states"] == n + 6
+    # With n > 3 maglevs, the n - 3 current combinations in the null space of
+    # J^T exert no net force or torque: they never reach y (unobservable) but
+    # decay at -R/L (detectable), so the design still goes through.
+    assert check["observable"] is False
+    _ok(["design-local", str(plant), "-o", str(design)])
+    remote = json.loads(_ok(["design-remote", str(plant), str(design), "--json", *remote_options]))
+    assert remote["theta_certified"] > 0
+    _ok(["verify", str(design), "-o", str(cert)])
+    assert json.loads(cert.read_text())["verdict"]["passed"] is True
+
+    with h5py.File(design, "r") as f:
+        F = f["remote/F"][()]
+        delays = [int(d) for d in f["remote/delays"][()]]
+        A = {d: f[f"remote/A_star/{d}"][()] for d in delays}
+        B = {d: f[f"remote/B_star/{d}"][()] for d in delays}
+    assert F.shape == (n, lifted_states(n)) and delays == [1, 2, 3]
+    rho = max(max(abs(np.linalg.eigvals(A[d] - B[d] @ F))) for d in delays)
+    T = 4 * 0.005
+    assert rho < np.exp(-remote["theta_used"] * T) * (1 + 1e-9)
+
+    _ok(["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"), "--certificate", str(cert)])
+    assert any(p.suffix == ".h" for p in (tmp_path / "c").iterdir())
+    out = _ok(["simulate", str(plant), str(design), "--scenario", "hierarchical", "--duration", "2",
+               "-o", str(tmp_path / "traces.h5")])
+    assert (tmp_path / "traces.h5").exists() and out
