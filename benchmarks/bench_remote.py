@@ -2,7 +2,8 @@
 
 Run from the repository root::
 
-    .venv/bin/python -m benchmarks.bench_remote [--skip-straightforward]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_remote \
+        [--skip-straightforward] [--cvxopt] [--all-solvers]
 
 Both run in this process at the same tolerance (0.1 1/s).  The straightforward
 bisection gets the bracket [0, hi] with hi the first theta maglevctl found
@@ -42,7 +43,8 @@ def pairs(integral: bool):
 def main(argv: list[str]) -> None:
     T = N * T0
     skip = "--skip-straightforward" in argv
-    solvers = ["CVXOPT"] + (["CLARABEL", "SCS"] if "--all-solvers" in argv else [])
+    solvers = ["IPM"] + (["CVXOPT"] if "--cvxopt" in argv or "--all-solvers" in argv else [])
+    solvers += ["CLARABEL", "SCS"] if "--all-solvers" in argv else []
     loop, _, _ = pairs(False)
     print(f"local controllers: {paper_rig().source}; rho(A0) = {spectral_radius(loop.A0):.4f}")
     for integral in (False, True):
@@ -60,15 +62,17 @@ def main(argv: list[str]) -> None:
             dt = time.perf_counter() - t0
             hi = min((st.theta for st in res.steps if not st.verified), default=res.theta_max)
             print(f"maglevctl[{s}]: theta_max = {res.theta_max:.2f}, used {res.theta_used:.2f} "
-                  f"(certified {res.theta_certified:.2f}) 1/s, {res.n_solves} solves, {dt:.2f} s; "
+                  f"(certified {res.theta_certified:.2f}) 1/s, {res.n_solves} solves, {dt:.2f} s "
+                  f"({dt / res.n_solves:.2f} s/solve); "
                   f"rho per d = {', '.join(f'{d}:{r:.4f}' for d, r in res.spectral_radii.items())}")
-            if skip or s != "CVXOPT":
+            if skip or s != solvers[0]:
                 continue
             th, F, n, dt2 = bisect(A, B, T, 0.0, max(hi, res.theta_max + TOL), tol=TOL)
             cert = certified_decay(A, B, F, np.eye(n_psi), T) if F is not None else float("nan")
             rhos = ([max(abs(np.linalg.eigvals(A[d] - B[d] @ F))) for d in A]
                     if F is not None else [])
-            print(f"straightforward[CLARABEL]: theta = {th:.2f} 1/s, {n} solves, {dt2:.2f} s; "
+            print(f"straightforward[CLARABEL]: theta = {th:.2f} 1/s, {n} solves, {dt2:.2f} s "
+                  f"({dt2 / n:.2f} s/solve); "
                   f"max rho of its gain = {max(rhos, default=float('nan')):.4f}")
             print(f"ratio straightforward / maglevctl = {dt2 / dt:.1f}x")
             del cert

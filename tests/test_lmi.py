@@ -111,3 +111,62 @@ def test_two_state_switched_pair_against_brute_force_gain_scan():
         Fg = np.array([[a, b]])
         best = min(best, max(np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ Fg))) for d in A))
     assert res.theta_max <= -np.log(best) + 0.2  # grid spacing slack
+
+
+def test_ipm_agrees_with_cvxopt_on_switched_pair():
+    """The tailored IPM (default) and direct CVXOPT find the same common rate
+    within the search tolerance, and both answers pass the numpy check."""
+    A = {1: np.array([[1.0, 0.2], [0.0, 1.0]]), 2: np.array([[1.0, 0.2], [0.0, 1.0]])}
+    B = {1: np.array([[0.02], [0.2]]), 2: np.array([[0.0], [0.3]])}
+    tol = 0.01
+    r_ipm = design_common_gain(A, B, 1.0, tol=tol, solver="IPM")
+    r_cvx = design_common_gain(A, B, 1.0, tol=tol, solver="CVXOPT")
+    assert r_ipm.solver == "IPM" and r_cvx.solver == "CVXOPT"
+    assert abs(r_ipm.theta_max - r_cvx.theta_max) <= 2 * tol
+    for r in (r_ipm, r_cvx):
+        assert certified_decay(A, B, r.F, r.X, 1.0) >= r.theta_used * (1 - 1e-6)
+        assert all(st.theta_certified >= st.theta for st in r.steps if st.verified)
+
+
+def test_ipm_scalar_known_optimum_and_feasible_iterates():
+    """Known answer theta* = ln(3/2) (see test_scalar_pair_known_optimum), and
+    the IPM's primal point satisfies the LMIs with its reported margin."""
+    from maglevctl.core.lmi_ipm import MarginSDP
+
+    A = {1: np.array([[2.0]]), 2: np.array([[2.0]])}
+    B = {1: np.array([[1.0]]), 2: np.array([[2.0]])}
+    tol = 0.01
+    res = design_common_gain(A, B, 1.0, tol=tol, solver="IPM")
+    assert np.log(1.5) - tol <= res.theta_max <= np.log(1.5) * (1 + CHECK_REL_MARGIN)
+    lam = np.exp(-2 * 0.3)
+    r = MarginSDP([A[1], A[2]], [B[1], B[2]]).solve(lam)
+    assert r.status == "optimal" and r.t > 0
+    for d in (1, 2):
+        G = A[d] @ r.X - B[d] @ r.M
+        L = np.block([[lam * r.X, G.T], [G, r.X]])
+        assert np.linalg.eigvalsh(L)[0] >= r.t - 1e-12
+
+
+def test_ipm_schur_complement_matches_brute_force():
+    """The structured Schur complement equals sum_b tr(V G_i V G_j) built from
+    the basis matrices one by one."""
+    from maglevctl.core.lmi_ipm import TRACE_FLOOR, MarginSDP
+
+    rng = np.random.default_rng(0)
+    n, m, p = 3, 2, 2
+    P = MarginSDP([rng.normal(size=(n, n)) for _ in range(p)],
+                  [rng.normal(size=(n, m)) for _ in range(p)])
+    lam = 0.3
+    Vs = []
+    for k in [2 * n] * p + [n, 1]:
+        R = rng.normal(size=(k, k))
+        Vs.append(R @ R.T + np.eye(k))
+    h = [np.zeros((2 * n, 2 * n))] * p + [np.eye(n), np.array([[-TRACE_FLOOR]])]
+
+    def G(x):
+        return [hb - sb for hb, sb in zip(h, P._slacks(x, lam))]
+
+    cols = [[a - b for a, b in zip(G(e), G(np.zeros(P.nv)))] for e in np.eye(P.nv)]
+    Hb = np.array([[sum(np.trace(V @ Gi[b] @ V @ Gj[b]) for b, V in enumerate(Vs))
+                    for Gj in cols] for Gi in cols])
+    np.testing.assert_allclose(P._schur(Vs, lam), Hb, rtol=1e-10, atol=1e-10 * abs(Hb).max())

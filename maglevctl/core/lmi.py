@@ -60,13 +60,21 @@ Speed
 -----
 The straightforward script (a new cvxpy Problem per step, Clarabel) spends
 most of its time in cvxpy canonicalisation and in Clarabel's dense PSD-cone
-KKT factorisation.  Here the LMI data are assembled once as dense arrays
-``G(lam) = G0 + lam G1`` and handed to ``cvxopt.solvers.sdp`` directly, whose
-Schur-complement (normal-equation) step suits a few hundred variables and
-three 42x42 blocks; the search starts at the open-loop rate, and raises its
-lower bound to the rate each answer certifies (feasible or not), so it needs a
-handful of solves instead of a ten-step bisection.  ``solver="CLARABEL"`` / ``"SCS"`` go
-through one cvxpy Problem with a Parameter for lam, compiled once (DPP).
+KKT factorisation.  The default solver (``"IPM"``,
+:mod:`maglevctl.core.lmi_ipm`) is a Nesterov-Todd primal-dual method written
+for this LMI family: its Schur complement is assembled from the structure of
+the blocks (one GEMM per variable pair instead of one congruence per basis
+matrix), and its primal iterates are feasible by construction, so it can be
+run to a gap of 1e-10 (the margin near the optimum is ~1e-10) where CVXOPT
+stops at ~1e-8 and its answers certify less than the optimum.  The search
+interpolates the relative margin ``t* / lambda_min(X)`` (near-linear in theta
+across the optimum, see :func:`_root_estimate`) and aims each solve just past
+the estimate, and raises its lower bound to the rate each answer certifies
+(feasible or not).  ``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
+dense ``G(lam) = G0 + lam G1``; ``"CLARABEL"`` / ``"SCS"`` go through one
+cvxpy Problem with a Parameter for lam, compiled once (DPP).  The IPM adds
+``tr X >= 1/2`` to the normalisation (so that t* < 0 strictly when
+infeasible); the margin-optimal X of a feasible problem does not touch it.
 """
 
 from __future__ import annotations
@@ -476,6 +484,7 @@ class _Search:
         self.prob = _MarginProblem(self.As, self.Bs, solver)
         self.on_step = on_step
         self.steps: list[SearchStep] = []
+        self.rel: list[float] = []
         self.best: tuple[float, np.ndarray, np.ndarray] | None = None  # theta_cert, F, X
 
     def run(self, theta: float) -> SearchStep:
@@ -508,9 +517,72 @@ class _Search:
             if self.best is None or safe > self.best[0]:
                 self.best = (float(safe), F, X)
         self.last = (F, X)
+        # Relative margin t / lambda_min(X): near-linear in theta across the
+        # optimum (t alone decays over decades as X's smallest eigenvalue
+        # does), so the search interpolates it.  nan without an answer.
+        rel = float("nan")
+        if Xs is not None and np.isfinite(t):
+            ev0 = float(np.linalg.eigvalsh(0.5 * (Xs + Xs.T))[0])
+            if ev0 > 0:
+                rel = float(t) / ev0
+        self.rel.append(rel)
         if self.on_step is not None:
             self.on_step(step)
         return step
+
+
+#: Offset of the next solve from the interpolated optimum, as a fraction of
+#: tol: a verified solve there lifts lo to within tol of the estimate, a failed
+#: one puts hi there; either way the bracket shrinks to ~tol with a good
+#: estimate.
+SEARCH_AIM = 0.4
+
+#: Interpolated guesses are kept this fraction of the bracket away from its
+#: ends (regula-falsi safeguard against a stale end).
+SEARCH_SAFEGUARD = 0.1
+
+
+def _root_estimate(S: _Search, lo: float, hi: float | None) -> float | None:
+    """Zero of the relative margin, interpolated through the solves nearest lo/hi.
+
+    Uses the feasible solve with the largest theta (rel > 0) and either the
+    infeasible one with the smallest theta (rel < 0), or, without one, the
+    previous feasible solve (extrapolation).  None if that is not possible.
+    """
+    pts = [(st.theta, r) for st, r in zip(S.steps, S.rel) if np.isfinite(r)]
+    pos = sorted((th, r) for th, r in pts if r > 0 and th <= lo + 1e-12)
+    neg = sorted((th, r) for th, r in pts if r < 0 and (hi is None or th >= hi - 1e-12))
+    if not pos:
+        return None
+    a = pos[-1]
+    if neg:
+        b = neg[0]
+    elif len(pos) >= 2 and pos[-2][1] > a[1]:
+        b = pos[-2]
+    else:
+        return None
+    (t1, r1), (t2, r2) = a, b
+    if r1 == r2:
+        return None
+    return float(t1 - r1 * (t2 - t1) / (r2 - r1))
+
+
+def _next_guess(S: _Search, lo: float, hi: float, tol: float) -> float:
+    """Next theta inside [lo, hi]: aimed interpolation, else the midpoint."""
+    w = hi - lo
+    root = _root_estimate(S, lo, hi)
+    if root is None or not np.isfinite(root):
+        guess = lo + 0.5 * w
+    else:
+        last_ok = bool(S.steps and S.steps[-1].verified)
+        guess = root + (SEARCH_AIM if last_ok else -SEARCH_AIM) * tol
+        guess = min(max(guess, lo + SEARCH_SAFEGUARD * w), hi - SEARCH_SAFEGUARD * w)
+    # No need to resolve finer than tol: aim just inside a tol-wide bracket.
+    if hi - guess < 0.5 * tol:
+        guess = hi - 0.5 * tol
+    if guess - lo < 0.5 * tol and w > tol:
+        guess = lo + 0.5 * tol
+    return float(guess)
 
 
 def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
@@ -533,10 +605,15 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
         return lo, hi
     # From a positive lo, double it; from ~0, jump by ln(2)/T (halving per period).
     step = max(lo, 10.0 * tol) if lo > 10.0 * tol else float(np.log(2.0)) / S.T
-    while hi is None:  # expand (doubling) until a solve fails or the cap
+    while hi is None:  # expand until a solve fails or the cap
         if lo >= cap:
             return lo, lo
         trial = min(lo + step, cap)
+        root = _root_estimate(S, lo, None)
+        if root is not None and lo < root < trial:
+            # the relative margin extrapolates to a root below the doubling
+            # step: aim just past it (a failure there closes the bracket)
+            trial = min(root + SEARCH_AIM * tol, cap)
         st = S.run(trial)
         if st.verified:
             lo = max(trial, S.best[0])
@@ -545,13 +622,7 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
             hi = trial
             lo = max(lo, S.best[0])
     while hi - lo > tol:
-        w = hi - lo
-        # Midpoint: near the boundary the margins are ~1e-9, too close to the
-        # solver's accuracy for interpolation to beat bisection.
-        guess = lo + 0.5 * w
-        # No need to resolve finer than tol: aim just inside a tol-wide bracket.
-        if hi - guess < 0.5 * tol:
-            guess = hi - 0.5 * tol
+        guess = _next_guess(S, lo, hi, tol)
         st = S.run(guess)
         if st.verified:
             lo = max(guess, S.best[0])
