@@ -11,6 +11,7 @@ X's fails).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 from maglevctl.core.design import Array, Design
 from maglevctl.errors import InputFileError
-from maglevctl.spec import LoadedSpec, PlantSpec, sha256_text
+from maglevctl.spec import LoadedSpec, PlantSpec, sha256_text, validate_spec
 
 #: Stored and recomputed model matrices must agree entry by entry to this
 #: relative tolerance: both come from the same double-precision formulas, so
@@ -154,18 +155,15 @@ def verify_design(
     from maglevctl import __version__
     from maglevctl.artefacts.certificate import build_certificate
     from maglevctl.core import certify, exact
-    from maglevctl.workflow import spec_of_design
 
     if design.remote is None:
         raise InputFileError("design file has no /remote: run design-remote first")
     if design.kalman is None:
         raise InputFileError("design file has no /kalman: run design-remote first")
-    try:
-        spec = plant.spec if plant is not None else spec_of_design(design)
-    except InputFileError:
-        spec = plant.spec if plant is not None else None
-        if spec is None:
-            raise
+    # The spec the checks rebuild from: the one given, else the design's
+    # embedded copy; a hash mismatch of either is a failed model_match, not
+    # a reason to stop.
+    spec = plant.spec if plant is not None else validate_spec(json.loads(design.plant_json))
     r = design.remote
     checks: dict[str, Any] = {}
     checks["model_match"], fam = _model_match(design, spec, plant)

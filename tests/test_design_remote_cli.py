@@ -56,9 +56,15 @@ def test_design_without_local_is_refused(tmp_path):
     junk = tmp_path / "d.h5"
     with h5py.File(junk, "w") as f:
         f["x"] = 1
+    # In place, the foreign file is protected; to another output it is unreadable as a design.
     result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), str(junk)])
     assert result.exit_code == 2
+    assert result.stderr.strip() == f"Error: {junk}: exists and is not a maglevctl design file; refusing to overwrite it"
+    result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), str(junk),
+                                      "-o", str(tmp_path / "out.h5")])
+    assert result.exit_code == 2
     assert result.stderr.strip() == f"Error: {junk}: not a maglevctl design file (no format_version)"
+    assert not (tmp_path / "out.h5").exists()
 
 
 def test_unknown_solver(tmp_path):
