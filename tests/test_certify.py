@@ -266,7 +266,7 @@ def test_observer_switching_certificate_composed_from_blocks() -> None:
     # Controller and estimator families are rotation families (common P = I);
     # coupling B F is non-zero, so kappa must be found.
     rot = rotation_family(0.5)
-    A = {d: M + np.eye(2) * 0.0 for d, M in rot.items()}
+    A = dict(rot)
     B = {d: np.array([[1.0], [0.5]]) for d in rot}
     F = np.array([[0.05, -0.02]])
     C = np.eye(2)
