@@ -21,6 +21,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	@echo "== identify: fit Q of maglev1 from a synthetic open-circuit log (true Q = 0.5 V s/m)"
+	$(BIN)/python examples/generate_q_log.py $(OUT)/logs/maglev1 --q 0.5 --k3 680
+	$(BIN)/maglevctl identify $(OUT)/logs/maglev1.h5 --plant plants/triple_maglev.yaml --actuator maglev1 \
+		--plot $(OUT)/plots/identify_maglev1.png
 	$(BIN)/maglevctl pipeline plants/triple_maglev.yaml --out $(OUT)
 
 test: $(STAMP)

@@ -184,7 +184,10 @@ def verify_design(
             flt = certify.lyapunov_check_float(Acls, P, lam)
     checks["lyapunov_float"] = _with_source(flt, source)
     lam_q = exact.decay_factor_lower_bound(r.theta, T)
-    checks["lyapunov_exact"] = _with_source(certify.lyapunov_check_exact(Acls, P, lam_q), source)
+    # The exact check proves the decrease for the exact A*(d) - B*(d) F of the
+    # stored doubles, not for its floating-point rounding.
+    Acls_exact = {d: exact.closed_loop_exact(A[d], B[d], r.F) for d in sorted(A)}
+    checks["lyapunov_exact"] = _with_source(certify.lyapunov_check_exact(Acls_exact, P, lam_q), source)
 
     probs = dict(zip(r.delays, r.probabilities))
     checks["mean_square"] = certify.mean_square_stability(Acls, probs)

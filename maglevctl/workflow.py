@@ -174,6 +174,12 @@ def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug)
 
 
+#: Bisection tolerance [1/s] of the per-delay limits: they are reported to
+#: show whether the delay set or the plant limits theta, not used for a gain,
+#: so a coarser search (a third of the solves) is enough.
+PER_DELAY_TOLERANCE = 1.0
+
+
 @dataclass(frozen=True)
 class RemoteStage:
     design: Design
@@ -204,7 +210,8 @@ def run_design_remote(
     T = spec.remote_period
     result = design_common_gain(A, B, T, theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance,
                                 solver=use_solver, on_step=on_step)
-    limits = best_decay_per_delay(A, B, T, tol=opts.tolerance, solver=use_solver) if per_delay else {}
+    limits = (best_decay_per_delay(A, B, T, tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
+              if per_delay else {})
     ol = open_loop_decay(A, T)
     n_psi = next(iter(fam.A_star.values())).shape[0]
     kal = design_kalman(fam.A_star, fam.C_star, spec.kalman.V * np.eye(n_psi), spec.kalman.W * np.eye(spec.n_actuators))
