@@ -19,25 +19,15 @@ import time
 import numpy as np
 
 from benchmarks.straightforward_remote import bisect
-from maglevctl.core.closed_loop import local_closed_loop, spectral_radius
-from maglevctl.core.lifting import augment_integral, lift_all, output_map
+from maglevctl.core.closed_loop import spectral_radius
 from maglevctl.core.lmi import certified_decay, design_common_gain, open_loop_decay
-from tests._rig import DELAYS, N, T0, paper_rig
+from tests._rig import N, T0, paper_rig, rig_lifted_pairs
 
 TOL = 0.1  # [1/s]
 
 
 def pairs(integral: bool):
-    rig = paper_rig()
-    loop = local_closed_loop(rig.Ad, rig.Bd, rig.C, rig.controllers)
-    models = lift_all(loop.A0, loop.B0, N, DELAYS)
-    A = {d: m.A_star for d, m in models.items()}
-    B = {d: m.B_star for d, m in models.items()}
-    if integral:
-        Cs = output_map(loop.C0, 3)
-        aug = {d: augment_integral(A[d], B[d], Cs) for d in A}
-        A, B = {d: a for d, (a, _) in aug.items()}, {d: b for d, (_, b) in aug.items()}
-    return loop, A, B
+    return rig_lifted_pairs(integral)
 
 
 def main(argv: list[str]) -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,7 +56,7 @@ def _rel_diff(a: Array, b: Array) -> float:
     return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), floor)))
 
 
-def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> tuple[dict[str, Any], Any]:
+def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> tuple[dict[str, Any], Any, Any]:
     """Rebuild A0 and every lifted model; compare with the stored matrices."""
     from maglevctl.workflow import lift_design, local_loop_of
 
@@ -95,25 +94,7 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
         "tolerances": {"rtol": MODEL_MATCH_RTOL},
         "numbers": {"relative_differences": diffs, "problems": problems},
     }
-    return entry, fam
-
-
-def _lifted_extra_delay(spec: PlantSpec, design: Design, d: int) -> tuple[Array, Array]:
-    """A*(d), B*(d) for a delay outside the design grid, d in 0..N-1 (d = 0 included)."""
-    from maglevctl.workflow import local_loop_of
-
-    loop = local_loop_of(spec, design)
-    A0, B0 = loop.A0, loop.B0
-    N, n = spec.sampling.N, B0.shape[1]
-    P = [np.eye(A0.shape[0])]
-    for _ in range(N):
-        P.append(A0 @ P[-1])
-    B1 = P[N - d] @ sum((P[j] @ B0 for j in range(d)), np.zeros_like(B0))
-    B2 = sum((P[i] @ B0 for i in range(N - d)), np.zeros_like(B0))
-    nc = A0.shape[0]
-    A = np.block([[P[N], B1], [np.zeros((n, nc)), np.zeros((n, n))]])
-    B = np.vstack([B2, np.eye(n)])
-    return A, B
+    return entry, fam, loop
 
 
 def _observer_entry(design: Design, fam: Any, P: Array | None, lam: float) -> Any:
@@ -166,7 +147,7 @@ def verify_design(
     spec = plant.spec if plant is not None else validate_spec(json.loads(design.plant_json))
     r = design.remote
     checks: dict[str, Any] = {}
-    checks["model_match"], fam = _model_match(design, spec, plant)
+    checks["model_match"], fam, loop = _model_match(design, spec, plant)
     A, B = fam.pairs(r.integral)
     Acls = {d: A[d] - B[d] @ r.F for d in sorted(A)}
     T = r.T
@@ -196,12 +177,12 @@ def verify_design(
 
     outside = [d for d in sorted({0, spec.sampling.N - 1}) if d not in r.A_star]
     if outside:
+        from maglevctl.core.lifting import augment_integral, lift_dual_rate
+
         extra = {}
         for d in outside:
-            Ad, Bd = _lifted_extra_delay(spec, design, d)
+            Ad, Bd = lift_dual_rate(loop.A0, loop.B0, spec.sampling.N, d, allow_zero_delay=True)
             if r.integral:
-                from maglevctl.core.lifting import augment_integral
-
                 Ad, Bd = augment_integral(Ad, Bd, fam.C_star)
             extra[d] = Ad - Bd @ r.F
         checks["out_of_grid"] = certify.out_of_grid_radii(extra, P=P)

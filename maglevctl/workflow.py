@@ -7,6 +7,7 @@ them, so there is one way to run each stage.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import control
@@ -71,12 +72,18 @@ class LocalOnlyAnalysis:
     load_offset_gap: Array | None  # the same as air-gap displacement per actuator [m]
 
 
-def local_only_analysis(spec: PlantSpec, controllers: list[LocalController] | tuple[LocalController, ...]) -> LocalOnlyAnalysis:
-    """Couple the local controllers with the platform model and analyse chi+ = A0 chi + B0 r."""
+def local_loop(spec: PlantSpec, controllers: Sequence[LocalController]) -> LocalClosedLoop:
+    """Couple the local controllers with the platform model at T0: chi+ = A0 chi + B0 r."""
+    m = platform_matrices(spec)
+    sysd = discretise(control.ss(m.A, m.B, m.C, 0), spec.sampling.T0)
+    return local_closed_loop(sysd.A, sysd.B, sysd.C, [(c.A, c.B, c.C, c.D) for c in controllers])
+
+
+def local_only_analysis(spec: PlantSpec, controllers: Sequence[LocalController]) -> LocalOnlyAnalysis:
+    """Analyse the local-only platform loop: stability, decay and the load's static offset."""
     T0 = spec.sampling.T0
     m = platform_matrices(spec)
-    sysd = discretise(control.ss(m.A, m.B, m.C, 0), T0)
-    loop = local_closed_loop(sysd.A, sysd.B, sysd.C, [(c.A, c.B, c.C, c.D) for c in controllers])
+    loop = local_loop(spec, controllers)
     rho = spectral_radius(loop.A0)
     stable = rho < 1.0
     offset_y = offset_gap = None
@@ -157,7 +164,7 @@ def local_loop_of(spec: PlantSpec, design: Design) -> LocalClosedLoop:
     have = [c.name for c in design.local]
     if have != names:
         raise InputFileError(f"design's local controllers {have} do not match the spec's actuators {names}")
-    return local_only_analysis(spec, design.local).loop
+    return local_loop(spec, design.local)
 
 
 def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:

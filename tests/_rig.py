@@ -167,3 +167,26 @@ def paper_rig() -> Rig:
         ctrls = [_standin_local(i) for i in range(3)]
         source = "standin-control.mixsyn"
     return Rig(Ad, Bd, C, Ed, tuple(ctrls), source)  # type: ignore[arg-type]
+
+
+def rig_lifted_pairs(integral: bool):
+    """Local closed loop and the lifted pairs A*(d), B*(d) of the paper's rig (augmented if ``integral``).
+
+    Returns
+    -------
+    loop : LocalClosedLoop
+    A, B : dict[int, ndarray]
+    """
+    from maglevctl.core.closed_loop import local_closed_loop
+    from maglevctl.core.lifting import augment_integral, lift_all, output_map
+
+    rig = paper_rig()
+    loop = local_closed_loop(rig.Ad, rig.Bd, rig.C, rig.controllers)
+    models = lift_all(loop.A0, loop.B0, N, DELAYS)
+    A = {d: m.A_star for d, m in models.items()}
+    B = {d: m.B_star for d, m in models.items()}
+    if integral:
+        Cs = output_map(loop.C0, 3)
+        aug = {d: augment_integral(A[d], B[d], Cs) for d in A}
+        A, B = {d: a for d, (a, _) in aug.items()}, {d: b for d, (_, b) in aug.items()}
+    return loop, A, B

@@ -9,8 +9,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maglevctl.core.closed_loop import local_closed_loop
-from maglevctl.core.lifting import augment_integral, lift_all, output_map
 from maglevctl.core.lmi import (
     CHECK_REL_MARGIN,
     best_decay_per_delay,
@@ -19,21 +17,13 @@ from maglevctl.core.lmi import (
     open_loop_decay,
 )
 from maglevctl.errors import InfeasibleError
-from tests._rig import DELAYS, N, T0, paper_rig
+from tests._rig import DELAYS, N, T0, rig_lifted_pairs
 
 T = N * T0
 
 
 def _rig_pairs(integral: bool):
-    rig = paper_rig()
-    loop = local_closed_loop(rig.Ad, rig.Bd, rig.C, rig.controllers)
-    models = lift_all(loop.A0, loop.B0, N, DELAYS)
-    A = {d: m.A_star for d, m in models.items()}
-    B = {d: m.B_star for d, m in models.items()}
-    if integral:
-        Cs = output_map(loop.C0, 3)
-        aug = {d: augment_integral(A[d], B[d], Cs) for d in A}
-        A, B = {d: a for d, (a, _) in aug.items()}, {d: b for d, (_, b) in aug.items()}
+    _, A, B = rig_lifted_pairs(integral)
     return A, B
 
 

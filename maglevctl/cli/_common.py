@@ -69,7 +69,11 @@ def guard_design_output(path: Path) -> None:
         raise InputFileError(f"{path}: exists and is not a maglevctl design file; refusing to overwrite it")
 
 
-def note_replaced(path: Path, existed: bool) -> None:
-    """Tell the user (on stderr) that an earlier artefact was replaced."""
+def write_design_output(path: Path, design: Any) -> None:
+    """Write a design file (atomically) and say so on stderr if it replaced an earlier one."""
+    from maglevctl.artefacts.design_h5 import write_design
+
+    existed = path.exists()
+    write_design(path, design)
     if existed:
         typer.echo(f"note: replaced the earlier {path}", err=True)

@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from maglevctl.cli._common import echo_json, guard_design_output, note_replaced, run
+from maglevctl.cli._common import echo_json, guard_design_output, run, write_design_output
 
 
 def design_local(
@@ -24,16 +24,13 @@ def design_local(
     """
 
     def body() -> None:
-        from maglevctl.artefacts.design_h5 import write_design
         from maglevctl.spec import load_spec_file
         from maglevctl.workflow import run_design_local
 
         loaded = load_spec_file(plant)
         guard_design_output(output)
         stage = run_design_local(loaded)
-        existed = output.exists()
-        write_design(output, stage.design)
-        note_replaced(output, existed)
+        write_design_output(output, stage.design)
         if plots is not None:
             write_local_plots(loaded.spec, stage, plots)
         summary = local_summary(loaded.spec, stage)

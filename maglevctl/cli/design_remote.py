@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from maglevctl.cli._common import echo_json, guard_design_output, note_replaced, run
+from maglevctl.cli._common import echo_json, guard_design_output, run, write_design_output
 
 
 def design_remote(
@@ -34,7 +34,7 @@ def design_remote(
     """
 
     def body() -> None:
-        from maglevctl.artefacts.design_h5 import read_design, write_design
+        from maglevctl.artefacts.design_h5 import read_design
         from maglevctl.errors import InputFileError
         from maglevctl.spec import load_spec_file
         from maglevctl.workflow import run_design_local, run_design_remote
@@ -58,9 +58,7 @@ def design_remote(
             solver=None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper()),
             per_delay=per_delay, on_step=None if json_out else _progress,
         )
-        existed = out.exists()
-        write_design(out, stage.design)
-        note_replaced(out, existed)
+        write_design_output(out, stage.design)
         summary = remote_summary(loaded.spec, stage)
         summary["output"] = str(out)
         if json_out:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from maglevctl.cli._common import echo_json, run
+from maglevctl.cli._common import run
 
 
 def verify(

@@ -46,7 +46,7 @@ class LiftedModel:
     B_star: np.ndarray
 
 
-def _check(A0: np.ndarray, B0: np.ndarray, N: int, d: int) -> tuple[np.ndarray, np.ndarray]:
+def _check(A0: np.ndarray, B0: np.ndarray, N: int, d: int, d_min: int = 1) -> tuple[np.ndarray, np.ndarray]:
     A0 = np.atleast_2d(np.asarray(A0, dtype=float))
     B0 = np.asarray(B0, dtype=float)
     if B0.ndim == 1:
@@ -58,13 +58,13 @@ def _check(A0: np.ndarray, B0: np.ndarray, N: int, d: int) -> tuple[np.ndarray, 
         raise DesignError(f"B0 must have {n_chi} rows like A0, got shape {B0.shape}")
     if int(N) != N or N < 2:
         raise DesignError(f"N (fast periods per slow period) must be an integer >= 2, got {N}")
-    if int(d) != d or not 1 <= d <= N - 1:
-        raise DesignError(f"delay d must be an integer in 1..N-1 = 1..{N - 1}, got {d}")
+    if int(d) != d or not d_min <= d <= N - 1:
+        raise DesignError(f"delay d must be an integer in {d_min}..N-1 = {d_min}..{N - 1}, got {d}")
     return A0, B0
 
 
 def lift_dual_rate(
-    A0: np.ndarray, B0: np.ndarray, N: int, d: int
+    A0: np.ndarray, B0: np.ndarray, N: int, d: int, *, allow_zero_delay: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lifted pair ``(A*(d), B*(d))`` of DESIGN 4.1.
 
@@ -76,6 +76,9 @@ def lift_dual_rate(
         Fast periods per slow period (>= 2).
     d : int
         Delay in fast periods, ``1 <= d <= N - 1``.
+    allow_zero_delay : bool
+        Also accept ``d = 0`` (reference applied at once), for analysing
+        delays outside a design grid; designs grid over 1..N-1 only.
 
     Returns
     -------
@@ -87,13 +90,13 @@ def lift_dual_rate(
     DesignError
         If d is outside 1..N-1 or the shapes are inconsistent.
     """
-    A0, B0 = _check(A0, B0, N, d)
+    A0, B0 = _check(A0, B0, N, d, d_min=0 if allow_zero_delay else 1)
     n_chi, n = B0.shape
     powers = [np.eye(n_chi)]
     for _ in range(N):
         powers.append(A0 @ powers[-1])
-    B1 = powers[N - d] @ sum(powers[j] @ B0 for j in range(d))
-    B2 = sum(powers[i] @ B0 for i in range(N - d))
+    B1 = powers[N - d] @ sum((powers[j] @ B0 for j in range(d)), np.zeros_like(B0))
+    B2 = sum((powers[i] @ B0 for i in range(N - d)), np.zeros_like(B0))
     A_star = np.block([[powers[N], B1], [np.zeros((n, n_chi + n))]])
     B_star = np.vstack([B2, np.eye(n)])
     return A_star, B_star
