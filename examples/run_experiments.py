@@ -2,49 +2,44 @@
 
 Usage::
 
-    python examples/run_experiments.py [OUTDIR] [--remote-method lqr|lmi]
+    python examples/run_experiments.py [OUTDIR] [--duration S]
 
-Writes design files, traces.h5 per scenario and PNG plots to OUTDIR
-(default ``experiments_out``).  The remote level is designed here by
-``maglevctl.core.sim_remote.remote_for_simulation`` (the certified gridded-LMI
-gain with ``--remote-method lmi``, about 1.5 min with the integrator; the fast
-LQR stand-in by default) until ``maglevctl design-remote`` writes it.
+Writes design files, traces.h5 per scenario, PNG plots and experiments.json
+to OUTDIR (default ``experiments_out``).  The designs are the ones
+``maglevctl design-local`` and ``maglevctl design-remote`` write (certified
+gridded-LMI remote gains, with and without the remote integrator, at the
+spec's ``remote_design.theta_design``); the whole script takes about 30 s.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
 from maglevctl.artefacts.design_h5 import write_design
 from maglevctl.cli.simulate import simulate_command
-from maglevctl.core.sim_remote import remote_for_simulation
 from maglevctl.spec import load_spec_file
-from maglevctl.workflow import run_design_local
+from maglevctl.workflow import run_design_local, run_design_remote
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("outdir", nargs="?", default="experiments_out", type=Path)
-    ap.add_argument("--remote-method", default="lqr", choices=["lqr", "lmi"])
     ap.add_argument("--duration", type=float, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     out: Path = args.outdir
     out.mkdir(parents=True, exist_ok=True)
     single, triple = ROOT / "plants" / "single_maglev.yaml", ROOT / "plants" / "triple_maglev.yaml"
     write_design(out / "single.h5", run_design_local(load_spec_file(single)).design)
     loaded = load_spec_file(triple)
     local = run_design_local(loaded).design
-    cl = local.local_closed_loop
     designs = {}
     for integral in (False, True):
-        remote, kalman = remote_for_simulation(loaded.spec, cl["A0"], cl["B0"], cl["C0"], integral, args.remote_method)
         designs[integral] = out / f"triple_remote{'_integral' if integral else ''}.h5"
-        write_design(designs[integral], dataclasses.replace(local, remote=remote, kalman=kalman))
+        write_design(designs[integral], run_design_remote(loaded.spec, local, integral=integral, per_delay=False).design)
     runs = [("single", single, out / "single.h5"), ("local-only", triple, designs[False]),
             ("local-only-integral", triple, designs[False]), ("hierarchical", triple, designs[False]),
             ("hierarchical-integral", triple, designs[True])]
@@ -58,6 +53,7 @@ def main() -> None:
         outcome = f"stays up, final z {final * 1e3:.4f} mm" if s["stays_up"] else f"falls at {s['fall_time_s']:.3f} s"
         print(f"{name}: {outcome}, {'agrees with' if s['agrees_with_paper'] else 'DISAGREES with'} the paper")
     (out / "experiments.json").write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    return report
 
 
 if __name__ == "__main__":

@@ -216,8 +216,10 @@ def run_design_remote(
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
     result = design_common_gain(A, B, T, theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance,
-                                solver=use_solver, on_step=on_step)
-    limits = (best_decay_per_delay(A, B, T, tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
+                                solver=use_solver, on_step=on_step, backoff=opts.backoff,
+                                theta_design=opts.theta_design)
+    limits = (best_decay_per_delay(A, B, T, tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver,
+                                   theta_floor=result.theta_max)
               if per_delay else {})
     ol = open_loop_decay(A, T)
     n_psi = next(iter(fam.A_star.values())).shape[0]

@@ -160,3 +160,24 @@ def test_ipm_schur_complement_matches_brute_force():
     Hb = np.array([[sum(np.trace(V @ Gi[b] @ V @ Gj[b]) for b, V in enumerate(Vs))
                     for Gj in cols] for Gi in cols])
     np.testing.assert_allclose(P._schur(Vs, lam), Hb, rtol=1e-10, atol=1e-10 * abs(Hb).max())
+
+
+def test_design_rate_and_backoff_choose_the_written_gain():
+    """The scalar pair above: at a chosen rate theta the gain must give max_d |a - b_d f| < e^-theta.
+
+    The gains that contract by c = e^-theta at both delays satisfy
+    2 - c < f < 2 + c and 1 - c/2 < f < 1 + c/2, which meet only for
+    c > 2/3 (theta < ln 1.5): checked here on the returned f directly.
+    """
+    A = {1: np.array([[2.0]]), 2: np.array([[2.0]])}
+    B = {1: np.array([[1.0]]), 2: np.array([[2.0]])}
+    for theta in (0.1, 0.3):
+        res = design_common_gain(A, B, 1.0, tol=0.01, theta_design=theta)
+        assert res.theta_used == theta and res.theta_certified >= theta
+        f = float(res.F[0, 0])
+        assert max(abs(2 - f), abs(2 - 2 * f)) < np.exp(-theta)
+        assert res.backoff == pytest.approx(theta / res.theta_max)
+    res = design_common_gain(A, B, 1.0, tol=0.01, backoff=0.5)
+    assert res.theta_used == pytest.approx(0.5 * res.theta_max)
+    with pytest.raises(InfeasibleError, match="theta_design 0.5 1/s exceeds the largest certified"):
+        design_common_gain(A, B, 1.0, tol=0.01, theta_design=0.5)  # the optimum is ln 1.5 = 0.405

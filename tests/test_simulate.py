@@ -35,28 +35,45 @@ SEMANTICS_ATOL = 1e-9
 #: the same products in another order, over 25 periods of a stable loop.
 LIFTED_REL_TOL = 1e-9
 
-#: The remote integrator's residual offset after 3 s, as a fraction of the
-#: local-only static offset: the integral loop decays at ~25 1/s (stand-in
-#: gain), so after 3 s only rounding-level error would remain without the
-#: nonlinear plant's slow modes; 2 % leaves room for them.
-INTEGRAL_RESIDUAL_FRACTION = 0.02
+#: Hierarchical with the remote integrator, noise off, after 4 s: the final
+#: position error [m] must be below this.  The integral loop decays at
+#: >= 25 1/s (the certified rate), so 3 s after the coin only the nonlinear
+#: plant's slow residue is left; 1 um is 0.2 % of the local-only offset.
+INTEGRAL_FINAL_ERROR_M = 1e-6
 
-#: Nonlinear plant under an 8.5 g load (2 % of the weight) against the linear
-#: static prediction: second-order force-law terms are ~2 % of the offset.
-STATIC_PREDICTION_REL_TOL = 0.05
+#: The same with sensor noise on and random delays: the noise-driven
+#: position error (kalman.W on every output) averaged over the last 0.5 s.
+INTEGRAL_FINAL_ERROR_NOISY_M = 1e-4
+
+#: Linear plant against the static fixed point, 7 s after the coin: the
+#: slowest closed-loop modes (the local weights' poles near z = 1) leave a
+#: residue of ~4e-6 at 3 s and ~3e-13 at 7 s (measured); rounding remains.
+LINEAR_STATIC_REL_TOL = 1e-9
+LINEAR_SETTLE_S = 8.0
+
+
+def _nonlinear_rel_tol(z: float, gap: float) -> float:
+    """Bound on the relative deviation of the nonlinear plant's offset from the linear one.
+
+    ``P = k (I0 + dI)^2 / (g0 + dz)^2``: relative to the first-order terms the
+    second-order ones are (3/2) dz/g0 (the gap), (1/2) dI/I0 (the current)
+    and 2 (dI/I0)(dz/g0)/(dz/g0) (the cross term); at the static balance
+    K1 dI = -K2 dz gives dI/I0 = dz/g0, so together at most 4 dz/g0.
+    """
+    return 4.0 * abs(z) / gap
 
 
 @pytest.fixture(scope="module")
-def triple():
-    from maglevctl.core.sim_remote import remote_for_simulation
+def triple(paper_design, paper_design_integral):
+    """The paper's rig with its certified designs (session fixtures of conftest), without and with
+    remote integral action."""
+    from maglevctl.artefacts.design_h5 import read_design
     from maglevctl.spec import load_spec_file
-    from maglevctl.workflow import run_design_local
 
     loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
-    design = run_design_local(loaded).design
-    cl = design.local_closed_loop
-    remotes = {i: remote_for_simulation(loaded.spec, cl["A0"], cl["B0"], cl["C0"], integral=i) for i in (False, True)}
-    return loaded, design, remotes
+    designs = {False: read_design(paper_design), True: read_design(paper_design_integral)}
+    remotes = {i: (d.remote, d.kalman) for i, d in designs.items()}
+    return loaded, designs[False], remotes
 
 
 def _exp(triple, integral=None, **kw):
@@ -118,16 +135,34 @@ def test_hierarchical_with_remote_integrator_stays_up_and_removes_the_offset(tri
     res = run_batch(exp, [0], seed=1)
     assert res.stays_up[0]
     local_z = static_prediction(exp.spec, exp.local, None, None).local_only_z
-    assert abs(res.final_error[0]) < INTEGRAL_RESIDUAL_FRACTION * abs(local_z)
+    assert local_z > 100 * INTEGRAL_FINAL_ERROR_M  # there is an offset to remove
+    assert abs(res.final_error[0]) < INTEGRAL_FINAL_ERROR_M
+    noisy = run_batch(_exp(triple, integral=True, duration=4.0), [0, 1, 2], seed=3)
+    assert noisy.stays_up.all()
+    assert np.all(np.abs(noisy.final_error) < INTEGRAL_FINAL_ERROR_NOISY_M)
 
 
 def test_hierarchical_without_integrator_keeps_the_static_gain_offset(triple):
-    exp = _exp(triple, integral=False, duration=4.0, noise=False, delay_trace=(2,))
-    res = run_batch(exp, [0], seed=1)
+    loaded, design, _ = triple
+    predicted = static_prediction(loaded.spec, design.local, design.remote, design.kalman).hierarchical_z[2]
+    local_z = static_prediction(loaded.spec, design.local, None, None).local_only_z
+    assert predicted > local_z > 0  # the load pushes the gap open (z positive downward); the remote adds to it
+    exp = _exp(triple, integral=False, duration=LINEAR_SETTLE_S, noise=False, delay_trace=(2,), plant_model="linear")
+    linear = run_batch(exp, [0], seed=1, keep_traces=True)
+    # The fixed point is the periodic steady state at the slow instants kT (z ripples within a period).
+    N = loaded.spec.sampling.N
+    z_slow = linear.traces["states"][0][::N, 3]
+    assert z_slow[-1] == pytest.approx(predicted, rel=LINEAR_STATIC_REL_TOL)
+    res = run_batch(_exp(triple, integral=False, duration=4.0, noise=False, delay_trace=(2,)), [0], seed=1)
     assert res.stays_up[0]
-    predicted = static_prediction(exp.spec, exp.local, exp.remote, exp.kalman).hierarchical_z[2]
-    assert predicted > 0  # the load pushes the gap open (z positive downward)
-    assert abs(res.final_error[0] - predicted) < STATIC_PREDICTION_REL_TOL * predicted
+    from maglevctl.core.nonlinear import nonlinear_platform
+
+    g0 = float(np.min(nonlinear_platform(loaded.spec).op.g0))
+    assert res.final_error[0] == pytest.approx(predicted, rel=_nonlinear_rel_tol(predicted, g0))
+    # With the sensor noise and random delays it stays up too, around the same offset.
+    noisy = run_batch(_exp(triple, integral=False, duration=4.0), [0, 1, 2], seed=3)
+    assert noisy.stays_up.all()
+    np.testing.assert_allclose(noisy.final_error, predicted, rtol=_nonlinear_rel_tol(predicted, g0))
 
 
 def test_run_streams_are_spawned_children_and_batches_do_not_matter(triple):
@@ -220,3 +255,30 @@ def test_cli_rejects_a_delay_outside_the_design(design_files, tmp_path):
 def test_cli_help():
     res = CliRunner().invoke(_app(), ["simulate", "--help"])
     assert res.exit_code == 0 and "--scenario" in res.output and "--scheduler" in res.output
+
+
+@pytest.mark.slow
+def test_examples_run_experiments_end_to_end(tmp_path):
+    """examples/run_experiments.py: the five experiments through the CLI code, with its designs.
+
+    Expected outcomes are the paper's for the hierarchical experiments (stays up; the integrator
+    removes the offset) and the consistent model's for the local-only ones (stays up: DESIGN 7).
+    """
+    import importlib.util
+
+    path = PLANTS.parent / "examples" / "run_experiments.py"
+    mod_spec = importlib.util.spec_from_file_location("run_experiments", path)
+    mod = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(mod)
+    report = mod.main([str(tmp_path), "--duration", "3"])
+    assert set(report) == {"single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral"}
+    assert all(r["stays_up"] for r in report.values())
+    assert report["hierarchical"]["agrees_with_paper"] and report["hierarchical-integral"]["agrees_with_paper"]
+    assert not report["local-only"]["agrees_with_paper"]  # the rig fell; the consistent model does not
+    local_z = report["local-only"]["final_position_error_m"]
+    assert report["hierarchical"]["final_position_error_m"] > local_z  # the remote level adds to the offset
+    assert abs(report["hierarchical-integral"]["final_position_error_m"]) < 0.1 * local_z
+    assert json.loads((tmp_path / "experiments.json").read_text()) == json.loads(json.dumps(report))
+    for name in report:
+        assert (tmp_path / f"{name}.h5").stat().st_size > 0
+        assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 0

@@ -12,15 +12,13 @@ def test_same_seed_same_traces_locally_and_on_a_dask_cluster():
     from distributed import LocalCluster
 
     from maglevctl.core.sim_dask import monte_carlo_dask
-    from maglevctl.core.sim_remote import remote_for_simulation
     from maglevctl.core.simulate import Experiment, monte_carlo, rk4_substeps
     from maglevctl.spec import load_spec_file
-    from maglevctl.workflow import run_design_local
+    from maglevctl.workflow import run_design_local, run_design_remote
 
     loaded = load_spec_file(PLANTS / "single_maglev.yaml")
-    design = run_design_local(loaded).design
-    cl = design.local_closed_loop
-    remote, kalman = remote_for_simulation(loaded.spec, cl["A0"], cl["B0"], cl["C0"], integral=False)
+    design = run_design_remote(loaded.spec, run_design_local(loaded).design, per_delay=False).design
+    remote, kalman = design.remote, design.kalman
     exp = Experiment(spec=loaded.spec, local=design.local, remote=remote, kalman=kalman, duration=1.2,
                      uncertainty=True, substeps=rk4_substeps(loaded.spec))
     local = monte_carlo(exp, 6, seed=5, chunk=6, keep_traces=True)

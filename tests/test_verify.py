@@ -64,23 +64,51 @@ def _tampered(src, tmp_path, dataset, index, factor):
 
 
 def test_tampered_F_fails(paper_design, tmp_path):
-    # Make the largest entry of F 30 % larger.
-    with h5py.File(paper_design, "r") as f:
-        idx = np.unravel_index(np.argmax(np.abs(f["remote/F"][()])), f["remote/F"].shape)
-    design = _tampered(paper_design, tmp_path, "remote/F", idx, 1.3)
+    # Make the largest entry of F three times larger: numpy's eigenvalues say the
+    # closed loop then decays slower than the certified rate at some delay, so no
+    # certificate can hold (a 30 % change is harmless for the 25 1/s design).
+    from maglevctl.artefacts.design_h5 import read_design
+
+    r = read_design(paper_design).remote
+    idx = np.unravel_index(np.argmax(np.abs(r.F)), r.F.shape)
+    F = r.F.copy()
+    F[idx] *= 3.0
+    rho = max(np.max(np.abs(np.linalg.eigvals(r.A_star[d] - r.B_star[d] @ F))) for d in r.delays)
+    assert rho > np.exp(-r.theta * r.T)
+    design = _tampered(paper_design, tmp_path, "remote/F", idx, 3.0)
     result = _verify(design)
     assert result.exit_code == 1
     assert result.stderr.strip().startswith("Error: verification failed: ")
     assert "lyapunov_exact" in result.stderr or "spectral_radius" in result.stderr
 
 
-def test_tampered_X_fails(paper_design, tmp_path):
-    with h5py.File(paper_design, "r") as f:
-        n = f["remote/X"].shape[0]
-    design = _tampered(paper_design, tmp_path, "remote/X", (n - 1, n - 1), 50.0)
+def _certifies(X: np.ndarray, r) -> bool:
+    """max_d || X^-1/2 Acl(d) X^1/2 ||_2 < e^(-theta T), straight from the definition (float)."""
+    w, V = np.linalg.eigh(X)
+    if w[0] <= 0:
+        return False
+    Xh, Xmh = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+    return all(np.linalg.norm(Xmh @ (r.A_star[d] - r.B_star[d] @ r.F) @ Xh, 2) < np.exp(-r.theta * r.T)
+               for d in r.delays)
+
+
+def test_tampered_X_is_not_trusted(paper_design, tmp_path):
+    # Scale one diagonal entry of X by 50: by the definition the stored certificate no
+    # longer holds.  The gain F is untouched and still has a common Lyapunov function,
+    # so verify passes only on a P it finds itself, and says so.
+    from maglevctl.artefacts.design_h5 import read_design
+
+    r = read_design(paper_design).remote
+    assert _certifies(r.X, r)
+    X = r.X.copy()
+    X[0, 0] *= 50.0
+    assert not _certifies(X, r)
+    design = _tampered(paper_design, tmp_path, "remote/X", (0, 0), 50.0)
     result = _verify(design)
-    assert result.exit_code == 1
-    assert "lyapunov_exact" in result.stderr
+    assert result.exit_code == 0, result.output
+    cert = json.loads(design.with_suffix(".cert.json").read_text())
+    exact_check = next(c for c in cert["checks"] if c["name"] == "lyapunov_exact")
+    assert "P from an independent LMI (X^-1 failed the float check)" in exact_check["method"]
 
 
 def test_tampered_lifted_model_fails_model_match(paper_design, tmp_path):

@@ -75,8 +75,20 @@ def _progress(step: Any) -> None:
     typer.echo(f"  solve: theta {step.theta:8.3f} 1/s  {mark:<9} (solver: {step.status}{cert})", err=True)
 
 
+def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
+    """Centre-of-mass gap offset [m] the linear model predicts under the spec's load, per delay."""
+    if spec.disturbances.load is None:
+        return None
+    from maglevctl.core.simulate import static_prediction
+
+    p = static_prediction(spec, design.local, design.remote, design.kalman)
+    return {"local_only": p.local_only_z, "hierarchical": {str(d): z for d, z in sorted(p.hierarchical_z.items())}}
+
+
 def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
     """JSON-ready summary of a remote design stage."""
+    import numpy as np
+
     r = stage.design.remote
     res = stage.result
     return {
@@ -98,6 +110,8 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
         "per_delay_gain_radii": {
             str(d): {str(k): x for k, x in sorted(v.spectral_radii.items())} for d, v in sorted(stage.per_delay.items())
         },
+        "gain_norm": float(np.linalg.norm(r.F, 2)),
+        "static_load_offset_m": _static_offsets(spec, stage.design),
         "solver": r.solver,
         "n_solves": r.n_solves,
         "solve_time_s": round(res.solve_time_s, 3),
@@ -125,5 +139,13 @@ def print_remote_summary(s: dict[str, Any]) -> None:
                        + "): the delay uncertainty, not the plant, is the bottleneck")
     else:
         typer.echo("")
+    typer.echo(f"  gain ||F||_2 = {s['gain_norm']:.4g} (grows fast with theta; remote_design.theta_design trades rate "
+               "for gain)")
+    off = s["static_load_offset_m"]
+    if off is not None:
+        hier = ", ".join(f"d={d}: {z * 1e3:.3g}" for d, z in off["hierarchical"].items())
+        local = "unstable" if off["local_only"] is None else f"{off['local_only'] * 1e3:.3g} mm"
+        typer.echo(f"  static offset under the load (linear model): {hier} mm; local-only {local}"
+                   + (" (the integrator removes it)" if s["integral"] else ""))
     typer.echo(f"  solver {s['solver']}, {s['n_solves']} solves, {s['solve_time_s']:.2f} s")
     typer.echo(f"wrote {s['output']}")

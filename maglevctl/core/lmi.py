@@ -642,6 +642,9 @@ def design_common_gain(
     solver: Solver | str = "auto",
     on_step: Callable[[SearchStep], None] | None = None,
     theta_cap: float | None = None,
+    backoff: float = BACKOFF_FRACTION,
+    theta_design: float | None = None,
+    resolve: bool = True,
 ) -> CommonGainResult:
     """Largest common decay rate theta and a gain F common to every delay.
 
@@ -654,7 +657,7 @@ def design_common_gain(
         Slow period [s].
     theta_bounds : (lo, hi), optional
         Search bracket [1/s].  ``lo`` must be feasible (it is solved first);
-        ``hi`` is taken as infeasible without a solve.  Default: start at
+        ``hi`` is taken as infeasible without a solve (None: expand upward).  Default: start at
         theta = 0 (plain stabilisation) and expand upward until a solve fails.
     tol : float
         Width of the final bracket on theta [1/s].
@@ -664,6 +667,18 @@ def design_common_gain(
     theta_cap : float, optional
         Stop the upward search here [1/s] (systems that allow deadbeat have
         no finite optimum).  Default ``ln(1/THETA_CAP_CONTRACTION) / T``.
+    backoff : float
+        The written gain is re-solved at ``backoff * theta_max`` (0 < backoff <= 1).
+    theta_design : float, optional
+        Re-solve the written gain at this rate instead [1/s]; it must not exceed
+        the theta_max the search verifies.  The margin-optimal gain grows fast
+        with theta (on the paper's rig ||F|| is ~5e2 at 25 1/s and ~7e3 at
+        42 1/s), so a rate just above the open loop's is often the better
+        engineering choice: see DESIGN 7 and docs/simulate.md.
+    resolve : bool
+        Re-solve at the backed-off rate (default).  ``False`` returns the best
+        verified gain of the search itself (theta_used = its certified rate):
+        one solve fewer, for reports that only need theta_max.
 
     Returns
     -------
@@ -681,8 +696,12 @@ def design_common_gain(
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
     if not tol > 0:
         raise DesignError(f"tol must be > 0 [1/s], got {tol}")
-    lo0, hi0 = (0.0, None) if theta_bounds is None else (float(theta_bounds[0]),
-                                                         float(theta_bounds[1]))
+    if not 0 < backoff <= 1:
+        raise DesignError(f"backoff must be in (0, 1], got {backoff}")
+    if theta_design is not None and not theta_design > 0:
+        raise DesignError(f"theta_design must be > 0 [1/s], got {theta_design}")
+    lo0, hi0 = (0.0, None) if theta_bounds is None else (
+        float(theta_bounds[0]), None if theta_bounds[1] is None else float(theta_bounds[1]))
     if hi0 is not None and not hi0 > lo0:
         raise DesignError(f"theta_bounds must satisfy lo < hi, got {theta_bounds}")
     s = _pick_solver(solver)
@@ -707,11 +726,22 @@ def design_common_gain(
         )
     # Largest verified rate: the best certificate seen (>= the bracket's lo).
     theta_max = S.best[0]
-    theta_used = BACKOFF_FRACTION * theta_max
-    final = S.run(theta_used)
-    if final.verified and S.last[0] is not None:
+    if theta_design is not None and theta_design > theta_max:
+        raise InfeasibleError(
+            f"remote_design.theta_design {theta_design:g} 1/s exceeds the largest certified common decay "
+            f"rate {theta_max:.4g} 1/s; choose a rate at or below it")
+    theta_used = backoff * theta_max if theta_design is None else float(theta_design)
+    final = S.run(theta_used) if resolve else None
+    if final is None:
+        theta_cert, F, X = S.best
+        theta_used = theta_cert
+    elif final.verified and S.last[0] is not None:
         F, X = S.last
         theta_cert = final.theta_certified
+    elif theta_design is not None:  # never swap in the (larger) best gain silently
+        raise DesignError(
+            f"the gain re-solved at remote_design.theta_design {theta_design:g} 1/s failed the independent "
+            f"Lyapunov check ({s} status '{final.status}'); choose another rate or solver")
     else:  # keep the best verified gain rather than an unverified one
         theta_cert, F, X = S.best
         theta_used = min(theta_used, theta_cert)
@@ -734,8 +764,14 @@ def best_decay_per_delay(
     tol: float = 0.1,
     solver: Solver | str = "auto",
     theta_cap: float | None = None,
+    theta_floor: float | None = None,
 ) -> dict[int, DelayDecay]:
     """The same search with one delay at a time (what each delay alone allows).
+
+    ``theta_floor``: a rate every delay is known to reach (the common gain's
+    certified theta_max certifies each delay alone), where each search starts
+    instead of climbing from the open-loop rate.  Each search returns its best
+    verified gain without the backed-off re-solve.
 
     Returns
     -------
@@ -748,8 +784,12 @@ def best_decay_per_delay(
     out: dict[int, DelayDecay] = {}
     for d in ds:
         try:
+            cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
+            bounds = None
+            if theta_floor is not None and 0 < theta_floor < cap:
+                bounds = (float(theta_floor), None)
             res = design_common_gain({d: A_stars[d]}, {d: B_stars[d]}, T, tol=tol, solver=solver,
-                                     theta_cap=theta_cap)
+                                     theta_cap=theta_cap, theta_bounds=bounds, resolve=False)
             theta, F = res.theta_max, res.F
         except InfeasibleError:
             theta, F = float("-inf"), np.zeros((B_list[0].shape[1], A_list[0].shape[0]))

@@ -207,6 +207,8 @@ def _verdict(name: str, out: list[VariantResult], notes: list[str], plant_model:
         said = f"stays up, final position error {final * 1e3:.4f} mm"
     verdict = "agrees with" if agrees else "DISAGREES with"
     notes.append(f"{subject.variant.label}: {model} {said}; this {verdict} the published experiment ({text})")
+    if fell and subject.variant.remote is not None:
+        notes.append(_saturation_note(subject))
     if not agrees and name.startswith("local-only") and not fell:
         from maglevctl.core.closed_loop import spectral_radius
 
@@ -215,6 +217,21 @@ def _verdict(name: str, out: list[VariantResult], notes: list[str], plant_model:
                      "at T0), so the model keeps the platform up with an offset where the rig fell; the model is "
                      "not tuned to force the published outcome")
     return agrees
+
+
+def _saturation_note(v: VariantResult) -> str:
+    """Why a hierarchical variant fell, as far as the traces tell: the gain and the amplifier limits."""
+    import numpy as np
+
+    spec = v.experiment.spec
+    lim = np.array([a.voltage_limit for a in spec.actuators])
+    u = v.result.traces["controls"][0]
+    ok = np.all(np.isfinite(u), axis=1)
+    share = float(np.mean(np.any(np.abs(u[ok]) >= lim * (1 - 1e-12), axis=1))) if ok.any() else 0.0
+    gain = float(np.linalg.norm(v.variant.remote.F, 2))
+    return (f"{v.variant.label}: the remote gain has ||F||_2 = {gain:.3g} (designed at theta {v.variant.remote.theta:.3g} "
+            f"1/s) and an amplifier sat at its limit in {share * 100:.1f} % of the T0 steps before the fall; a lower "
+            "remote_design.theta_design gives a smaller gain (design-remote prints ||F||_2 and the static offset)")
 
 
 def _local_A0(v: VariantResult) -> Array:

@@ -206,6 +206,11 @@ class RemoteDesign(_Frozen):
     backoff: float = Field(
         0.9, gt=0, le=1, description="The written gain is designed at backoff * theta_max (fraction)."
     )
+    theta_design: PositiveFloat | None = Field(
+        None,
+        description="Design the written gain at this decay rate [1/s] instead of backoff * theta_max "
+        "(must not exceed the certified theta_max). The gain grows fast with the rate.",
+    )
     integral: bool = Field(False, description="Append remote integral action on the position error.")
     solver: Literal["auto", "CLARABEL", "CVXOPT", "SCS"] = Field("auto", description="SDP solver.")
 
@@ -213,6 +218,8 @@ class RemoteDesign(_Frozen):
     def _bounds(self) -> RemoteDesign:
         if self.theta_min >= self.theta_max:
             raise ValueError("theta_min: must be below theta_max")
+        if self.theta_design is not None and not self.theta_min <= self.theta_design <= self.theta_max:
+            raise ValueError("theta_design: must lie between theta_min and theta_max")
         return self
 
 
