@@ -63,6 +63,8 @@ def _paper_rig_at(N: int, path: Path) -> None:
     data = yaml.safe_load(PAPER_RIG.read_text())
     data["sampling"]["N"] = N
     data["network"] = {"delays": list(range(1, N))}
+    # The rig's design rate (25 1/s at N = 4) is not comparable across N: design at backoff * theta_max.
+    data.get("remote_design", {}).pop("theta_design", None)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
 
 
@@ -113,7 +115,7 @@ def _spawn(kind: str, value: int, timeout: float) -> dict[str, object]:
 
 
 HEADER = (f"{'case':<6} {'n':>3} {'N':>2} {'dim':>4} {'local s':>8} {'remote s':>9} {'(SDP s)':>8} "
-          f"{'solves':>6} {'verify s':>9} {'peak MiB':>9} {'theta_cert':>10} {'pass':>5}")
+          f"{'solves':>6} {'verify s':>9} {'peak MiB':>9} {'theta_max':>10} {'theta_cert':>10} {'pass':>5}")
 
 
 def format_row(r: dict[str, object]) -> str:
@@ -121,7 +123,7 @@ def format_row(r: dict[str, object]) -> str:
         return f"{r['case']:<6} {r['error']}"
     return (f"{r['case']:<6} {r['n']:>3} {r['N']:>2} {r['lifted_dim']:>4} {r['t_local_s']:>8.2f} "
             f"{r['t_remote_s']:>9.2f} {r['t_remote_common_sdp_s']:>8.2f} {r['n_solves']:>6} "
-            f"{r['t_verify_s']:>9.2f} {r['peak_rss_mib']:>9.0f} {r['theta_certified']:>10.3f} "
+            f"{r['t_verify_s']:>9.2f} {r['peak_rss_mib']:>9.0f} {r['theta_max']:>10.3f} {r['theta_certified']:>10.3f} "
             f"{'yes' if r['verified'] else 'NO':>5}")
 
 

@@ -172,7 +172,8 @@ def verify_design(
 
     probs = dict(zip(r.delays, r.probabilities))
     checks["mean_square"] = certify.mean_square_stability(Acls, probs)
-    checks["jsr"] = certify.jsr_bounds(Acls, max_length=JSR_MAX_LENGTH, P=P)
+    # Shorter products for many delays (N = 8 has 7): an informational bound never stops the command.
+    checks["jsr"] = certify.jsr_bounds(Acls, max_length=certify.jsr_affordable_length(len(Acls), JSR_MAX_LENGTH), P=P)
     checks["observer"] = _observer_entry(design, fam, P if not r.integral else None, 1.0)
 
     outside = [d for d in sorted({0, spec.sampling.N - 1}) if d not in r.A_star]

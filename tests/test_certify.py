@@ -312,3 +312,16 @@ def test_spectral_radius_check_against_claimed_rate() -> None:
     fam = {1: np.diag([0.5, 0.1])}
     assert certify.spectral_radius_check(fam, lam=0.3).passed  # 0.5 < sqrt(0.3) = 0.548
     assert not certify.spectral_radius_check(fam, lam=0.2).passed  # 0.5 > 0.447
+
+
+def test_jsr_length_shrinks_to_the_enumeration_budget() -> None:
+    """7 delays (N = 8): sum_{l<=6} 7^l / l = 23715 > 20000, sum_{l<=5} = 4107, so length 5."""
+    assert sum(7**l / l for l in range(1, 7)) > certify.JSR_MAX_WORDS >= sum(7**l / l for l in range(1, 6))
+    assert certify.jsr_affordable_length(7, 6) == 5
+    assert certify.jsr_affordable_length(3, 6) == 6
+    rng = np.random.default_rng(0)
+    fam = {d: 0.3 * rng.standard_normal((2, 2)) for d in range(1, 8)}
+    b = certify.jsr_bounds(fam, max_length=certify.jsr_affordable_length(7, 6))
+    rho_each = max(np.max(np.abs(np.linalg.eigvals(A))) for A in fam.values())
+    assert b.lower >= rho_each * (1 - FLOAT_AGREEMENT)  # products of length 1 include each matrix
+    assert b.lower <= b.upper * (1 + FLOAT_AGREEMENT)

@@ -747,6 +747,19 @@ def _lyndon_words(k: int, n: int) -> Iterator[tuple[int, ...]]:
             w.pop()
 
 
+def jsr_affordable_length(n_matrices: int, max_length: int) -> int:
+    """Longest product length <= ``max_length`` whose enumeration fits :data:`JSR_MAX_WORDS`.
+
+    The count of Lyndon words up to length L over k letters is at most
+    sum_{l <= L} k^l / l (the estimate :func:`jsr_bounds` refuses beyond).
+    At least 1.
+    """
+    length = max(1, int(max_length))
+    while length > 1 and sum(n_matrices**l / l for l in range(1, length + 1)) > JSR_MAX_WORDS:
+        length -= 1
+    return length
+
+
 def jsr_bounds(
     Acls: Mapping[int, np.ndarray],
     max_length: int = 6,
