@@ -54,3 +54,13 @@ def test_version():
 
     result = CliRunner().invoke(app, ["--version"])
     assert result.stdout.strip() == f"maglevctl {__version__}"
+
+
+def test_python_dash_m_runs_the_same_cli():
+    import subprocess
+    import sys
+
+    for module in ("maglevctl", "maglevctl.cli.main"):
+        proc = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        assert "design-remote" in proc.stdout and "simulate" in proc.stdout

@@ -109,6 +109,13 @@ def test_check_accepts_generated_spec(tmp_path):
     result = CliRunner().invoke(app, ["check", str(out)])
     assert result.exit_code == 0, result.output
     assert "plant polygon5: 5 actuator(s), 11 states" in result.stdout
+    # The n - 3 = 2 current combinations in the null space of J' exert no net force or torque:
+    # unobservable from the gaps, and they decay at -R/L of the (identical) coils.
+    spec = load_spec_file(out).spec
+    rl = -spec.actuators[0].R / spec.actuators[0].L
+    line = next(x for x in result.stdout.splitlines() if x.startswith("observable:"))
+    assert line.startswith("observable:   no, but detectable")
+    assert line.count(f"{rl:.4g}") == 2
 
 
 def test_three_maglevs_reproduce_the_paper_geometry_and_maglev1(tmp_path):

@@ -46,7 +46,7 @@ def test_full_pipeline_verifies(tmp_path, n, remote_options):
     # With n > 3 maglevs, the n - 3 current combinations in the null space of
     # J^T exert no net force or torque: they never reach y (unobservable) but
     # decay at -R/L (detectable), so the design still goes through.
-    assert check["observable"] is False
+    assert check["observable"] is False and check["detectable"] is True
     _ok(["design-local", str(plant), "-o", str(design)])
     remote = json.loads(_ok(["design-remote", str(plant), str(design), "--json", *remote_options]))
     assert remote["theta_certified"] > 0

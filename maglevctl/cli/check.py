@@ -35,6 +35,8 @@ def check(
                 "unstable_poles": complex_list(s.unstable_poles),
                 "controllable": s.controllable,
                 "observable": s.observable,
+                "detectable": bool(all(m.real < 0 for m in s.unobservable_modes)),
+                "stabilisable": bool(all(m.real < 0 for m in s.uncontrollable_modes)),
                 "T0": s.T0,
                 "N": s.N,
             })
@@ -47,9 +49,18 @@ def check(
         typer.echo(f"platform open-loop poles [1/s]:  {format_poles(s.platform_poles)}")
         typer.echo(f"  unstable: {len(s.unstable_poles)}  {format_poles(s.unstable_poles)}")
         typer.echo(f"platform discrete poles at T0:   {format_poles(s.platform_discrete_poles)}")
-        typer.echo(f"controllable: {'yes' if s.controllable else 'NO, modes ' + format_poles(s.uncontrollable_modes)}")
-        typer.echo(f"observable:   {'yes' if s.observable else 'NO, modes ' + format_poles(s.unobservable_modes)}")
+        typer.echo(f"controllable: {'yes' if s.controllable else _hidden(s.uncontrollable_modes, 'stabilisable')}")
+        typer.echo(f"observable:   {'yes' if s.observable else _hidden(s.unobservable_modes, 'detectable')}")
         if s.model_source.startswith("explicit"):
             typer.echo("note: explicit platform model; its physical consistency is the spec author's responsibility")
 
     run(body)
+
+
+def _hidden(modes, word: str) -> str:
+    """'no, but <word>' when every hidden mode is stable (continuous time), else 'NO' with the modes."""
+    from maglevctl.cli.format import format_poles
+
+    stable = all(m.real < 0 for m in modes)
+    head = f"no, but {word} (the hidden modes are stable)" if stable else f"NO, not {word}"
+    return f"{head}: modes {format_poles(modes)}"

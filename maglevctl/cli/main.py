@@ -68,3 +68,6 @@ _COMMANDS: list[tuple[str, str]] = [
 ]
 
 _register()
+
+if __name__ == "__main__":  # python -m maglevctl.cli.main
+    app()
