@@ -115,12 +115,12 @@ def _observer_entry(design: Design, fam: Any, P: Array | None, lam: float) -> An
         est = (np.eye(n_psi) - L @ C) @ A
         loops[d] = np.block([[top, coupling], [np.zeros((n_psi, top.shape[0])), est]])
     radii = certify.spectral_radii(loops)
-    Pc = _independent_lyapunov(loops, 1.0) if max(radii.values()) < 1 else None
+    Pc = _independent_lyapunov(loops, 1.0)[0] if max(radii.values()) < 1 else None
     switching = Pc is not None and certify.lyapunov_check_float(loops, Pc, 1.0).passed
     return {
         "passed": all(v < 1.0 for v in radii.values()),
         "method": "state (Psi, s, e = Psi - Psihat) with the integrator fed by measured y; radii by eigvals; "
-                  "switching: common Lyapunov function by an independent LMI, float-checked",
+                  "switching: common Lyapunov function from Lyapunov equations or an independent LMI, float-checked",
         "tolerances": {"margin_rel": certify.FLOAT_LYAPUNOV_MARGIN},
         "numbers": {"radii": radii, "switching_certified": switching},
     }
@@ -159,9 +159,9 @@ def verify_design(
     source = "P = X^-1 from the design"
     flt = certify.lyapunov_check_float(Acls, P, lam)
     if not flt.passed:
-        alt = _independent_lyapunov(Acls, lam)
+        alt, how = _independent_lyapunov(Acls, lam)
         if alt is not None and certify.lyapunov_check_float(Acls, alt, lam).passed:
-            P, source = alt, "P from an independent LMI (X^-1 failed the float check)"
+            P, source = alt, f"{how} (X^-1 failed the float check)"
             flt = certify.lyapunov_check_float(Acls, P, lam)
     checks["lyapunov_float"] = _with_source(flt, source)
     lam_q = exact.decay_factor_lower_bound(r.theta, T)
@@ -196,14 +196,21 @@ def verify_design(
     return Verification(cert, not failed, failed)
 
 
-def _independent_lyapunov(Acls: dict[int, Array], lam: float) -> Array | None:
-    """A P from an independent LMI, or None if the solver finds none (or fails: a status, not an error)."""
+def _independent_lyapunov(Acls: dict[int, Array], lam: float) -> tuple[Array | None, str]:
+    """A P found independently of the design, and how: discrete Lyapunov equations first, then (for
+    families small enough) an LMI; None if neither passes the float check (a solver failure is a
+    status, not an error)."""
     from maglevctl.core import certify
 
+    P = certify.lyapunov_from_equations(Acls, lam)
+    if P is not None:
+        return P, "P from a discrete Lyapunov equation"
+    if next(iter(Acls.values())).shape[0] > certify.LYAPUNOV_LMI_MAX_STATES:
+        return None, ""
     try:
-        return certify.find_common_lyapunov(Acls, lam)
+        return certify.find_common_lyapunov(Acls, lam), "P from an independent LMI"
     except Exception:  # noqa: BLE001 - any solver failure means "no independent P"
-        return None
+        return None, ""
 
 
 def _with_source(check: Any, source: str) -> Any:

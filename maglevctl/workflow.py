@@ -181,6 +181,25 @@ def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug)
 
 
+def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: dict[int, Array],
+                    B: dict[int, Array], integral: bool):
+    """The cyclic-symmetry blocks of the lifted pairs (core/symmetry.py), or None without that symmetry."""
+    from maglevctl.core.symmetry import cyclic_blocks, lifted_rotation
+
+    n = spec.n_actuators
+    orders = {c.A.shape[0] for c in design.local}
+    if n < 3 or len(orders) != 1:
+        return None
+    nc = orders.pop()
+    n_x = n + 6
+    if loop.A0.shape[0] != n_x + n * nc:
+        return None
+    gp = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc, 2 if integral else 1)
+    if gp is None:
+        return None
+    return cyclic_blocks(A, B, *gp)
+
+
 #: Bisection tolerance [1/s] of the per-delay limits: they are reported to
 #: show whether the delay set or the plant limits theta, not used for a gain,
 #: so a coarser search (a third of the solves) is enough.
@@ -193,6 +212,7 @@ class RemoteStage:
     result: object  # maglevctl.core.lmi.CommonGainResult
     per_delay: dict[int, object]  # d -> DelayDecay
     open_loop: object  # OpenLoopDecay
+    symmetry: object = None  # maglevctl.core.symmetry.SymmetryBlocks, when the LMI was split
 
 
 def run_design_remote(
@@ -215,12 +235,27 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    result = design_common_gain(A, B, T, theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance,
-                                solver=use_solver, on_step=on_step, backoff=opts.backoff,
-                                theta_design=opts.theta_design)
-    limits = (best_decay_per_delay(A, B, T, tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver,
-                                   theta_floor=result.theta_max)
-              if per_delay else {})
+    if use_integral:
+        rank = int(np.linalg.matrix_rank(fam.C_star))
+        if rank < spec.n_actuators:
+            raise DesignError(
+                f"remote_design.integral: the remote integrators integrate each of the {spec.n_actuators} gap "
+                f"outputs, but only {rank} combinations of them move (the gaps of a rigid platform lie in the "
+                f"range of J, rank 3); the other {spec.n_actuators - rank} integrators can never be driven back, "
+                "so no gain stabilises the loop. Use integral: false on platforms of more than 3 maglevs")
+    blocks = symmetry_blocks(spec, design, loop, A, B, use_integral) if opts.symmetry else None
+    common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
+                     on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
+    per_kw = dict(tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
+    if blocks is None:
+        result = design_common_gain(A, B, T, **common_kw)
+        limits = best_decay_per_delay(A, B, T, theta_floor=result.theta_max, **per_kw) if per_delay else {}
+    else:
+        from maglevctl.core.symmetry import best_decay_per_delay_blocks, design_common_gain_blocks
+
+        result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
+        limits = (best_decay_per_delay_blocks(blocks, A, B, T, theta_floor=result.theta_max, **per_kw)
+                  if per_delay else {})
     ol = open_loop_decay(A, T)
     n_psi = next(iter(fam.A_star.values())).shape[0]
     kal = design_kalman(fam.A_star, fam.C_star, spec.kalman.V * np.eye(n_psi), spec.kalman.W * np.eye(spec.n_actuators))
@@ -241,4 +276,4 @@ def run_design_remote(
 
     new = replace(design, remote=remote, kalman=kalman,
                   local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
-    return RemoteStage(new, result, limits, ol)
+    return RemoteStage(new, result, limits, ol, blocks)

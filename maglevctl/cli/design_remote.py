@@ -112,6 +112,9 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
         },
         "gain_norm": float(np.linalg.norm(r.F, 2)),
         "static_load_offset_m": _static_offsets(spec, stage.design),
+        "symmetry": None if stage.symmetry is None else {
+            "group": f"C{stage.symmetry.n}", "frequencies": list(stage.symmetry.frequencies),
+            "block_states": list(stage.symmetry.sizes)},
         "solver": r.solver,
         "n_solves": r.n_solves,
         "solve_time_s": round(res.solve_time_s, 3),
@@ -134,7 +137,12 @@ def print_remote_summary(s: dict[str, Any]) -> None:
             bad = [k for k, x in radii_d.items() if x >= 1.0]
             if bad:
                 worst.append(f"the d={d} gain is unstable at d={','.join(bad)}")
-        if worst:
+        # Per-delay rates come from a search at 1 1/s tolerance (workflow.PER_DELAY_TOLERANCE).
+        gain = max(s["theta_per_delay_alone"].values()) - s["theta_max"]
+        if gain <= 1.0:
+            typer.echo("  no delay alone allows more than the common rate: the plant (modes the references cannot "
+                       "move), not the delay uncertainty, limits theta")
+        elif worst:
             typer.echo("  single-delay gains do not survive the other delays (" + "; ".join(worst)
                        + "): the delay uncertainty, not the plant, is the bottleneck")
     else:
@@ -147,5 +155,9 @@ def print_remote_summary(s: dict[str, Any]) -> None:
         local = "unstable" if off["local_only"] is None else f"{off['local_only'] * 1e3:.3g} mm"
         typer.echo(f"  static offset under the load (linear model): {hier} mm; local-only {local}"
                    + (" (the integrator removes it)" if s["integral"] else ""))
+    if s["symmetry"] is not None:
+        sym = s["symmetry"]
+        typer.echo(f"  cyclic symmetry {sym['group']}: the LMI split into {len(sym['block_states'])} frequency blocks of "
+                   f"{', '.join(map(str, sym['block_states']))} states (gain and certificate re-checked on the full model)")
     typer.echo(f"  solver {s['solver']}, {s['n_solves']} solves, {s['solve_time_s']:.2f} s")
     typer.echo(f"wrote {s['output']}")

@@ -920,6 +920,51 @@ def observer_closed_loops(
     return out
 
 
+#: Largest family state dimension for which :func:`common_lyapunov_cheap_first`
+#: falls back to the LMI of :func:`find_common_lyapunov` (14 s at 36 states,
+#: minutes beyond ~50 with cvxpy's expansion of A' P A).
+LYAPUNOV_LMI_MAX_STATES = 40
+
+
+def lyapunov_from_equations(Acls: Mapping[int, np.ndarray], lam: float) -> np.ndarray | None:
+    """A common Lyapunov matrix from discrete Lyapunov equations, or None.
+
+    Candidates: the solution of ``lam^-1 A' P A - P = -I`` in balanced
+    coordinates (powers of two; physical units differ by decades) for each
+    member and for the family's mean, each float-checked on the whole family
+    (:func:`lyapunov_check_float`).  O(n^3) each: for families that switch
+    mildly one of them usually holds.
+    """
+    mats = [np.asarray(A, dtype=np.float64) for _, A in sorted(Acls.items())]
+    n = mats[0].shape[0]
+    scale = 1.0 / np.sqrt(lam)
+    _, (sc, _) = sla.matrix_balance(sum(np.abs(A) for A in mats), permute=False, separate=True)
+    sc = np.asarray(sc, dtype=np.float64)
+    for A in mats + [sum(mats) / len(mats)]:
+        At = (A * sc[None, :]) / sc[:, None]
+        try:
+            Pt = sla.solve_discrete_lyapunov((scale * At).T, np.eye(n))
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        P = _sym(Pt / sc[:, None] / sc[None, :])
+        if np.all(np.isfinite(P)) and lyapunov_check_float(Acls, P, lam).passed:
+            return P
+    return None
+
+
+def common_lyapunov_cheap_first(
+    Acls: Mapping[int, np.ndarray], lam: float, solver: str = "CLARABEL"
+) -> np.ndarray | None:
+    """:func:`lyapunov_from_equations`, else (up to :data:`LYAPUNOV_LMI_MAX_STATES` states) the LMI
+    of :func:`find_common_lyapunov`; None if nothing passes the float check."""
+    P = lyapunov_from_equations(Acls, lam)
+    if P is not None:
+        return P
+    if next(iter(Acls.values())).shape[0] > LYAPUNOV_LMI_MAX_STATES:
+        return None
+    return find_common_lyapunov(Acls, lam, solver)
+
+
 def observer_in_loop(
     A_stars: Mapping[int, np.ndarray],
     B_stars: Mapping[int, np.ndarray],
@@ -937,7 +982,7 @@ def observer_in_loop(
     triangular, so at a fixed delay its spectrum is that of ``A - B F`` and
     of ``(I - L C) A``.  For switching delays a common Lyapunov function is
     composed as ``diag(P1, kappa P2)``: ``P1`` for the controller family
-    (the given ``P``, or found by :func:`find_common_lyapunov`), ``P2`` found
+    (the given ``P``, or found by :func:`common_lyapunov_cheap_first`), ``P2`` found
     for the estimator family, and ``kappa`` above the value that makes the
     Schur complement of the off-diagonal coupling positive,
 
@@ -974,8 +1019,8 @@ def observer_in_loop(
     if P is not None and lyapunov_check_float(ctrl, P, lam).passed:
         P1 = _sym(np.asarray(P, dtype=np.float64))
     elif max(ctrl_r.values()) < np.sqrt(lam):
-        P1 = find_common_lyapunov(ctrl, lam, solver)
-    P2 = find_common_lyapunov(est, lam, solver) if max(est_r.values()) < np.sqrt(lam) else None
+        P1 = common_lyapunov_cheap_first(ctrl, lam, solver)
+    P2 = common_lyapunov_cheap_first(est, lam, solver) if max(est_r.values()) < np.sqrt(lam) else None
     weight: float | None = None
     if P1 is not None and P2 is not None:
         kappa = 0.0

@@ -96,6 +96,7 @@ __all__ = [
     "OpenLoopDecay",
     "design_common_gain",
     "best_decay_per_delay",
+    "solve_at",
     "open_loop_decay",
     "certified_decay",
     "SOLVERS",
@@ -754,6 +755,23 @@ def design_common_gain(
         n_solves=len(S.steps), solve_time_s=time.perf_counter() - t_start,
         steps=tuple(S.steps), scaling=S.D.copy(),
     )
+
+
+def solve_at(
+    A_stars: Mapping[int, np.ndarray],
+    B_stars: Mapping[int, np.ndarray],
+    T: float,
+    theta: float,
+    solver: Solver | str = "auto",
+) -> tuple[np.ndarray, np.ndarray, float, SearchStep] | None:
+    """One margin solve at ``theta``: (F, X, certified theta, step) if the numpy check passes, else None."""
+    ds, A_list, B_list = _validate(A_stars, B_stars, T)
+    S = _Search(A_list, B_list, T, _pick_solver(solver), None)
+    step = S.run(float(theta))
+    if not step.verified or S.last[0] is None:
+        return None
+    F, X = S.last
+    return F, X, step.theta_certified, step
 
 
 def best_decay_per_delay(

@@ -212,6 +212,11 @@ class RemoteDesign(_Frozen):
         "(must not exceed the certified theta_max). The gain grows fast with the rate.",
     )
     integral: bool = Field(False, description="Append remote integral action on the position error.")
+    symmetry: bool = Field(
+        True,
+        description="Split the LMI into the frequency blocks of a regular polygon of identical maglevs when the "
+        "lifted model has that cyclic symmetry (checked numerically; otherwise the full problem is solved).",
+    )
     solver: Literal["auto", "CLARABEL", "CVXOPT", "SCS"] = Field("auto", description="SDP solver.")
 
     @model_validator(mode="after")

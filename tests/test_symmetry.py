@@ -1,0 +1,112 @@
+"""The cyclic-symmetry split of the lifted LMI (core/symmetry.py) against the full problem.
+
+Expected values come from the unsplit LMI on the same lifted pairs (the
+reference), from numpy on the assembled gain, and from the group's character
+theory: for C_n the real frequency blocks k = 0..n//2 carry the references
+with multiplicities 1, 2, ..., 2, (1 if n is even).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglevctl.core.lmi import certified_decay, design_common_gain
+from maglevctl.core.symmetry import cyclic_blocks, design_common_gain_blocks, lifted_rotation
+from maglevctl.spec import validate_spec
+from maglevctl.workflow import lift_design, local_loop_of, run_design_local, symmetry_blocks
+
+T = 4 * 0.005
+
+
+def _generated(n: int, jitter: float = 0.0):
+    from maglevctl.core.generator import PolygonOptions, polygon_plant
+    from maglevctl.spec.load import LoadedSpec
+
+    spec = validate_spec(polygon_plant(PolygonOptions(n=n, N=4, jitter=jitter, seed=1)))
+    loaded = LoadedSpec(spec=spec, path=None, text="", sha256="")
+    design = run_design_local(loaded).design
+    loop = local_loop_of(spec, design)
+    return spec, design, loop, lift_design(spec, loop)
+
+
+@pytest.fixture(scope="module")
+def four():
+    return _generated(4)
+
+
+def test_blocks_are_an_exact_orthogonal_split(four):
+    spec, design, loop, fam = four
+    A, B = fam.pairs(False)
+    blocks = symmetry_blocks(spec, design, loop, A, B, False)
+    assert blocks is not None
+    assert blocks.frequencies and sorted(blocks.frequencies) == [0, 1, 2]
+    # inputs: the regular representation of C4 over the reals = 1 + 2 + 1
+    assert sorted((k, u.shape[1]) for k, u in zip(blocks.frequencies, blocks.U)) == [(0, 1), (1, 2), (2, 1)]
+    Tm = np.hstack(blocks.T)
+    np.testing.assert_allclose(Tm.T @ Tm, np.eye(Tm.shape[1]), atol=1e-12)
+    assert Tm.shape == (A[1].shape[0],) * 2
+    # a random block-diagonal gain assembles into one whose closed loop the split reproduces
+    rng = np.random.default_rng(0)
+    Fs = [rng.standard_normal((u.shape[1], t.shape[1])) for t, u in zip(blocks.T, blocks.U)]
+    F = blocks.join_gain(Fs)
+    for d in A:
+        full = np.sort_complex(np.linalg.eigvals(A[d] - B[d] @ F))
+        parts = np.sort_complex(np.concatenate([np.linalg.eigvals(a[d] - b[d] @ f)
+                                                for (a, b), f in zip(blocks.split(A, B), Fs)]))
+        np.testing.assert_allclose(full, parts, atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("integral", [False])
+def test_split_design_matches_the_full_lmi(four, integral):
+    spec, design, loop, fam = four
+    A, B = fam.pairs(integral)
+    blocks = symmetry_blocks(spec, design, loop, A, B, integral)
+    tol = 0.1
+    full = design_common_gain(A, B, T, tol=tol)
+    split = design_common_gain_blocks(blocks, A, B, T, tol=tol)
+    # Same optimum (the symmetric problem loses nothing), to the searches' tolerance.
+    assert split.theta_max == pytest.approx(full.theta_max, abs=2 * tol)
+    assert certified_decay(A, B, split.F, split.X, T) >= split.theta_used * (1 - 1e-6)
+    for d in A:
+        assert np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ split.F))) < np.exp(-split.theta_used * T)
+
+
+def test_jittered_platform_has_no_symmetry():
+    spec, design, loop, fam = _generated(4, jitter=0.02)
+    A, B = fam.pairs(False)
+    assert symmetry_blocks(spec, design, loop, A, B, False) is None
+
+
+def test_paper_rig_has_no_symmetry(triple_spec):
+    from maglevctl.spec.load import LoadedSpec
+
+    design = run_design_local(LoadedSpec(spec=triple_spec, path=None, text="", sha256="")).design
+    loop = local_loop_of(triple_spec, design)
+    A, B = lift_design(triple_spec, loop).pairs(False)
+    assert symmetry_blocks(triple_spec, design, loop, A, B, False) is None
+
+
+def test_rotation_is_refused_when_the_gaps_do_not_turn_into_each_other():
+    Cq = np.array([[1.0, 0.1, 0.0], [1.0, -0.05, 0.08], [1.0, -0.05, -0.09]])  # not a regular triangle
+    assert lifted_rotation(3, Cq, 3, 1) is None
+    A = {1: np.diag([0.5, 0.6])}
+    B = {1: np.array([[1.0], [0.0]])}
+    G = np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert cyclic_blocks(A, B, G, np.eye(1)) is None  # G does not commute with A
+
+
+def test_integral_action_on_an_over_actuated_platform_is_refused(four):
+    """n = 4: the gaps y = K3 J q span 3 dimensions, so one integrator of s+ = s - y never moves:
+    the lifted pair has an eigenvalue 1 that no gain can shift (PBH rank test here)."""
+    from maglevctl.errors import DesignError
+    from maglevctl.workflow import run_design_remote
+
+    spec, design, loop, fam = four
+    A, B = fam.pairs(True)
+    n = A[1].shape[0]
+    pbh = np.linalg.svd(np.hstack([A[1] - np.eye(n), B[1]]), compute_uv=False)
+    assert pbh[-1] < 1e-9 * pbh[0]  # uncontrollable at z = 1
+    with pytest.raises(DesignError, match=r"remote_design.integral: .* only 3 combinations of them move"):
+        run_design_remote(spec, design, integral=True, per_delay=False)
