@@ -84,6 +84,12 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
             diffs[f"remote/A_aug/{d}"] = _rel_diff(r.A_aug[d], fam.A_aug[d])
             diffs[f"remote/B_aug/{d}"] = _rel_diff(r.B_aug[d], fam.B_aug[d])
     diffs["remote/C_star"] = _rel_diff(r.C_star, fam.C_star)
+    if r.integral:
+        mine = np.eye(fam.C_star.shape[0]) if fam.C_int is None else fam.C_int
+        if r.integrator_map.shape != mine.shape:
+            problems.append(f"remote/C_int has shape {r.integrator_map.shape}, the spec needs {mine.shape}")
+        else:
+            diffs["remote/C_int"] = _rel_diff(r.integrator_map, mine)
     for name, v in sorted(diffs.items()):
         if not v <= MODEL_MATCH_RTOL:
             problems.append(f"{name} differs from the recomputed matrix (relative difference {v:.3g})")
@@ -111,7 +117,7 @@ def _observer_entry(design: Design, fam: Any, P: Array | None, lam: float) -> An
     for d in sorted(fam.A_star):
         A, B, C, L = fam.A_star[d], fam.B_star[d], fam.C_star, k.L[d]
         top = fam.A_aug[d] - fam.B_aug[d] @ r.F
-        coupling = np.vstack([B @ r.F[:, :n_psi], np.zeros((C.shape[0], n_psi))])
+        coupling = np.vstack([B @ r.F[:, :n_psi], np.zeros((r.integrator_map.shape[0], n_psi))])
         est = (np.eye(n_psi) - L @ C) @ A
         loops[d] = np.block([[top, coupling], [np.zeros((n_psi, top.shape[0])), est]])
     radii = certify.spectral_radii(loops)
@@ -184,7 +190,7 @@ def verify_design(
         for d in outside:
             Ad, Bd = lift_dual_rate(loop.A0, loop.B0, spec.sampling.N, d, allow_zero_delay=True)
             if r.integral:
-                Ad, Bd = augment_integral(Ad, Bd, fam.C_star)
+                Ad, Bd = augment_integral(Ad, Bd, r.integrator_map @ fam.C_star)
             extra[d] = Ad - Bd @ r.F
         checks["out_of_grid"] = certify.out_of_grid_radii(extra, P=P)
 

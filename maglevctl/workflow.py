@@ -151,6 +151,8 @@ class LiftedFamily:
     C_star: Array
     A_aug: dict[int, Array]
     B_aug: dict[int, Array]
+    #: Integrated output combinations (None: every output); lifting.integrator_map.
+    C_int: Array | None = None
 
     def pairs(self, integral: bool) -> tuple[dict[int, Array], dict[int, Array]]:
         return (self.A_aug, self.B_aug) if integral else (self.A_star, self.B_star)
@@ -169,16 +171,26 @@ def local_loop_of(spec: PlantSpec, design: Design) -> LocalClosedLoop:
 
 def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     """A*(d), B*(d) for every delay of the spec (DESIGN.md 4.1) and the integral augmentation."""
-    from maglevctl.core.lifting import augment_integral, lift_dual_rate, output_map
+    from maglevctl.core.lifting import augment_integral, integrator_map, lift_dual_rate, output_map
 
     N = spec.sampling.N
     n = spec.n_actuators
     C_star = output_map(loop.C0, n)
+    C_int = integrator_map(C_star)
+    C_s = C_star if C_int is None else C_int @ C_star
     A_star, B_star, A_aug, B_aug = {}, {}, {}, {}
     for d in spec.network.delays:
         A_star[d], B_star[d] = lift_dual_rate(loop.A0, loop.B0, N, d)
-        A_aug[d], B_aug[d] = augment_integral(A_star[d], B_star[d], C_star)
-    return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug)
+        A_aug[d], B_aug[d] = augment_integral(A_star[d], B_star[d], C_s)
+    return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug, C_int)
+
+
+def fam_integrator_map(loop: LocalClosedLoop, n: int) -> Array:
+    """C_int of the remote integrators for this local loop (the identity when every gap is integrated)."""
+    from maglevctl.core.lifting import integrator_map, output_map
+
+    W = integrator_map(output_map(loop.C0, n))
+    return np.eye(n) if W is None else W
 
 
 def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: dict[int, Array],
@@ -194,7 +206,8 @@ def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: d
     n_x = n + 6
     if loop.A0.shape[0] != n_x + n * nc:
         return None
-    gp = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc, 2 if integral else 1)
+    C_int = fam_integrator_map(loop, n) if integral else None
+    gp = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc, C_int)
     if gp is None:
         return None
     return cyclic_blocks(A, B, *gp)
@@ -235,14 +248,6 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    if use_integral:
-        rank = int(np.linalg.matrix_rank(fam.C_star))
-        if rank < spec.n_actuators:
-            raise DesignError(
-                f"remote_design.integral: the remote integrators integrate each of the {spec.n_actuators} gap "
-                f"outputs, but only {rank} combinations of them move (the gaps of a rigid platform lie in the "
-                f"range of J, rank 3); the other {spec.n_actuators - rank} integrators can never be driven back, "
-                "so no gain stabilises the loop. Use integral: false on platforms of more than 3 maglevs")
     blocks = symmetry_blocks(spec, design, loop, A, B, use_integral) if opts.symmetry else None
     common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
@@ -267,6 +272,7 @@ def run_design_remote(
         probabilities=tuple(p for _, p in sorted(zip(spec.network.delays, spec.network.delay_probabilities))),
         A_star=fam.A_star, B_star=fam.B_star, C_star=fam.C_star, integral=use_integral,
         A_aug=fam.A_aug if use_integral else {}, B_aug=fam.B_aug if use_integral else {},
+        C_int=fam.C_int if use_integral else None,
         solver=result.solver, n_solves=result.n_solves, solve_time_s=result.solve_time_s,
         theta_certified=result.theta_certified,
         theta_open_loop=ol.bound, theta_per_delay={d: v.theta_max for d, v in limits.items()},

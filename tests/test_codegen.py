@@ -43,7 +43,7 @@ def local_design():
 
 
 @lru_cache(maxsize=None)
-def full_design(integral: bool = False):
+def full_design(integral: bool = False, c_int: tuple[tuple[float, ...], ...] | None = None):
     """Local design plus a synthetic but stabilising remote level and Kalman gains."""
     import scipy.linalg as sl
 
@@ -61,7 +61,8 @@ def full_design(integral: bool = False):
     A_aug, B_aug = {}, {}
     if integral:
         for delay in DELAYS:
-            A_aug[delay], B_aug[delay] = augment_integral(A_star[delay], B_star[delay], C_star)
+            C_s = C_star if c_int is None else np.asarray(c_int) @ C_star
+            A_aug[delay], B_aug[delay] = augment_integral(A_star[delay], B_star[delay], C_s)
     A, B = (A_aug, B_aug) if integral else (A_star, B_star)
     n = A[2].shape[0]
     Q, R = 1e-2 * np.eye(n), 10.0 * np.eye(B[2].shape[1])
@@ -75,6 +76,7 @@ def full_design(integral: bool = False):
         delays=DELAYS, probabilities=PROBABILITIES, A_star=A_star, B_star=B_star, C_star=C_star,
         integral=integral, A_aug=A_aug, B_aug=B_aug, solver="test-lqr", n_solves=0, solve_time_s=0.0,
         theta_open_loop=0.0, theta_per_delay={k: 10.0 for k in DELAYS},
+        C_int=None if c_int is None else np.asarray(c_int),
     )
     kalman = KalmanGains(V=kd.V, W=kd.W, C=kd.C, L=kd.L, P=kd.P)
     return replace(d, remote=remote, kalman=kalman)

@@ -91,6 +91,9 @@ def builds(tmp_path_factory) -> dict[str, Built]:
     return {
         "plain": _build(plain, tmp_path_factory.mktemp("plain")),
         "integral": _build(full_design(True), tmp_path_factory.mktemp("integral")),
+        # two integrators on orthonormal combinations of the three gaps (s = s - C_int y)
+        "integral_combined": _build(full_design(True, c_int=tuple(map(tuple, np.linalg.qr(np.array([[1.0, 1.0, 1.0], [1.0, -1.0, 0.5]]).T)[0].T))),
+                                    tmp_path_factory.mktemp("integral_combined")),
         "hostile": _build(hostile, tmp_path_factory.mktemp("hostile")),
     }
 
@@ -266,7 +269,7 @@ def test_local_step_functions_match_python(builds, which):
         assert _rel(ss_f, v) < 1e-4
 
 
-@pytest.mark.parametrize("which", ["plain", "integral", "hostile"])
+@pytest.mark.parametrize("which", ["plain", "integral", "integral_combined", "hostile"])
 def test_remote_step_function_matches_python(builds, which):
     """Measurement and delay sequences through the C observer and RemoteControllerState."""
     from maglevctl.core.controllers import RemoteControllerState, most_probable_delay

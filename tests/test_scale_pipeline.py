@@ -1,16 +1,15 @@
 """Every stage on generated plants of 4 and 6 maglevs, through the CLI.
 
 new-plant -> check -> design-local -> design-remote -> verify -> codegen ->
-simulate.  The expected facts come from elsewhere than the code under test:
-verify's exact rational Lyapunov check (exit 0 only if it holds) and an
-independent numpy re-computation of the closed-loop spectral radius per delay
-from the stored A*(d), B*(d) and F.
+simulate, without and (n = 4) with remote integral action.  The expected
+facts come from elsewhere than the code under test: verify's exact rational
+Lyapunov check (exit 0 only if it holds) and an independent numpy
+re-computation of the closed-loop spectral radius per delay from the stored
+A*(d), B*(d) and F.
 
-Measured on the shared 2-core machine (OPENBLAS_NUM_THREADS=1, CVXOPT, while
-other sessions ran): design-remote with per-delay limits took 83 s for n = 4
-(26 lifted states) and 451 s for n = 6 (36 states), of which the common-gain
-bisection was 47 s and 247 s.  The n = 6 run therefore skips the per-delay
-report (``--no-per-delay``); it does not change the designed gain.
+The generated polygons have the cyclic symmetry that splits the LMI into
+small blocks (core/symmetry.py), so each case takes seconds; the split is
+compared with the full LMI in tests/test_symmetry.py.
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ def _ok(args: list[str]) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("n", "remote_options"), [(4, []), (6, ["--no-per-delay"])])
+@pytest.mark.parametrize(("n", "remote_options"), [(4, []), (6, []), (4, ["--integral"])])
 def test_full_pipeline_verifies(tmp_path, n, remote_options):
     plant, design, cert = tmp_path / "plant.yaml", tmp_path / "design.h5", tmp_path / "certificate.json"
     _ok(["new-plant", "--actuators", str(n), "-o", str(plant)])
@@ -56,15 +55,19 @@ def test_full_pipeline_verifies(tmp_path, n, remote_options):
     with h5py.File(design, "r") as f:
         F = f["remote/F"][()]
         delays = [int(d) for d in f["remote/delays"][()]]
-        A = {d: f[f"remote/A_star/{d}"][()] for d in delays}
-        B = {d: f[f"remote/B_star/{d}"][()] for d in delays}
-    assert F.shape == (n, lifted_states(n)) and delays == [1, 2, 3]
+        kind = "aug" if "--integral" in remote_options else "star"
+        A = {d: f[f"remote/A_{kind}/{d}"][()] for d in delays}
+        B = {d: f[f"remote/B_{kind}/{d}"][()] for d in delays}
+    integral = "--integral" in remote_options
+    # with integral action: one integrator per rigid-body direction that the gaps see (3)
+    assert F.shape == (n, lifted_states(n) + (3 if integral else 0)) and delays == [1, 2, 3]
     rho = max(max(abs(np.linalg.eigvals(A[d] - B[d] @ F))) for d in delays)
     T = 4 * 0.005
     assert rho < np.exp(-remote["theta_used"] * T) * (1 + 1e-9)
 
     _ok(["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"), "--certificate", str(cert)])
     assert any(p.suffix == ".h" for p in (tmp_path / "c").iterdir())
-    out = _ok(["simulate", str(plant), str(design), "--scenario", "hierarchical", "--duration", "2",
+    scenario = "hierarchical-integral" if integral else "hierarchical"
+    out = _ok(["simulate", str(plant), str(design), "--scenario", scenario, "--duration", "2",
                "-o", str(tmp_path / "traces.h5")])
     assert (tmp_path / "traces.h5").exists() and out

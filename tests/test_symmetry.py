@@ -58,7 +58,7 @@ def test_blocks_are_an_exact_orthogonal_split(four):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("integral", [False])
+@pytest.mark.parametrize("integral", [False, True])
 def test_split_design_matches_the_full_lmi(four, integral):
     spec, design, loop, fam = four
     A, B = fam.pairs(integral)
@@ -90,23 +90,31 @@ def test_paper_rig_has_no_symmetry(triple_spec):
 
 def test_rotation_is_refused_when_the_gaps_do_not_turn_into_each_other():
     Cq = np.array([[1.0, 0.1, 0.0], [1.0, -0.05, 0.08], [1.0, -0.05, -0.09]])  # not a regular triangle
-    assert lifted_rotation(3, Cq, 3, 1) is None
+    assert lifted_rotation(3, Cq, 3) is None
     A = {1: np.diag([0.5, 0.6])}
     B = {1: np.array([[1.0], [0.0]])}
     G = np.array([[0.0, 1.0], [1.0, 0.0]])
     assert cyclic_blocks(A, B, G, np.eye(1)) is None  # G does not commute with A
 
 
-def test_integral_action_on_an_over_actuated_platform_is_refused(four):
-    """n = 4: the gaps y = K3 J q span 3 dimensions, so one integrator of s+ = s - y never moves:
-    the lifted pair has an eigenvalue 1 that no gain can shift (PBH rank test here)."""
-    from maglevctl.errors import DesignError
-    from maglevctl.workflow import run_design_remote
+def test_integral_action_on_an_over_actuated_platform_integrates_what_moves(four):
+    """n = 4: the gaps y = K3 J q span 3 dimensions, so with one integrator per gap (s+ = s - y)
+    one integrator never moves: the augmented pair has an eigenvalue 1 no gain can shift (PBH
+    rank test).  The integrators accumulate the 3 orthonormal combinations that move instead."""
+    from maglevctl.core.lifting import augment_integral
 
     spec, design, loop, fam = four
-    A, B = fam.pairs(True)
-    n = A[1].shape[0]
-    pbh = np.linalg.svd(np.hstack([A[1] - np.eye(n), B[1]]), compute_uv=False)
+    n_psi = fam.A_star[1].shape[0]
+    A_naive, B_naive = augment_integral(fam.A_star[1], fam.B_star[1], fam.C_star)
+    m = A_naive.shape[0]
+    pbh = np.linalg.svd(np.hstack([A_naive - np.eye(m), B_naive]), compute_uv=False)
     assert pbh[-1] < 1e-9 * pbh[0]  # uncontrollable at z = 1
-    with pytest.raises(DesignError, match=r"remote_design.integral: .* only 3 combinations of them move"):
-        run_design_remote(spec, design, integral=True, per_delay=False)
+    W = fam.C_int
+    assert W is not None and W.shape == (3, 4)
+    np.testing.assert_allclose(W @ W.T, np.eye(3), atol=1e-12)
+    # W spans the outputs' range: projecting C* onto it loses nothing
+    np.testing.assert_allclose(W.T @ W @ fam.C_star, fam.C_star, atol=1e-9 * np.abs(fam.C_star).max())
+    A, B = fam.pairs(True)
+    assert A[1].shape == (n_psi + 3, n_psi + 3)
+    pbh = np.linalg.svd(np.hstack([A[1] - np.eye(n_psi + 3), B[1]]), compute_uv=False)
+    assert pbh[-1] > 1e-8 * pbh[0]  # now controllable at z = 1 (~2e-7 of the largest; the naive pair below 1e-9)

@@ -406,7 +406,7 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
     n_psi = next(iter(r.A_star.values())).shape[0]
     n_r = r.F.shape[0]
     n_y = k.C.shape[0]
-    n_s = n_y if r.integral else 0
+    n_s = r.integrator_map.shape[0] if r.integral else 0
     from maglevctl.core.controllers import most_probable_delay
 
     return {
@@ -420,6 +420,7 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
         "probabilities": [format_double(r.probabilities[list(r.delays).index(d)]) for d in delays],
         "theta": format_double(r.theta),
         "F": _mat(r.F), "C": _mat(k.C),
+        "C_int": _mat(r.C_int) if r.integral and r.C_int is not None else None,
         "A_star": [_mat(r.A_star[d]) for d in delays],
         "B_star": [_mat(r.B_star[d]) for d in delays],
         "L": [_mat(k.L[d]) for d in delays],
@@ -477,6 +478,9 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             "arrays": {"f": _ini_array(r.F), "c": _ini_array(k.C)},
             "per_delay": per_delay,
         }
+        if r.integral:  # s = s - c_int y (the identity unless the platform has more maglevs than directions)
+            files["remote_C_int.tsv"] = _tsv(r.integrator_map)
+            remote["arrays"]["c_int"] = _ini_array(r.integrator_map)
     ini = env.get_template("labview.ini.j2").render(
         **_common(ctx), T0=format_double(design.local[0].T0), actuators=acts, remote=remote,
         actuator_ids=",".join(ctx.actuator_ids),

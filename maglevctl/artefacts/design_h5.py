@@ -9,7 +9,8 @@ Layout::
     /local/<actuator>/{A,B,C,D}   attrs: gamma, gamma_opt, gamma_achieved, T0, backoff, method, weights (JSON)
     /local/closed_loop/{A0,B0,C0}   chi+ = A0 chi + B0 r, y = C0 chi
     /remote/{F, X, theta, N, delays, probabilities, C_star, A_star/<d>, B_star/<d>}
-            (+ A_aug/<d>, B_aug/<d> with integral action)  attrs: theta_max, backoff, lam, T0, integral, solver, ...
+            (+ A_aug/<d>, B_aug/<d> with integral action, and C_int when the
+             integrators accumulate combinations of the outputs, s+ = s - C_int y)  attrs: theta_max, backoff, lam, T0, integral, solver, ...
     /kalman/{V, W, C, L/<d>, P/<d>}
 
 The file is always written whole, to a temporary file renamed into place,
@@ -87,6 +88,8 @@ def _write_remote(g: Any, r: RemoteController) -> None:
     g.create_dataset("C_star", data=r.C_star)
     _write_by_delay(g, "A_star", r.A_star)
     _write_by_delay(g, "B_star", r.B_star)
+    if r.integral and r.C_int is not None:
+        g.create_dataset("C_int", data=r.C_int)
     if r.integral:
         _write_by_delay(g, "A_aug", r.A_aug)
         _write_by_delay(g, "B_aug", r.B_aug)
@@ -172,6 +175,7 @@ def _read_remote(g: Any) -> RemoteController:
         integral=integral,
         A_aug=_read_by_delay(g["A_aug"]) if integral else {},
         B_aug=_read_by_delay(g["B_aug"]) if integral else {},
+        C_int=g["C_int"][()] if integral and "C_int" in g else None,
         solver=str(a["solver"]), n_solves=int(a["n_solves"]), solve_time_s=0.0,
         theta_certified=float(a["theta_certified"]),
         theta_open_loop=float(a["theta_open_loop"]),

@@ -15,7 +15,9 @@ timing::
     Psi_pred = A*(d_prev) Psihat_{k-1} + B*(d_prev) r_{k-1}
     Psihat_k = Psi_pred + L(d_prev) (y_k - C Psi_pred)
     r_k      = -F Psihat_k                    (or -F [Psihat_k; s_k] with integral action)
-    s_{k+1}  = s_k - y_k                      (integral action: accumulated position error)
+    s_{k+1}  = s_k - C_int y_k                (integral action: accumulated position error; C_int = I
+                                               unless the platform has more maglevs than rigid-body
+                                               directions, see lifting.integrator_map)
 
 L(d) is the steady-state Kalman gain of the recursion at fixed d (the
 recursion's gains converge to it within a few periods; an embedded target
@@ -72,7 +74,7 @@ class RemoteControllerState:
         if self.r_prev is None:
             self.r_prev = np.zeros(n_r)
         if self.s is None:
-            self.s = np.zeros(n_r)
+            self.s = np.zeros(self.remote.integrator_map.shape[0])
 
     def step(self, y: Array, d_prev: int) -> Array:
         """One remote period: measurement y_k and the previous period's delay -> r_k."""
@@ -85,7 +87,7 @@ class RemoteControllerState:
         state = np.concatenate([self.psi_hat, self.s]) if r.integral else self.psi_hat
         r_k = -(r.F @ state)
         if r.integral:
-            self.s = self.s - np.asarray(y, dtype=float)
+            self.s = self.s - self.remote.integrator_map @ np.asarray(y, dtype=float)
         self.r_prev = r_k
         return r_k
 

@@ -75,6 +75,14 @@ class RemoteController:
     theta_per_delay: dict[int, float]
     #: Decay rate [1/s] the written (F, X) certifies by design-remote's own check.
     theta_certified: float = float("nan")
+    #: Integrated output combinations, s_{k+1} = s_k - C_int y_k (None: every output,
+    #: C_int = I); see :func:`maglevctl.core.lifting.integrator_map`.
+    C_int: Array | None = None
+
+    @property
+    def integrator_map(self) -> Array:
+        """C_int, (n_s, n_y): the identity when every output is integrated."""
+        return np.eye(self.C_star.shape[0]) if self.C_int is None else self.C_int
 
     @property
     def T(self) -> float:

@@ -232,7 +232,7 @@ def _lifted_rhos(A0: Array, B0: Array, remote: RemoteController) -> dict[int, fl
     for d in sorted(remote.delays):
         A_star, B_star = lift_dual_rate(A0, B0, remote.N, d)
         if remote.integral:
-            A_star, B_star = augment_integral(A_star, B_star, remote.C_star)
+            A_star, B_star = augment_integral(A_star, B_star, remote.integrator_map @ remote.C_star)
         out[d] = spectral_radius(A_star - B_star @ remote.F)
     return out
 

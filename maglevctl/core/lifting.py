@@ -170,3 +170,28 @@ def augment_integral(
     A_aug = np.block([[A_star, np.zeros((n_psi, n_y))], [-C_star, np.eye(n_y)]])
     B_aug = np.vstack([B_star, np.zeros((n_y, B_star.shape[1]))])
     return A_aug, B_aug
+
+
+def integrator_map(C_star: np.ndarray, rtol: float = 1e-9) -> np.ndarray | None:
+    """What the remote integrators accumulate: ``s_{k+1} = s_k - C_int y_k``; None means C_int = I.
+
+    With as many independent outputs as references (the paper's three
+    maglevs) every gap is integrated (None).  On a rigid platform of n > 3
+    maglevs the gaps ``y = K3 J q`` span only rank(J) = 3 directions, and the
+    n - 3 integrators of the combinations that are identically zero could
+    never be driven back (an eigenvalue 1 no gain moves).  Then C_int (r x n)
+    holds orthonormal rows spanning the outputs' range (the left singular
+    vectors of C*, each signed so its largest entry is positive): the
+    integrators accumulate the r combinations of the gaps that move.
+    """
+    C_star = np.atleast_2d(np.asarray(C_star, dtype=float))
+    U, sv, _ = np.linalg.svd(C_star, full_matrices=False)
+    rank = int(np.sum(sv > rtol * sv[0])) if sv.size and sv[0] > 0 else 0
+    if rank == C_star.shape[0]:
+        return None
+    W = U[:, :rank].T.copy()
+    for i in range(rank):
+        j = int(np.argmax(np.abs(W[i])))
+        if W[i, j] < 0:
+            W[i] = -W[i]
+    return W

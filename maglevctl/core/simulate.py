@@ -364,7 +364,8 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         n_r = F.shape[0]
         psi_hat = np.zeros((n_psi, K))
         r_prev = np.zeros((n_r, K))
-        s = np.zeros((n_r, K))
+        C_int = remote.C_int  # None: every output is integrated
+        s = np.zeros((n_r if C_int is None else C_int.shape[0], K))
         first = ds.index(most_probable_delay(remote))
         delays_T0 = np.array(ds, dtype=np.int64)[d_idx]  # (K, n_periods)
     r_applied = np.zeros((n, K))
@@ -398,7 +399,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                     r_before = r_prev
                     r_k = -_matvec(F, state)
                     if remote.integral:
-                        s = s - y
+                        s = s - (y if C_int is None else _matvec(C_int, y))
                     r_prev = r_k
                 r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
             e = r_applied - y
@@ -608,7 +609,8 @@ def static_prediction(spec: PlantSpec, local: Sequence[LocalController], remote:
             L = kalman.L[d]
             Cs = kalman.C
             n_psi = A_st.shape[0]
-            n_s = n if remote.integral else 0
+            W = remote.integrator_map
+            n_s = W.shape[0] if remote.integral else 0
             # Unknowns: chi, r (= r_k = r_{k-1} at the fixed point), psihat, s.
             dim = n_chi + n + n_psi + n_s
             M = np.zeros((dim, dim))
@@ -629,8 +631,8 @@ def static_prediction(spec: PlantSpec, local: Sequence[LocalController], remote:
             M[ir, ip] = remote.F[:, :n_psi]
             if n_s:
                 M[ir, is_] = remote.F[:, n_psi:]
-                # s+ = s - y: a fixed point needs y = C0 chi = 0.
-                M[is_, ic] = C0
+                # s+ = s - C_int y: a fixed point needs C_int y = C_int C0 chi = 0.
+                M[is_, ic] = W @ C0
             try:
                 sol = np.linalg.solve(M, rhs)
             except np.linalg.LinAlgError:

@@ -95,7 +95,7 @@ def cyclic_permutation(n: int) -> Array:
     return P
 
 
-def lifted_rotation(n: int, Cq: Array, nc: int, extra: int) -> tuple[Array, Array] | None:
+def lifted_rotation(n: int, Cq: Array, nc: int, integrators: Array | None = None) -> tuple[Array, Array] | None:
     """(G, P) for the lifted state of DESIGN 8, or None if the gaps do not turn into each other.
 
     Parameters
@@ -106,9 +106,11 @@ def lifted_rotation(n: int, Cq: Array, nc: int, extra: int) -> tuple[Array, Arra
         Outputs against (z, alpha, beta): the gap sensors' rows.
     nc : int
         Order of each local controller (all equal).
-    extra : int
-        Number of trailing n-blocks after the controllers: 1 (held references)
-        or 2 (with the remote integrators).
+    integrators : ndarray, optional
+        With remote integral action, the integrated output map C_int (n_s, n)
+        (the identity when every gap is integrated): the integrators turn by
+        ``C_int P C_int'``, which must be orthogonal (C_int's row space turns
+        into itself).
     """
     P = cyclic_permutation(n)
     Rq, *_ = np.linalg.lstsq(Cq, P @ Cq, rcond=None)
@@ -117,7 +119,13 @@ def lifted_rotation(n: int, Cq: Array, nc: int, extra: int) -> tuple[Array, Arra
         return None
     if np.max(np.abs(Rq.T @ Rq - np.eye(3))) > 1e-9:
         return None
-    blocks = [P, np.kron(Rq, np.eye(2)), np.kron(P, np.eye(nc))] + [P] * extra
+    blocks = [P, np.kron(Rq, np.eye(2)), np.kron(P, np.eye(nc)), P]
+    if integrators is not None:
+        W = np.asarray(integrators, dtype=float)
+        Gs = W @ P @ W.T
+        if np.max(np.abs(Gs.T @ Gs - np.eye(W.shape[0]))) > 1e-9 or np.max(np.abs(W @ P - Gs @ W)) > 1e-9:
+            return None
+        blocks.append(Gs)
     from scipy.linalg import block_diag
 
     return block_diag(*blocks), P
