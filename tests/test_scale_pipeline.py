@@ -36,16 +36,18 @@ def _ok(args: list[str]) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("n", "remote_options"), [(4, []), (6, []), (4, ["--integral"])])
-def test_full_pipeline_verifies(tmp_path, n, remote_options):
+@pytest.mark.parametrize(("n", "N", "remote_options"), [
+    (4, 4, []), (6, 4, []), (4, 4, ["--integral"]), (12, 4, []), (3, 2, []), (3, 8, []), (5, 4, ["--integral"]),
+])
+def test_full_pipeline_verifies(tmp_path, n, N, remote_options):
     plant, design, cert = tmp_path / "plant.yaml", tmp_path / "design.h5", tmp_path / "certificate.json"
-    _ok(["new-plant", "--actuators", str(n), "-o", str(plant)])
+    _ok(["new-plant", "--actuators", str(n), "--N", str(N), "-o", str(plant)])
     check = json.loads(_ok(["check", str(plant), "--json"]))
     assert check["controllable"] and check["n_states"] == n + 6
     # With n > 3 maglevs, the n - 3 current combinations in the null space of
     # J^T exert no net force or torque: they never reach y (unobservable) but
     # decay at -R/L (detectable), so the design still goes through.
-    assert check["observable"] is False and check["detectable"] is True
+    assert check["observable"] is (n == 3) and check["detectable"] is True
     _ok(["design-local", str(plant), "-o", str(design)])
     remote = json.loads(_ok(["design-remote", str(plant), str(design), "--json", *remote_options]))
     assert remote["theta_certified"] > 0
@@ -60,9 +62,9 @@ def test_full_pipeline_verifies(tmp_path, n, remote_options):
         B = {d: f[f"remote/B_{kind}/{d}"][()] for d in delays}
     integral = "--integral" in remote_options
     # with integral action: one integrator per rigid-body direction that the gaps see (3)
-    assert F.shape == (n, lifted_states(n) + (3 if integral else 0)) and delays == [1, 2, 3]
+    assert F.shape == (n, lifted_states(n) + (3 if integral else 0)) and delays == list(range(1, N))
     rho = max(max(abs(np.linalg.eigvals(A[d] - B[d] @ F))) for d in delays)
-    T = 4 * 0.005
+    T = N * 0.005
     assert rho < np.exp(-remote["theta_used"] * T) * (1 + 1e-9)
 
     _ok(["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"), "--certificate", str(cert)])

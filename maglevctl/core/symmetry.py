@@ -252,9 +252,10 @@ def design_common_gain_blocks(
         Fs.append(F)
         Xs.append(X)
     F = blocks.join_gain(Fs)
-    # Each block's X is normalised on its own (X <= I in its balanced
-    # coordinates); a common scale is irrelevant to the decrease condition.
-    X = blocks.join_state(Xs)
+    # The closed loop is block diagonal, so each block's certificate may be
+    # scaled freely: give every block lambda_max(X_c) = 1, or blocks solved at
+    # different scales would make the assembled X needlessly ill conditioned.
+    X = blocks.join_state([Xc / float(np.linalg.eigvalsh(0.5 * (Xc + Xc.T))[-1]) for Xc in Xs])
     theta_cert = certified_decay(A_stars, B_stars, F, X, T)
     if not theta_cert >= theta_used * (1 - 1e-6):
         raise DesignError(
