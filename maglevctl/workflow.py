@@ -254,7 +254,8 @@ def run_design_remote(
     per_kw = dict(tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
     if blocks is None:
         result = design_common_gain(A, B, T, **common_kw)
-        limits = best_decay_per_delay(A, B, T, theta_floor=result.theta_max, **per_kw) if per_delay else {}
+        limits = (best_decay_per_delay(A, B, T, theta_floor=result.theta_max, floor_gain=result.F, **per_kw)
+                  if per_delay else {})
     else:
         from maglevctl.core.symmetry import best_decay_per_delay_blocks, design_common_gain_blocks
 

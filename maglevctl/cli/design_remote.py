@@ -106,7 +106,9 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
         "spectral_radius": {str(d): v for d, v in sorted(res.spectral_radii.items())},
         "bound_exp_minus_theta_T": float(__import__("math").exp(-r.theta * r.T)),
         "theta_open_loop": r.theta_open_loop,
-        "theta_per_delay_alone": {str(d): v.theta_max for d, v in sorted(stage.per_delay.items())},
+        # null: that delay alone cannot be stabilised (no verified gain even at theta = 0)
+        "theta_per_delay_alone": {str(d): (v.theta_max if np.isfinite(v.theta_max) else None)
+                                  for d, v in sorted(stage.per_delay.items())},
         "per_delay_gain_radii": {
             str(d): {str(k): x for k, x in sorted(v.spectral_radii.items())} for d, v in sorted(stage.per_delay.items())
         },
@@ -130,7 +132,7 @@ def print_remote_summary(s: dict[str, Any]) -> None:
     typer.echo(f"  closed-loop spectral radius per delay: {radii} (bound exp(-theta T) = {s['bound_exp_minus_theta_T']:.4f})")
     typer.echo(f"  what limits theta: open loop (F = 0) {s['theta_open_loop']:.3f} 1/s", nl=False)
     if s["theta_per_delay_alone"]:
-        alone = ", ".join(f"d={d}: {v:.2f}" for d, v in s["theta_per_delay_alone"].items())
+        alone = ", ".join(f"d={d}: {'none' if v is None else f'{v:.2f}'}" for d, v in s["theta_per_delay_alone"].items())
         typer.echo(f"; each delay alone {alone} 1/s; common {s['theta_max']:.2f} 1/s")
         worst = []
         for d, radii_d in s["per_delay_gain_radii"].items():
@@ -138,7 +140,8 @@ def print_remote_summary(s: dict[str, Any]) -> None:
             if bad:
                 worst.append(f"the d={d} gain is unstable at d={','.join(bad)}")
         # Per-delay rates come from a search at 1 1/s tolerance (workflow.PER_DELAY_TOLERANCE).
-        gain = max(s["theta_per_delay_alone"].values()) - s["theta_max"]
+        gain = max((v for v in s["theta_per_delay_alone"].values() if v is not None), default=float("-inf")) \
+            - s["theta_max"]
         if gain <= 1.0:
             typer.echo("  no delay alone allows more than the common rate: the plant (modes the references cannot "
                        "move), not the delay uncertainty, limits theta")

@@ -783,13 +783,16 @@ def best_decay_per_delay(
     solver: Solver | str = "auto",
     theta_cap: float | None = None,
     theta_floor: float | None = None,
+    floor_gain: np.ndarray | None = None,
 ) -> dict[int, DelayDecay]:
     """The same search with one delay at a time (what each delay alone allows).
 
     ``theta_floor``: a rate every delay is known to reach (the common gain's
     certified theta_max certifies each delay alone), where each search starts
     instead of climbing from the open-loop rate.  Each search returns its best
-    verified gain without the backed-off re-solve.
+    verified gain without the backed-off re-solve.  ``floor_gain`` is the gain
+    that certifies the floor (the common gain): a delay whose own search ends
+    below the floor (a coarse tolerance) reports the floor and that gain.
 
     Returns
     -------
@@ -800,17 +803,22 @@ def best_decay_per_delay(
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
     out: dict[int, DelayDecay] = {}
+    cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
     for d in ds:
-        try:
-            cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
-            bounds = None
-            if theta_floor is not None and 0 < theta_floor < cap:
-                bounds = (float(theta_floor), None)
-            res = design_common_gain({d: A_stars[d]}, {d: B_stars[d]}, T, tol=tol, solver=solver,
-                                     theta_cap=theta_cap, theta_bounds=bounds, resolve=False)
+        theta, F = float("-inf"), np.zeros((B_list[0].shape[1], A_list[0].shape[0]))
+        # From the floor first (the common rate: a thin feasible set there can
+        # fail the check), else the full search from the open-loop rate.
+        tries = [(float(theta_floor), None)] if theta_floor is not None and 0 < theta_floor < cap else []
+        for bounds in tries + [None]:
+            try:
+                res = design_common_gain({d: A_stars[d]}, {d: B_stars[d]}, T, tol=tol, solver=solver,
+                                         theta_cap=theta_cap, theta_bounds=bounds, resolve=False)
+            except InfeasibleError:
+                continue
             theta, F = res.theta_max, res.F
-        except InfeasibleError:
-            theta, F = float("-inf"), np.zeros((B_list[0].shape[1], A_list[0].shape[0]))
+            break
+        if floor_gain is not None and theta_floor is not None and theta < theta_floor:
+            theta, F = float(theta_floor), np.asarray(floor_gain)
         radii = {dd: _rho(A - B @ F) for dd, A, B in zip(ds, A_list, B_list)}
         out[d] = DelayDecay(d=d, theta_max=float(theta), F=F, spectral_radii=radii)
     return out

@@ -288,6 +288,7 @@ def best_decay_per_delay_blocks(
     ds = sorted(A_stars)
     per_block = [best_decay_per_delay(a, b, T, tol=tol, solver=solver, theta_floor=theta_floor)
                  for a, b in blocks.split(A_stars, B_stars)]
+    # (no floor gain per block: a block search ending below the common rate reports what it found)
     out = {}
     for d in ds:
         theta = min(pb[d].theta_max for pb in per_block)
