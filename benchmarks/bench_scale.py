@@ -39,6 +39,9 @@ DEFAULT_NS = "3,4,6,8,12"
 DEFAULT_RATE_RATIOS = "2,4,6,8"
 #: Rate ratio of the n sweep.
 SWEEP_N = 4
+#: Relative parameter jitter of the "jittered" sweep (--jittered): enough to
+#: break the polygon's symmetry, so the LMI is solved whole.
+JITTER = 0.02
 #: Per-case wall-clock limit [s].
 DEFAULT_TIMEOUT_S = 1800.0
 KIB_PER_MIB = 1024.0
@@ -73,8 +76,9 @@ def run_case(kind: str, value: int) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix="bench_scale_") as tmp:
         d = Path(tmp)
         plant, design, cert = d / "plant.yaml", d / "design.h5", d / "certificate.json"
-        if kind == "n":
-            t_gen, _ = _invoke(["new-plant", "--actuators", str(value), "--N", str(SWEEP_N), "-o", str(plant)])
+        if kind in ("n", "j"):
+            jitter = ["--jitter", str(JITTER), "--seed", "1"] if kind == "j" else []
+            t_gen, _ = _invoke(["new-plant", "--actuators", str(value), "--N", str(SWEEP_N), *jitter, "-o", str(plant)])
         else:
             t0 = time.perf_counter()
             _paper_rig_at(value, plant)
@@ -127,12 +131,12 @@ def format_row(r: dict[str, object]) -> str:
             f"{'yes' if r['verified'] else 'NO':>5}")
 
 
-def fit_exponent(rows: list[dict[str, object]]) -> float | None:
-    """Least-squares k in (remote + verify time) ~ dim^k over the finished n-sweep cases."""
+def fit_exponent(rows: list[dict[str, object]], prefix: str = "n=") -> float | None:
+    """Least-squares k in (remote + verify time) ~ dim^k over the finished cases of one sweep."""
     import numpy as np
 
     pts = [(r["lifted_dim"], r["t_remote_s"] + r["t_verify_s"]) for r in rows
-           if "error" not in r and str(r["case"]).startswith("n=")]
+           if "error" not in r and str(r["case"]).startswith(prefix)]
     if len(pts) < 2:
         return None
     x, y = np.log(np.array(pts, dtype=float)).T
@@ -146,15 +150,19 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    for prefix, label, marker in (("n=", "n sweep at N = 4 (generated)", "o"), ("N=", "N sweep, paper's rig", "s")):
+    for prefix, label, marker in (("n=", "n sweep at N = 4 (regular polygons: symmetry split)", "o"),
+                                  ("j=", "n sweep at N = 4, jittered (full LMI)", "^"),
+                                  ("N=", "N sweep, paper's rig (full LMI)", "s")):
         pts = sorted((r["lifted_dim"], r["t_remote_s"] + r["t_verify_s"]) for r in rows
                      if "error" not in r and str(r["case"]).startswith(prefix))
         if pts:
             ax.loglog(*zip(*pts), marker=marker, linestyle="-", label=label)
     k = fit_exponent(rows)
+    kj = fit_exponent(rows, "j=")
     ax.set_xlabel("lifted state dimension")
     ax.set_ylabel("design-remote + verify wall time [s]")
-    ax.set_title("remote design at scale" + (f" (n sweep: time ~ dim^{k:.1f})" if k is not None else ""))
+    fits = [f"{name}: ~dim^{v:.1f}" for name, v in (("split", k), ("full", kj)) if v is not None]
+    ax.set_title("remote design + verify at scale" + (f" ({', '.join(fits)})" if fits else ""), fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -169,6 +177,8 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--n", default=DEFAULT_NS, help="Actuator counts of the N = 4 sweep (comma-separated; '' for none).")
     ap.add_argument("--N", dest="rate_ratios", default=DEFAULT_RATE_RATIOS,
                     help="Rate ratios of the paper's-rig sweep (comma-separated; '' for none).")
+    ap.add_argument("--jittered", default="",
+                    help="Actuator counts of a sweep of jittered polygons (no symmetry: the full LMI), e.g. 3,4,6,8.")
     ap.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="Per-case limit [s].")
     ap.add_argument("--json", type=Path, help="Also write the rows as JSON here.")
     ap.add_argument("--plot", type=Path, help="Write the log-log plot (PNG) here.")
@@ -178,6 +188,7 @@ def main(argv: list[str]) -> None:
         return
     cases = [("n", int(v)) for v in args.n.split(",") if v.strip()]
     cases += [("N", int(v)) for v in args.rate_ratios.split(",") if v.strip()]
+    cases += [("j", int(v)) for v in args.jittered.split(",") if v.strip()]
     print(HEADER, flush=True)
     rows = []
     for kind, value in cases:
@@ -185,8 +196,10 @@ def main(argv: list[str]) -> None:
         print(format_row(rows[-1]), flush=True)
         if args.json:
             args.json.write_text(json.dumps(rows, indent=2) + "\n")
-    k = fit_exponent(rows)
-    print(f"fitted exponent (n sweep, remote + verify time ~ dim^k): {'n/a' if k is None else f'{k:.2f}'}")
+    for prefix, what in (("n=", "n sweep, symmetry split"), ("j=", "jittered n sweep, full LMI")):
+        k = fit_exponent(rows, prefix)
+        if k is not None:
+            print(f"fitted exponent ({what}: remote + verify time ~ dim^k): {k:.2f}")
     if args.plot:
         plot(rows, args.plot)
         print(f"wrote {args.plot}")

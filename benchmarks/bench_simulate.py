@@ -4,8 +4,10 @@ Throughput is counted in fast-rate (T0) platform steps per second, summed
 over runs.  The reference is ``control.forced_response`` on the same linear
 local-only closed loop (chi+ = A0 chi + B0 r plus the load input), one run per
 call, in one process.  Ours: :func:`maglevctl.core.simulate.monte_carlo`
-batched over runs, with the linear plant (same loop, plus noise, delays and
-saturation) and with the nonlinear plant (RK4 substeps).
+batched over runs, with the linear plant (same loop, plus noise and
+saturation), with the nonlinear plant (RK4 substeps, parameter spreads), and
+the hierarchical loop on the linear plant (the certified remote level of
+``design-remote``: Kalman filter, delays, freeze/sync timing), for scale.
 
 Usage: ``python benchmarks/bench_simulate.py [--runs 512] [--duration 2]``
 """
@@ -21,7 +23,7 @@ import numpy as np
 
 from maglevctl.core.simulate import Experiment, monte_carlo, rk4_substeps
 from maglevctl.spec import load_spec_file
-from maglevctl.workflow import run_design_local
+from maglevctl.workflow import run_design_local, run_design_remote
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,7 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=512)
     ap.add_argument("--duration", type=float, default=2.0)
-    ap.add_argument("--reference-runs", type=int, default=20)
+    ap.add_argument("--reference-runs", type=int, default=60)
     args = ap.parse_args()
     loaded = load_spec_file(ROOT / "plants" / "triple_maglev.yaml")
     spec = loaded.spec
@@ -47,15 +49,19 @@ def main() -> None:
     ref_rate = args.reference_runs * n_steps / (time.perf_counter() - t0)
     print(f"control.forced_response (linear local loop, 1 run/call): {ref_rate:,.0f} steps/s")
 
+    hier = run_design_remote(spec, design, per_delay=False).design
     rates = {}
-    for model in ("linear", "nonlinear"):
-        exp = Experiment(spec=spec, local=design.local, remote=None, kalman=None, duration=args.duration,
+    for label, model, remote in (("linear plant, local only", "linear", None),
+                                 ("nonlinear plant, local only", "nonlinear", None),
+                                 ("linear plant, hierarchical", "linear", hier)):
+        exp = Experiment(spec=spec, local=design.local, remote=None if remote is None else remote.remote,
+                         kalman=None if remote is None else remote.kalman, duration=args.duration,
                          plant_model=model, uncertainty=model == "nonlinear", substeps=rk4_substeps(spec))
         t0 = time.perf_counter()
         monte_carlo(exp, args.runs, seed=0)
-        rates[model] = args.runs * n_steps / (time.perf_counter() - t0)
-        print(f"maglevctl monte_carlo, {model} plant ({args.runs} runs, batches of 128): {rates[model]:,.0f} steps/s"
-              f"  ratio {rates[model] / ref_rate:.1f}x")
+        rates[label] = args.runs * n_steps / (time.perf_counter() - t0)
+        print(f"maglevctl monte_carlo, {label} ({args.runs} runs, batches of 128): {rates[label]:,.0f} steps/s"
+              f"  ratio {rates[label] / ref_rate:.1f}x")
 
 
 if __name__ == "__main__":

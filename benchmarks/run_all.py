@@ -5,8 +5,9 @@ Runs, from the repository root and in this order:
 a. ``benchmarks/bench_remote.py``: design-remote on the paper's rig against
    the straightforward cvxpy script;
 b. ``benchmarks/bench_scale.py``: design-remote + verify for n = 3, 4, 6, 8,
-   12 at N = 4 and for N = 2, 4, 6, 8 on the paper's rig (each case in its
-   own process), with the log-log plot in ``benchmarks/plots/``;
+   12 at N = 4 (regular polygons, symmetry split), for jittered polygons of
+   n = 3, 4, 6, 8 (full LMI), and for N = 2, 4, 6, 8 on the paper's rig (each
+   case in its own process), with the log-log plot in ``benchmarks/plots/``;
 c. ``benchmarks/bench_simulate.py``: Monte Carlo throughput (if present);
 d. ``benchmarks/bench_startup.py``: start-up time of ``maglevctl --help``.
 
@@ -38,7 +39,7 @@ def _run(label: str, args: list[str]) -> int:
 def main(argv: list[str]) -> int:
     codes = [
         _run("remote vs straightforward", ["-m", "benchmarks.bench_remote"]),
-        _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), *argv]),
+        _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), "--jittered", "3,4,6,8", *argv]),
     ]
     if (ROOT / "benchmarks" / "bench_simulate.py").exists():
         codes.append(_run("simulate throughput", ["benchmarks/bench_simulate.py"]))

@@ -163,18 +163,22 @@ def verify_design(
     P = np.linalg.inv(r.X)
     P = 0.5 * (P + P.T)
     source = "P = X^-1 from the design"
-    flt = certify.lyapunov_check_float(Acls, P, lam)
-    if not flt.passed:
-        alt, how = _independent_lyapunov(Acls, lam)
-        if alt is not None and certify.lyapunov_check_float(Acls, alt, lam).passed:
-            P, source = alt, f"{how} (X^-1 failed the float check)"
-            flt = certify.lyapunov_check_float(Acls, P, lam)
-    checks["lyapunov_float"] = _with_source(flt, source)
     lam_q = exact.decay_factor_lower_bound(r.theta, T)
     # The exact check proves the decrease for the exact A*(d) - B*(d) F of the
-    # stored doubles, not for its floating-point rounding.
+    # stored doubles, not for its floating-point rounding.  It is tried on the
+    # design's own P first (its float check is informational: a badly
+    # conditioned X fails the relative margin while the exact check holds);
+    # only if the exact check fails is an independent P looked for.
     Acls_exact = {d: exact.closed_loop_exact(A[d], B[d], r.F) for d in sorted(A)}
-    checks["lyapunov_exact"] = _with_source(certify.lyapunov_check_exact(Acls_exact, P, lam_q), source)
+    exact_check = certify.lyapunov_check_exact(Acls_exact, P, lam_q)
+    if not exact_check.passed:
+        alt, how = _independent_lyapunov(Acls, lam)
+        if alt is not None:
+            alt_check = certify.lyapunov_check_exact(Acls_exact, alt, lam_q)
+            if alt_check.passed:
+                P, source, exact_check = alt, f"{how} (X^-1 failed the exact check)", alt_check
+    checks["lyapunov_float"] = _with_source(certify.lyapunov_check_float(Acls, P, lam), source)
+    checks["lyapunov_exact"] = _with_source(exact_check, source)
 
     probs = dict(zip(r.delays, r.probabilities))
     checks["mean_square"] = certify.mean_square_stability(Acls, probs)

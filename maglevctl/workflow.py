@@ -213,6 +213,21 @@ def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: d
     return cyclic_blocks(A, B, *gp)
 
 
+#: The per-delay searches stop at this multiple of the common theta_max: they
+#: answer "does a delay alone allow much more than the common gain?", and
+#: above twice the common rate the answer is yes whatever the exact value
+#: (at 36 states each extra doubling of the bracket costs ~10 s).
+PER_DELAY_CAP_FACTOR = 2.0
+
+
+def per_delay_cap(theta_common: float, T: float) -> float:
+    """Upper end of the per-delay searches [1/s] (see PER_DELAY_CAP_FACTOR)."""
+    from maglevctl.core.lmi import THETA_CAP_CONTRACTION
+
+    full = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T)
+    return min(full, PER_DELAY_CAP_FACTOR * theta_common) if theta_common > 0 else full
+
+
 #: Bisection tolerance [1/s] of the per-delay limits: they are reported to
 #: show whether the delay set or the plant limits theta, not used for a gain,
 #: so a coarser search (a third of the solves) is enough.
@@ -252,14 +267,17 @@ def run_design_remote(
     common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
     per_kw = dict(tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
+    # The per-delay searches stop at PER_DELAY_CAP_FACTOR x the common rate (set after the common design).
     if blocks is None:
         result = design_common_gain(A, B, T, **common_kw)
+        per_kw["theta_cap"] = per_delay_cap(result.theta_max, T)
         limits = (best_decay_per_delay(A, B, T, theta_floor=result.theta_max, floor_gain=result.F, **per_kw)
                   if per_delay else {})
     else:
         from maglevctl.core.symmetry import best_decay_per_delay_blocks, design_common_gain_blocks
 
         result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
+        per_kw["theta_cap"] = per_delay_cap(result.theta_max, T)
         limits = (best_decay_per_delay_blocks(blocks, A, B, T, theta_floor=result.theta_max, **per_kw)
                   if per_delay else {})
     ol = open_loop_decay(A, T)

@@ -108,7 +108,7 @@ def test_tampered_X_is_not_trusted(paper_design, tmp_path):
     assert result.exit_code == 0, result.output
     cert = json.loads(design.with_suffix(".cert.json").read_text())
     exact_check = next(c for c in cert["checks"] if c["name"] == "lyapunov_exact")
-    assert "(X^-1 failed the float check)" in exact_check["method"]
+    assert "(X^-1 failed the exact check)" in exact_check["method"]
     assert "P from a discrete Lyapunov equation" in exact_check["method"] or "P from an independent LMI" in \
         exact_check["method"]
 

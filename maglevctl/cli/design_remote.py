@@ -89,6 +89,8 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
     """JSON-ready summary of a remote design stage."""
     import numpy as np
 
+    from maglevctl.workflow import per_delay_cap
+
     r = stage.design.remote
     res = stage.result
     return {
@@ -109,6 +111,8 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
         # null: that delay alone cannot be stabilised (no verified gain even at theta = 0)
         "theta_per_delay_alone": {str(d): (v.theta_max if np.isfinite(v.theta_max) else None)
                                   for d, v in sorted(stage.per_delay.items())},
+        # the per-delay searches stop here: a value at the cap means "at least"
+        "theta_per_delay_cap": per_delay_cap(r.theta_max, r.T) if stage.per_delay else None,
         "per_delay_gain_radii": {
             str(d): {str(k): x for k, x in sorted(v.spectral_radii.items())} for d, v in sorted(stage.per_delay.items())
         },
@@ -132,7 +136,14 @@ def print_remote_summary(s: dict[str, Any]) -> None:
     typer.echo(f"  closed-loop spectral radius per delay: {radii} (bound exp(-theta T) = {s['bound_exp_minus_theta_T']:.4f})")
     typer.echo(f"  what limits theta: open loop (F = 0) {s['theta_open_loop']:.3f} 1/s", nl=False)
     if s["theta_per_delay_alone"]:
-        alone = ", ".join(f"d={d}: {'none' if v is None else f'{v:.2f}'}" for d, v in s["theta_per_delay_alone"].items())
+        cap = s["theta_per_delay_cap"]
+
+        def _alone(v: float | None) -> str:
+            if v is None:
+                return "none"
+            return f">= {v:.2f}" if cap is not None and v >= cap - 1.0 else f"{v:.2f}"
+
+        alone = ", ".join(f"d={d}: {_alone(v)}" for d, v in s["theta_per_delay_alone"].items())
         typer.echo(f"; each delay alone {alone} 1/s; common {s['theta_max']:.2f} 1/s")
         worst = []
         for d, radii_d in s["per_delay_gain_radii"].items():

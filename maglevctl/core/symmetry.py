@@ -280,13 +280,14 @@ def best_decay_per_delay_blocks(
     tol: float = 0.1,
     solver: str = "auto",
     theta_floor: float | None = None,
+    theta_cap: float | None = None,
 ):
     """:func:`maglevctl.core.lmi.best_decay_per_delay` block by block: each delay's rate is its
     smallest block rate, its gain the assembled block gains."""
     from maglevctl.core.lmi import DelayDecay, _rho, best_decay_per_delay
 
     ds = sorted(A_stars)
-    per_block = [best_decay_per_delay(a, b, T, tol=tol, solver=solver, theta_floor=theta_floor)
+    per_block = [best_decay_per_delay(a, b, T, tol=tol, solver=solver, theta_floor=theta_floor, theta_cap=theta_cap)
                  for a, b in blocks.split(A_stars, B_stars)]
     # (no floor gain per block: a block search ending below the common rate reports what it found)
     out = {}
