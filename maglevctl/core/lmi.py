@@ -633,6 +633,23 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
     return lo, hi
 
 
+def design_rate(theta_max: float, backoff: float, theta_design: float | None) -> float:
+    """The rate the written gain is re-solved at: ``theta_design``, else ``backoff * theta_max``.
+
+    Raises
+    ------
+    InfeasibleError
+        If ``theta_design`` exceeds the certified ``theta_max``.
+    """
+    if theta_design is None:
+        return backoff * theta_max
+    if theta_design > theta_max:
+        raise InfeasibleError(
+            f"remote_design.theta_design {theta_design:g} 1/s exceeds the largest certified common decay "
+            f"rate {theta_max:.4g} 1/s; choose a rate at or below it")
+    return float(theta_design)
+
+
 def design_common_gain(
     A_stars: Mapping[int, np.ndarray],
     B_stars: Mapping[int, np.ndarray],
@@ -727,11 +744,7 @@ def design_common_gain(
         )
     # Largest verified rate: the best certificate seen (>= the bracket's lo).
     theta_max = S.best[0]
-    if theta_design is not None and theta_design > theta_max:
-        raise InfeasibleError(
-            f"remote_design.theta_design {theta_design:g} 1/s exceeds the largest certified common decay "
-            f"rate {theta_max:.4g} 1/s; choose a rate at or below it")
-    theta_used = backoff * theta_max if theta_design is None else float(theta_design)
+    theta_used = design_rate(theta_max, backoff, theta_design)
     final = S.run(theta_used) if resolve else None
     if final is None:
         theta_cert, F, X = S.best

@@ -223,9 +223,10 @@ def design_common_gain_blocks(
         _rho,
         certified_decay,
         design_common_gain,
+        design_rate,
         solve_at,
     )
-    from maglevctl.errors import DesignError, InfeasibleError
+    from maglevctl.errors import DesignError
 
     t0 = time.perf_counter()
     backoff = BACKOFF_FRACTION if backoff is None else backoff
@@ -233,11 +234,7 @@ def design_common_gain_blocks(
     results = [design_common_gain(a, b, T, theta_bounds=theta_bounds, tol=tol, solver=solver, on_step=on_step,
                                   resolve=False) for a, b in parts]
     theta_max = min(r.theta_max for r in results)
-    if theta_design is not None and theta_design > theta_max:
-        raise InfeasibleError(
-            f"remote_design.theta_design {theta_design:g} 1/s exceeds the largest certified common decay "
-            f"rate {theta_max:.4g} 1/s; choose a rate at or below it")
-    theta_used = backoff * theta_max if theta_design is None else float(theta_design)
+    theta_used = design_rate(theta_max, backoff, theta_design)
     Fs, Xs, steps = [], [], [s for r in results for s in r.steps]
     for (a, b), r in zip(parts, results):
         got = solve_at(a, b, T, theta_used, solver)
