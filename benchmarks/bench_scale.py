@@ -164,7 +164,7 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
     fits = [f"{name}: ~dim^{v:.1f}" for name, v in (("split", k), ("full", kj)) if v is not None]
     ax.set_title("remote design + verify at scale" + (f" ({', '.join(fits)})" if fits else ""), fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(loc="lower right", fontsize=8)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
