@@ -7,6 +7,7 @@ them, so there is one way to run each stage.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -228,6 +229,16 @@ def per_delay_cap(theta_common: float, T: float) -> float:
     return min(full, PER_DELAY_CAP_FACTOR * theta_common) if theta_common > 0 else full
 
 
+#: ... and at least this fraction of the common theta_max: the report says
+#: whether a delay alone allows much more, which 5 % resolves.
+PER_DELAY_REL_TOLERANCE = 0.05
+
+#: From this many lifted states the per-delay searches of the full LMI run in
+#: one process per core (each solve takes seconds there; below, the process
+#: start-up is not worth it).
+PER_DELAY_PARALLEL_STATES = 30
+
+
 #: Bisection tolerance [1/s] of the per-delay limits: they are reported to
 #: show whether the delay set or the plant limits theta, not used for a gain,
 #: so a coarser search (a third of the solves) is enough.
@@ -267,11 +278,15 @@ def run_design_remote(
     common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
     per_kw = dict(tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
+    n_states = next(iter(A.values())).shape[0]
     # The per-delay searches stop at PER_DELAY_CAP_FACTOR x the common rate (set after the common design).
     if blocks is None:
         result = design_common_gain(A, B, T, **common_kw)
         per_kw["theta_cap"] = per_delay_cap(result.theta_max, T)
-        limits = (best_decay_per_delay(A, B, T, theta_floor=result.theta_max, floor_gain=result.F, **per_kw)
+        per_kw["tol"] = max(per_kw["tol"], PER_DELAY_REL_TOLERANCE * result.theta_max)
+        workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
+        limits = (best_decay_per_delay(A, B, T, theta_floor=result.theta_max, floor_gain=result.F, workers=workers,
+                                       **per_kw)
                   if per_delay else {})
     else:
         from maglevctl.core.symmetry import best_decay_per_delay_blocks, design_common_gain_blocks

@@ -181,3 +181,20 @@ def test_design_rate_and_backoff_choose_the_written_gain():
     assert res.theta_used == pytest.approx(0.5 * res.theta_max)
     with pytest.raises(InfeasibleError, match="theta_design 0.5 1/s exceeds the largest certified"):
         design_common_gain(A, B, 1.0, tol=0.01, theta_design=0.5)  # the optimum is ln 1.5 = 0.405
+
+
+def test_per_delay_from_a_floor_in_processes_matches_in_turn():
+    """Scalar pair a = 2, b in {1, 2}: each delay alone allows deadbeat (f = a / b), so from the common
+    optimum ln 1.5 as floor every search reaches its cap, with a gain numpy confirms.  Processes or
+    not, the same numbers, bit for bit."""
+    A = {1: np.array([[2.0]]), 2: np.array([[2.0]])}
+    B = {1: np.array([[1.0]]), 2: np.array([[2.0]])}
+    floor = np.log(1.5)
+    serial = best_decay_per_delay(A, B, 1.0, tol=0.05, theta_cap=3.0, theta_floor=floor)
+    assert all(v.theta_max == pytest.approx(3.0) for v in serial.values())
+    for d, v in serial.items():  # each delay's gain contracts by e^-3 at its own delay (numpy)
+        assert abs(2.0 - B[d][0, 0] * v.F[0, 0]) < np.exp(-3.0) * (1 + 1e-6)
+    parallel = best_decay_per_delay(A, B, 1.0, tol=0.05, theta_cap=3.0, theta_floor=floor, workers=2)
+    for d in A:
+        assert parallel[d].theta_max == serial[d].theta_max
+        np.testing.assert_array_equal(parallel[d].F, serial[d].F)

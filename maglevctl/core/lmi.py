@@ -787,6 +787,41 @@ def solve_at(
     return F, X, step.theta_certified, step
 
 
+def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
+    """One delay's search (module level, so a process pool can run it): (theta_max, F) or (-inf, None)."""
+    A, B, T, tol, solver, theta_cap, theta_floor = args
+    cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
+    if theta_floor is not None and 0 < theta_floor < cap:
+        # The floor is known to be reached (by the common gain), so it needs no
+        # solve: probe the cap, then bisect [floor, cap] with single solves,
+        # each verified solve lifting lo to the rate it certifies.
+        lo, hi, best = float(theta_floor), float(cap), None
+        trial = hi
+        while True:
+            got = solve_at({0: A}, {0: B}, T, trial, solver)
+            if got is not None:
+                best = got
+                lo = max(trial, min(got[2], hi))
+                if trial >= hi:
+                    break
+            else:
+                hi = trial
+            if hi - lo <= tol:
+                break
+            trial = 0.5 * (lo + hi)
+        if best is not None:
+            return lo, best[0]
+        return float("-inf"), None  # the caller reports the floor with the common gain
+    for bounds in [None]:
+        try:
+            res = design_common_gain({0: A}, {0: B}, T, tol=tol, solver=solver, theta_cap=theta_cap,
+                                     theta_bounds=bounds, resolve=False)
+        except InfeasibleError:
+            continue
+        return float(res.theta_max), res.F
+    return float("-inf"), None
+
+
 def best_decay_per_delay(
     A_stars: Mapping[int, np.ndarray],
     B_stars: Mapping[int, np.ndarray],
@@ -797,6 +832,7 @@ def best_decay_per_delay(
     theta_cap: float | None = None,
     theta_floor: float | None = None,
     floor_gain: np.ndarray | None = None,
+    workers: int = 1,
 ) -> dict[int, DelayDecay]:
     """The same search with one delay at a time (what each delay alone allows).
 
@@ -806,6 +842,8 @@ def best_decay_per_delay(
     verified gain without the backed-off re-solve.  ``floor_gain`` is the gain
     that certifies the floor (the common gain): a delay whose own search ends
     below the floor (a coarse tolerance) reports the floor and that gain.
+    ``workers`` > 1 runs the delays' searches in that many processes (each
+    search is deterministic, so the result does not depend on it).
 
     Returns
     -------
@@ -815,21 +853,24 @@ def best_decay_per_delay(
         theta_max = -inf and F of zeros.
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
+    jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor) for d in ds]
+    found = None
+    if workers > 1 and len(ds) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            with ProcessPoolExecutor(max_workers=min(workers, len(ds)),
+                                     mp_context=multiprocessing.get_context("fork")) as pool:
+                found = list(pool.map(_delay_alone, jobs))
+        except (OSError, ValueError, RuntimeError):  # no fork here, or no processes: run them in turn
+            found = None
+    if found is None:
+        found = [_delay_alone(job) for job in jobs]
     out: dict[int, DelayDecay] = {}
-    cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
-    for d in ds:
-        theta, F = float("-inf"), np.zeros((B_list[0].shape[1], A_list[0].shape[0]))
-        # From the floor first (the common rate: a thin feasible set there can
-        # fail the check), else the full search from the open-loop rate.
-        tries = [(float(theta_floor), None)] if theta_floor is not None and 0 < theta_floor < cap else []
-        for bounds in tries + [None]:
-            try:
-                res = design_common_gain({d: A_stars[d]}, {d: B_stars[d]}, T, tol=tol, solver=solver,
-                                         theta_cap=theta_cap, theta_bounds=bounds, resolve=False)
-            except InfeasibleError:
-                continue
-            theta, F = res.theta_max, res.F
-            break
+    for d, (theta, F) in zip(ds, found):
+        if F is None:
+            F = np.zeros((B_list[0].shape[1], A_list[0].shape[0]))
         if floor_gain is not None and theta_floor is not None and theta < theta_floor:
             theta, F = float(theta_floor), np.asarray(floor_gain)
         radii = {dd: _rho(A - B @ F) for dd, A, B in zip(ds, A_list, B_list)}
