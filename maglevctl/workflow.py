@@ -214,11 +214,25 @@ def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: d
     return cyclic_blocks(A, B, *gp)
 
 
+#: Bisection tolerance [1/s] of the per-delay limits: they are reported to
+#: show whether the delay set or the plant limits theta, not used for a gain,
+#: so a coarser search (a third of the solves) is enough.
+PER_DELAY_TOLERANCE = 1.0
+
+#: ... and at least this fraction of the common theta_max: the report says
+#: whether a delay alone allows much more, which 5 % resolves.
+PER_DELAY_REL_TOLERANCE = 0.05
+
 #: The per-delay searches stop at this multiple of the common theta_max: they
 #: answer "does a delay alone allow much more than the common gain?", and
 #: above twice the common rate the answer is yes whatever the exact value
 #: (at 36 states each extra doubling of the bracket costs ~10 s).
 PER_DELAY_CAP_FACTOR = 2.0
+
+#: From this many lifted states the per-delay searches of the full LMI run in
+#: one process per core (each solve takes seconds there; below, the process
+#: start-up is not worth it).
+PER_DELAY_PARALLEL_STATES = 30
 
 
 def per_delay_cap(theta_common: float, T: float) -> float:
@@ -229,20 +243,20 @@ def per_delay_cap(theta_common: float, T: float) -> float:
     return min(full, PER_DELAY_CAP_FACTOR * theta_common) if theta_common > 0 else full
 
 
-#: ... and at least this fraction of the common theta_max: the report says
-#: whether a delay alone allows much more, which 5 % resolves.
-PER_DELAY_REL_TOLERANCE = 0.05
+def _per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result, blocks, tol: float,
+                      solver: str) -> dict:
+    """What each delay alone allows, from the common rate up to PER_DELAY_CAP_FACTOR times it."""
+    from maglevctl.core.lmi import best_decay_per_delay
 
-#: From this many lifted states the per-delay searches of the full LMI run in
-#: one process per core (each solve takes seconds there; below, the process
-#: start-up is not worth it).
-PER_DELAY_PARALLEL_STATES = 30
+    kw = dict(tol=max(tol, PER_DELAY_TOLERANCE, PER_DELAY_REL_TOLERANCE * result.theta_max), solver=solver,
+              theta_cap=per_delay_cap(result.theta_max, T), theta_floor=result.theta_max)
+    if blocks is not None:
+        from maglevctl.core.symmetry import best_decay_per_delay_blocks
 
-
-#: Bisection tolerance [1/s] of the per-delay limits: they are reported to
-#: show whether the delay set or the plant limits theta, not used for a gain,
-#: so a coarser search (a third of the solves) is enough.
-PER_DELAY_TOLERANCE = 1.0
+        return best_decay_per_delay_blocks(blocks, A, B, T, **kw)
+    n_states = next(iter(A.values())).shape[0]
+    workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
+    return best_decay_per_delay(A, B, T, floor_gain=result.F, workers=workers, **kw)
 
 
 @dataclass(frozen=True)
@@ -265,7 +279,7 @@ def run_design_remote(
 ) -> RemoteStage:
     """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (DESIGN.md 4)."""
     from maglevctl.core.kalman import design_kalman
-    from maglevctl.core.lmi import best_decay_per_delay, design_common_gain, open_loop_decay
+    from maglevctl.core.lmi import design_common_gain, open_loop_decay
 
     opts = spec.remote_design
     use_integral = opts.integral if integral is None else integral
@@ -277,24 +291,13 @@ def run_design_remote(
     blocks = symmetry_blocks(spec, design, loop, A, B, use_integral) if opts.symmetry else None
     common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
-    per_kw = dict(tol=max(opts.tolerance, PER_DELAY_TOLERANCE), solver=use_solver)
-    n_states = next(iter(A.values())).shape[0]
-    # The per-delay searches stop at PER_DELAY_CAP_FACTOR x the common rate (set after the common design).
     if blocks is None:
         result = design_common_gain(A, B, T, **common_kw)
-        per_kw["theta_cap"] = per_delay_cap(result.theta_max, T)
-        per_kw["tol"] = max(per_kw["tol"], PER_DELAY_REL_TOLERANCE * result.theta_max)
-        workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
-        limits = (best_decay_per_delay(A, B, T, theta_floor=result.theta_max, floor_gain=result.F, workers=workers,
-                                       **per_kw)
-                  if per_delay else {})
     else:
-        from maglevctl.core.symmetry import best_decay_per_delay_blocks, design_common_gain_blocks
+        from maglevctl.core.symmetry import design_common_gain_blocks
 
         result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
-        per_kw["theta_cap"] = per_delay_cap(result.theta_max, T)
-        limits = (best_decay_per_delay_blocks(blocks, A, B, T, theta_floor=result.theta_max, **per_kw)
-                  if per_delay else {})
+    limits = _per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver) if per_delay else {}
     ol = open_loop_decay(A, T)
     n_psi = next(iter(fam.A_star.values())).shape[0]
     kal = design_kalman(fam.A_star, fam.C_star, spec.kalman.V * np.eye(n_psi), spec.kalman.W * np.eye(spec.n_actuators))

@@ -141,7 +141,7 @@ def print_remote_summary(s: dict[str, Any]) -> None:
         def _alone(v: float | None) -> str:
             if v is None:
                 return "none"
-            return f">= {v:.2f}" if cap is not None and v >= cap - 1.0 else f"{v:.2f}"
+            return f">= {v:.2f}" if cap is not None and v >= cap * (1 - 1e-9) else f"{v:.2f}"
 
         alone = ", ".join(f"d={d}: {_alone(v)}" for d, v in s["theta_per_delay_alone"].items())
         typer.echo(f"; each delay alone {alone} 1/s; common {s['theta_max']:.2f} 1/s")
