@@ -320,3 +320,54 @@ def run_design_remote(
     new = replace(design, remote=remote, kalman=kalman,
                   local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
     return RemoteStage(new, result, limits, ol, blocks)
+
+
+#: The trade-off table stops this fraction short of theta_max (the feasible
+#: set is thin at the optimum and the gain there is not a design candidate).
+TRADEOFF_TOP_FRACTION = 0.98
+
+
+def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str | None = None) -> list[dict]:
+    """Gain and static load offset of the certified gain at ``points`` rates, for choosing theta_design.
+
+    Rates evenly spaced from just above the open-loop rate (or 0) to
+    TRADEOFF_TOP_FRACTION of theta_max; at each one the margin LMI is solved
+    once (block by block with the symmetry split), its gain checked like any
+    other, and the linear model's static offset under the spec's load
+    computed with the stage's Kalman gains.  Rates whose solve fails the
+    check are left out.
+    """
+    from dataclasses import replace
+
+    from maglevctl.core.lmi import solve_at
+    from maglevctl.core.simulate import static_prediction
+    from maglevctl.core.controllers import most_probable_delay
+
+    design = stage.design
+    r = design.remote
+    A, B = (r.A_aug, r.B_aug) if r.integral else (r.A_star, r.B_star)
+    use_solver = spec.remote_design.solver if solver is None else solver
+    lo = max(0.0, r.theta_open_loop) if np.isfinite(r.theta_open_loop) else 0.0
+    hi = TRADEOFF_TOP_FRACTION * r.theta_max
+    if points < 1 or not hi > lo:
+        return []
+    thetas = [hi] if points == 1 else list(np.linspace(lo + (hi - lo) / points, hi, points))
+    blocks = stage.symmetry
+    rows = []
+    for theta in thetas:
+        if blocks is None:
+            got = solve_at(A, B, r.T, float(theta), use_solver)
+            F = None if got is None else got[0]
+        else:
+            parts = [solve_at(a, b, r.T, float(theta), use_solver) for a, b in blocks.split(A, B)]
+            F = None if any(p is None for p in parts) else blocks.join_gain([p[0] for p in parts])
+        if F is None:
+            continue
+        rho = max(float(np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ F)))) for d in sorted(A))
+        offset = None
+        if spec.disturbances.load is not None:
+            pred = static_prediction(spec, design.local, replace(r, F=F), design.kalman)
+            offset = pred.hierarchical_z.get(most_probable_delay(r))
+        rows.append({"theta": float(theta), "gain_norm": float(np.linalg.norm(F, 2)), "max_spectral_radius": rho,
+                     "static_load_offset_m": offset})
+    return rows

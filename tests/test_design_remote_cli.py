@@ -26,12 +26,24 @@ def test_contract_of_remote_groups(paper_design):
 
 def test_bare_form_designs_local_first(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), "--no-per-delay", "--json"])
+    result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), "--no-per-delay", "--json",
+                                      "--tradeoff", "3"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["output"] == "design.h5" and (tmp_path / "design.h5").exists()
     assert summary["F_shape"] == [3, 21]
     assert all(r < 1 for r in summary["spectral_radius"].values())
+    # The trade-off table: 3 rates evenly spaced above the open-loop rate up to 0.98 theta_max, each
+    # gain contracting faster than its rate asks; the remote level adds to the local-only offset.
+    import numpy as np
+
+    lo, hi = summary["theta_open_loop"], 0.98 * summary["theta_max"]
+    rows = summary["tradeoff"]
+    np.testing.assert_allclose([r["theta"] for r in rows], np.linspace(lo + (hi - lo) / 3, hi, 3), rtol=1e-12)
+    local = summary["static_load_offset_m"]["local_only"]
+    for r in rows:
+        assert r["max_spectral_radius"] < np.exp(-r["theta"] * summary["T"])
+        assert r["gain_norm"] > 0 and r["static_load_offset_m"] > local > 0
 
 
 def test_design_from_another_spec_is_refused(paper_design, tmp_path):
@@ -70,4 +82,4 @@ def test_design_without_local_is_refused(tmp_path):
 def test_unknown_solver(tmp_path):
     result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), "--solver", "MOSEKX"])
     assert result.exit_code == 2
-    assert result.stderr.strip() == "Error: --solver: unknown solver 'MOSEKX' (choose auto, CVXOPT, CLARABEL or SCS)"
+    assert result.stderr.strip() == "Error: --solver: unknown solver 'MOSEKX' (choose auto, IPM, CVXOPT, CLARABEL or SCS)"

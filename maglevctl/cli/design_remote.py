@@ -21,8 +21,13 @@ def design_remote(
     integral: bool | None = typer.Option(
         None, "--integral/--no-integral", help="Remote integral action [default: the spec's remote_design.integral]."
     ),
-    solver: str | None = typer.Option(None, "--solver", help="SDP solver: auto, CVXOPT, CLARABEL or SCS."),
+    solver: str | None = typer.Option(None, "--solver", help="SDP solver: auto (IPM), IPM, CVXOPT, CLARABEL or SCS."),
     per_delay: bool = typer.Option(True, "--per-delay/--no-per-delay", help="Also report each delay's best rate alone."),
+    tradeoff: int = typer.Option(
+        0, "--tradeoff", min=0, max=50,
+        help="Also tabulate gain norm and static load offset of the certified gain at this many rates up to "
+             "theta_max (for choosing remote_design.theta_design).",
+    ),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
 ) -> None:
     """Design the common remote gain over the delay set, and the delay-dependent Kalman gains.
@@ -39,8 +44,8 @@ def design_remote(
         from maglevctl.spec import load_spec_file
         from maglevctl.workflow import run_design_local, run_design_remote
 
-        if solver is not None and solver.upper() not in ("AUTO", "CVXOPT", "CLARABEL", "SCS"):
-            raise InputFileError(f"--solver: unknown solver '{solver}' (choose auto, CVXOPT, CLARABEL or SCS)")
+        if solver is not None and solver.upper() not in ("AUTO", "IPM", "CVXOPT", "CLARABEL", "SCS"):
+            raise InputFileError(f"--solver: unknown solver '{solver}' (choose auto, IPM, CVXOPT, CLARABEL or SCS)")
         loaded = load_spec_file(plant)
         out = output if output is not None else (design if design is not None else Path("design.h5"))
         guard_design_output(out)
@@ -60,6 +65,10 @@ def design_remote(
         )
         write_design_output(out, stage.design)
         summary = remote_summary(loaded.spec, stage)
+        if tradeoff:
+            from maglevctl.workflow import rate_tradeoff
+
+            summary["tradeoff"] = rate_tradeoff(loaded.spec, stage, tradeoff, stage.design.remote.solver)
         summary["output"] = str(out)
         if json_out:
             echo_json(summary)
@@ -174,4 +183,11 @@ def print_remote_summary(s: dict[str, Any]) -> None:
         typer.echo(f"  cyclic symmetry {sym['group']}: the LMI split into {len(sym['block_states'])} frequency blocks of "
                    f"{', '.join(map(str, sym['block_states']))} states (gain and certificate re-checked on the full model)")
     typer.echo(f"  solver {s['solver']}, {s['n_solves']} solves, {s['solve_time_s']:.2f} s")
+    if s.get("tradeoff"):
+        typer.echo("  rate against gain (certified gains, one solve each; choose remote_design.theta_design):")
+        typer.echo(f"    {'theta [1/s]':>11}  {'||F||_2':>9}  {'max rho':>7}  {'static offset':>13}")
+        for row in s["tradeoff"]:
+            off = "-" if row["static_load_offset_m"] is None else f"{row['static_load_offset_m'] * 1e3:.3g} mm"
+            typer.echo(f"    {row['theta']:>11.2f}  {row['gain_norm']:>9.4g}  {row['max_spectral_radius']:>7.4f}  "
+                       f"{off:>13}")
     typer.echo(f"wrote {s['output']}")
