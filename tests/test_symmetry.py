@@ -23,8 +23,14 @@ def _generated(n: int, jitter: float = 0.0):
     from maglevctl.core.generator import PolygonOptions, polygon_plant
     from maglevctl.spec.load import LoadedSpec
 
-    spec = validate_spec(polygon_plant(PolygonOptions(n=n, N=4, jitter=jitter, seed=1)))
-    loaded = LoadedSpec(spec=spec, path=None, text="", sha256="")
+    import yaml
+
+    from maglevctl.spec.load import sha256_text
+
+    mapping = polygon_plant(PolygonOptions(n=n, N=4, jitter=jitter, seed=1))
+    text = yaml.safe_dump(mapping, sort_keys=False)
+    spec = validate_spec(mapping)
+    loaded = LoadedSpec(spec=spec, path=None, text=text, sha256=sha256_text(text))
     design = run_design_local(loaded).design
     loop = local_loop_of(spec, design)
     return spec, design, loop, lift_design(spec, loop)
@@ -118,3 +124,38 @@ def test_integral_action_on_an_over_actuated_platform_integrates_what_moves(four
     assert A[1].shape == (n_psi + 3, n_psi + 3)
     pbh = np.linalg.svd(np.hstack([A[1] - np.eye(n_psi + 3), B[1]]), compute_uv=False)
     assert pbh[-1] > 1e-8 * pbh[0]  # now controllable at z = 1 (~2e-7 of the largest; the naive pair below 1e-9)
+
+
+def test_integral_design_on_four_maglevs_verifies_and_a_changed_C_int_does_not(four):
+    """The n = 4 integral design passes verify; the same design with C_int's rows mixed (another
+    orthonormal basis, so the controller would integrate other combinations) fails model_match."""
+    import dataclasses
+
+    from maglevctl.verification import verify_design
+    from maglevctl.workflow import run_design_remote
+
+    spec, design, loop, fam = four
+    d = run_design_remote(spec, design, integral=True, per_delay=False).design
+    assert d.remote.C_int is not None and d.remote.F.shape == (4, fam.A_star[1].shape[0] + 3)
+    assert verify_design(d, "0" * 64, None).passed
+    c, s = np.cos(0.3), np.sin(0.3)
+    Q = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    bad = dataclasses.replace(d, remote=dataclasses.replace(d.remote, C_int=Q @ d.remote.C_int))
+    res = verify_design(bad, "0" * 64, None)
+    assert not res.passed and "model_match" in res.failed
+
+
+def test_design_file_round_trips_C_int(four, tmp_path):
+    import dataclasses
+
+    from maglevctl.artefacts.design_h5 import read_design, write_design
+    from maglevctl.workflow import run_design_remote
+
+    spec, design, loop, fam = four
+    d = run_design_remote(spec, design, integral=True, per_delay=False).design
+    write_design(tmp_path / "d.h5", d)
+    back = read_design(tmp_path / "d.h5").remote
+    np.testing.assert_array_equal(back.C_int, d.remote.C_int)
+    plain = run_design_remote(spec, design, integral=False, per_delay=False).design
+    write_design(tmp_path / "p.h5", dataclasses.replace(plain))
+    assert read_design(tmp_path / "p.h5").remote.C_int is None
