@@ -15,6 +15,19 @@ ROOT = Path(__file__).resolve().parent.parent
 PLANTS = ROOT / "plants"
 
 
+def load_example(name: str):
+    """Import ``examples/<name>.py`` as module ``name`` (registered in sys.modules, so dataclasses and
+    pickling inside it resolve)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.fixture(scope="session")
 def triple_spec():
     from maglevctl.spec import load_spec

@@ -8,9 +8,7 @@ against a binomial acceptance band derived below.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,19 +19,11 @@ from maglevctl.artefacts.logs import read_q_log
 from maglevctl.artefacts.spec_edit import edit_q_text, format_q, set_actuator_q
 from maglevctl.core.identify import SG_POLYORDER, default_window, fit_motional_emf
 from maglevctl.errors import DesignError, SpecError
-
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def _load_generator():
-    spec = importlib.util.spec_from_file_location("generate_q_log", ROOT / "examples" / "generate_q_log.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["generate_q_log"] = module
-    spec.loader.exec_module(module)
-    return module
+from tests.conftest import load_example
 
 
-gen = _load_generator()
+
+gen = load_example("generate_q_log")
 
 #: Noise levels [V] (position sensor, voltage channel), before 16-bit ADC
 #: quantisation: a quiet rig, a typical one, a noisy one, and one where the

@@ -7,10 +7,8 @@ its directory: no backup appears) is untouched even with ``--write``.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import h5py
@@ -21,20 +19,13 @@ from typer.testing import CliRunner
 
 from maglevctl.cli.identify import identify
 from maglevctl.spec import load_spec
+from tests.conftest import load_example
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANT = ROOT / "plants" / "triple_maglev.yaml"
 
 
-def _load_generator():
-    spec = importlib.util.spec_from_file_location("generate_q_log", ROOT / "examples" / "generate_q_log.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["generate_q_log"] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-gen = _load_generator()
+gen = load_example("generate_q_log")
 
 
 def _app() -> typer.Typer:

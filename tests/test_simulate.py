@@ -264,13 +264,9 @@ def test_examples_run_experiments_end_to_end(tmp_path):
     Expected outcomes are the paper's for the hierarchical experiments (stays up; the integrator
     removes the offset) and the consistent model's for the local-only ones (stays up: DESIGN 7).
     """
-    import importlib.util
+    from tests.conftest import load_example
 
-    path = PLANTS.parent / "examples" / "run_experiments.py"
-    mod_spec = importlib.util.spec_from_file_location("run_experiments", path)
-    mod = importlib.util.module_from_spec(mod_spec)
-    mod_spec.loader.exec_module(mod)
-    report = mod.main([str(tmp_path), "--duration", "3"])
+    report = load_example("run_experiments").main([str(tmp_path), "--duration", "3"])
     assert set(report) == {"single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral"}
     assert all(r["stays_up"] for r in report.values())
     assert report["hierarchical"]["agrees_with_paper"] and report["hierarchical-integral"]["agrees_with_paper"]
