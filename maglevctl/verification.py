@@ -85,7 +85,7 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
             diffs[f"remote/B_aug/{d}"] = _rel_diff(r.B_aug[d], fam.B_aug[d])
     diffs["remote/C_star"] = _rel_diff(r.C_star, fam.C_star)
     if r.integral:
-        mine = np.eye(fam.C_star.shape[0]) if fam.C_int is None else fam.C_int
+        mine = fam.integrator_map
         if r.integrator_map.shape != mine.shape:
             problems.append(f"remote/C_int has shape {r.integrator_map.shape}, the spec needs {mine.shape}")
         else:
@@ -212,13 +212,8 @@ def _independent_lyapunov(Acls: dict[int, Array], lam: float) -> tuple[Array | N
     status, not an error)."""
     from maglevctl.core import certify
 
-    P = certify.lyapunov_from_equations(Acls, lam)
-    if P is not None:
-        return P, "P from a discrete Lyapunov equation"
-    if next(iter(Acls.values())).shape[0] > certify.LYAPUNOV_LMI_MAX_STATES:
-        return None, ""
     try:
-        return certify.find_common_lyapunov(Acls, lam), "P from an independent LMI"
+        return certify.common_lyapunov_cheap_first(Acls, lam)
     except Exception:  # noqa: BLE001 - any solver failure means "no independent P"
         return None, ""
 

@@ -158,6 +158,11 @@ class LiftedFamily:
     def pairs(self, integral: bool) -> tuple[dict[int, Array], dict[int, Array]]:
         return (self.A_aug, self.B_aug) if integral else (self.A_star, self.B_star)
 
+    @property
+    def integrator_map(self) -> Array:
+        """C_int, (n_s, n_y): the identity when every output is integrated."""
+        return np.eye(self.C_star.shape[0]) if self.C_int is None else self.C_int
+
 
 def local_loop_of(spec: PlantSpec, design: Design) -> LocalClosedLoop:
     """Rebuild chi+ = A0 chi + B0 r from the spec's platform model and the design's /local."""
@@ -186,16 +191,7 @@ def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     return LiftedFamily(A_star, B_star, C_star, A_aug, B_aug, C_int)
 
 
-def fam_integrator_map(loop: LocalClosedLoop, n: int) -> Array:
-    """C_int of the remote integrators for this local loop (the identity when every gap is integrated)."""
-    from maglevctl.core.lifting import integrator_map, output_map
-
-    W = integrator_map(output_map(loop.C0, n))
-    return np.eye(n) if W is None else W
-
-
-def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: dict[int, Array],
-                    B: dict[int, Array], integral: bool):
+def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, fam: LiftedFamily, integral: bool):
     """The cyclic-symmetry blocks of the lifted pairs (core/symmetry.py), or None without that symmetry."""
     from maglevctl.core.symmetry import cyclic_blocks, lifted_rotation
 
@@ -207,11 +203,10 @@ def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, A: d
     n_x = n + 6
     if loop.A0.shape[0] != n_x + n * nc:
         return None
-    C_int = fam_integrator_map(loop, n) if integral else None
-    gp = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc, C_int)
+    gp = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc, fam.integrator_map if integral else None)
     if gp is None:
         return None
-    return cyclic_blocks(A, B, *gp)
+    return cyclic_blocks(*fam.pairs(integral), *gp)
 
 
 #: Bisection tolerance [1/s] of the per-delay limits: they are reported to
@@ -288,7 +283,7 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    blocks = symmetry_blocks(spec, design, loop, A, B, use_integral) if opts.symmetry else None
+    blocks = symmetry_blocks(spec, design, loop, fam, use_integral) if opts.symmetry else None
     common_kw = dict(theta_bounds=(opts.theta_min, opts.theta_max), tol=opts.tolerance, solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
     if blocks is None:
@@ -339,9 +334,10 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
     """
     from dataclasses import replace
 
+    from maglevctl.core.controllers import most_probable_delay
     from maglevctl.core.lmi import solve_at
     from maglevctl.core.simulate import static_prediction
-    from maglevctl.core.controllers import most_probable_delay
+    from maglevctl.core.symmetry import solve_blocks_at
 
     design = stage.design
     r = design.remote
@@ -351,19 +347,20 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
     hi = TRADEOFF_TOP_FRACTION * r.theta_max
     if points < 1 or not hi > lo:
         return []
-    thetas = [hi] if points == 1 else list(np.linspace(lo + (hi - lo) / points, hi, points))
+    thetas = np.linspace(lo + (hi - lo) / points, hi, points)
     blocks = stage.symmetry
+    parts = None if blocks is None else blocks.split(A, B)
     rows = []
     for theta in thetas:
         if blocks is None:
             got = solve_at(A, B, r.T, float(theta), use_solver)
             F = None if got is None else got[0]
         else:
-            parts = [solve_at(a, b, r.T, float(theta), use_solver) for a, b in blocks.split(A, B)]
-            F = None if any(p is None for p in parts) else blocks.join_gain([p[0] for p in parts])
+            got = solve_blocks_at(parts, r.T, float(theta), use_solver)
+            F = None if any(g is None for g in got) else blocks.join_gain([g[0] for g in got])
         if F is None:
             continue
-        rho = max(float(np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ F)))) for d in sorted(A))
+        rho = max(spectral_radius(A[d] - B[d] @ F) for d in sorted(A))
         offset = None
         if spec.disturbances.load is not None:
             pred = static_prediction(spec, design.local, replace(r, F=F), design.kalman)

@@ -44,7 +44,7 @@ def four():
 def test_blocks_are_an_exact_orthogonal_split(four):
     spec, design, loop, fam = four
     A, B = fam.pairs(False)
-    blocks = symmetry_blocks(spec, design, loop, A, B, False)
+    blocks = symmetry_blocks(spec, design, loop, fam, False)
     assert blocks is not None
     assert blocks.frequencies and sorted(blocks.frequencies) == [0, 1, 2]
     # inputs: the regular representation of C4 over the reals = 1 + 2 + 1
@@ -68,7 +68,7 @@ def test_blocks_are_an_exact_orthogonal_split(four):
 def test_split_design_matches_the_full_lmi(four, integral):
     spec, design, loop, fam = four
     A, B = fam.pairs(integral)
-    blocks = symmetry_blocks(spec, design, loop, A, B, integral)
+    blocks = symmetry_blocks(spec, design, loop, fam, integral)
     tol = 0.1
     full = design_common_gain(A, B, T, tol=tol)
     split = design_common_gain_blocks(blocks, A, B, T, tol=tol)
@@ -81,8 +81,7 @@ def test_split_design_matches_the_full_lmi(four, integral):
 
 def test_jittered_platform_has_no_symmetry():
     spec, design, loop, fam = _generated(4, jitter=0.02)
-    A, B = fam.pairs(False)
-    assert symmetry_blocks(spec, design, loop, A, B, False) is None
+    assert symmetry_blocks(spec, design, loop, fam, False) is None
 
 
 def test_paper_rig_has_no_symmetry(triple_spec):
@@ -90,8 +89,7 @@ def test_paper_rig_has_no_symmetry(triple_spec):
 
     design = run_design_local(LoadedSpec(spec=triple_spec, path=None, text="", sha256="")).design
     loop = local_loop_of(triple_spec, design)
-    A, B = lift_design(triple_spec, loop).pairs(False)
-    assert symmetry_blocks(triple_spec, design, loop, A, B, False) is None
+    assert symmetry_blocks(triple_spec, design, loop, lift_design(triple_spec, loop), False) is None
 
 
 def test_rotation_is_refused_when_the_gaps_do_not_turn_into_each_other():

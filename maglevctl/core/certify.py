@@ -954,15 +954,17 @@ def lyapunov_from_equations(Acls: Mapping[int, np.ndarray], lam: float) -> np.nd
 
 def common_lyapunov_cheap_first(
     Acls: Mapping[int, np.ndarray], lam: float, solver: str = "CLARABEL"
-) -> np.ndarray | None:
+) -> tuple[np.ndarray | None, str]:
     """:func:`lyapunov_from_equations`, else (up to :data:`LYAPUNOV_LMI_MAX_STATES` states) the LMI
-    of :func:`find_common_lyapunov`; None if nothing passes the float check."""
+    of :func:`find_common_lyapunov`: ``(P, how it was found)``, or ``(None, "")`` if nothing passes
+    the float check."""
     P = lyapunov_from_equations(Acls, lam)
     if P is not None:
-        return P
+        return P, "P from a discrete Lyapunov equation"
     if next(iter(Acls.values())).shape[0] > LYAPUNOV_LMI_MAX_STATES:
-        return None
-    return find_common_lyapunov(Acls, lam, solver)
+        return None, ""
+    P = find_common_lyapunov(Acls, lam, solver)
+    return P, ("P from an independent LMI" if P is not None else "")
 
 
 def observer_in_loop(
@@ -1019,8 +1021,8 @@ def observer_in_loop(
     if P is not None and lyapunov_check_float(ctrl, P, lam).passed:
         P1 = _sym(np.asarray(P, dtype=np.float64))
     elif max(ctrl_r.values()) < np.sqrt(lam):
-        P1 = common_lyapunov_cheap_first(ctrl, lam, solver)
-    P2 = common_lyapunov_cheap_first(est, lam, solver) if max(est_r.values()) < np.sqrt(lam) else None
+        P1 = common_lyapunov_cheap_first(ctrl, lam, solver)[0]
+    P2 = common_lyapunov_cheap_first(est, lam, solver)[0] if max(est_r.values()) < np.sqrt(lam) else None
     weight: float | None = None
     if P1 is not None and P2 is not None:
         kappa = 0.0

@@ -812,14 +812,11 @@ def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
         if best is not None:
             return lo, best[0]
         return float("-inf"), None  # the caller reports the floor with the common gain
-    for bounds in [None]:
-        try:
-            res = design_common_gain({0: A}, {0: B}, T, tol=tol, solver=solver, theta_cap=theta_cap,
-                                     theta_bounds=bounds, resolve=False)
-        except InfeasibleError:
-            continue
-        return float(res.theta_max), res.F
-    return float("-inf"), None
+    try:  # no floor: the full search from the open-loop rate
+        res = design_common_gain({0: A}, {0: B}, T, tol=tol, solver=solver, theta_cap=theta_cap, resolve=False)
+    except InfeasibleError:
+        return float("-inf"), None
+    return float(res.theta_max), res.F
 
 
 def best_decay_per_delay(

@@ -364,8 +364,8 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         n_r = F.shape[0]
         psi_hat = np.zeros((n_psi, K))
         r_prev = np.zeros((n_r, K))
-        C_int = remote.C_int  # None: every output is integrated
-        s = np.zeros((n_r if C_int is None else C_int.shape[0], K))
+        C_int = remote.C_int  # None: every output is integrated (s - y exactly, no product)
+        s = np.zeros((remote.integrator_map.shape[0], K))
         first = ds.index(most_probable_delay(remote))
         delays_T0 = np.array(ds, dtype=np.int64)[d_idx]  # (K, n_periods)
     r_applied = np.zeros((n, K))

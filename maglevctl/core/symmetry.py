@@ -189,6 +189,16 @@ def _block_mask(rows: list[int] | tuple[int, ...], cols: list[int] | tuple[int, 
     return mask
 
 
+def solve_blocks_at(parts: list[tuple[dict[int, Array], dict[int, Array]]], T: float, theta: float,
+                    solver: str = "auto") -> list:
+    """One margin solve per block pair (from :meth:`SymmetryBlocks.split`) at ``theta``:
+    :func:`maglevctl.core.lmi.solve_at`'s answer per block ((F_c, X_c, certified theta, step), or None
+    where the block's check fails), in block order."""
+    from maglevctl.core.lmi import solve_at
+
+    return [solve_at(a, b, T, theta, solver) for a, b in parts]
+
+
 def design_common_gain_blocks(
     blocks: SymmetryBlocks,
     A_stars: Mapping[int, Array],
@@ -224,7 +234,6 @@ def design_common_gain_blocks(
         certified_decay,
         design_common_gain,
         design_rate,
-        solve_at,
     )
     from maglevctl.errors import DesignError
 
@@ -236,8 +245,7 @@ def design_common_gain_blocks(
     theta_max = min(r.theta_max for r in results)
     theta_used = design_rate(theta_max, backoff, theta_design)
     Fs, Xs, steps = [], [], [s for r in results for s in r.steps]
-    for (a, b), r in zip(parts, results):
-        got = solve_at(a, b, T, theta_used, solver)
+    for got, r in zip(solve_blocks_at(parts, T, theta_used, solver), results):
         if got is None:
             Fs.append(r.F)
             Xs.append(r.X)
