@@ -30,7 +30,6 @@ rate options, theta_design or backoff, apply to every row) and reports
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -60,13 +59,6 @@ SETTLE_WINDOW_S = 2.0
 
 #: Seed of the settling-time simulation's delay (and late-packet) draws.
 SETTLE_SEED = 0
-
-
-@dataclass(frozen=True)
-class _Row:
-    policy: str
-    objective: str
-    certificate: str
 
 
 def _modes(spec: PlantSpec, r: Any, fam: Any) -> tuple[dict, dict]:
@@ -150,8 +142,6 @@ def settling_time(spec: PlantSpec, design: Design) -> float | None:
 def compare_policies(spec: PlantSpec, design: Design, *, integral: bool | None = None,
                      solver: str | None = None, rows=COMPARE_ROWS) -> list[dict[str, Any]]:
     """Design every row of ``rows`` and measure it (see the module docstring); JSON-ready dicts."""
-    from dataclasses import replace
-
     from maglevctl.domain.controllers import most_probable_delay
     from maglevctl.remote.stage import run_design_remote
     from maglevctl.simulate.engine import static_prediction
@@ -172,7 +162,7 @@ def compare_policies(spec: PlantSpec, design: Design, *, integral: bool | None =
         offset = None
         if spec.disturbances.load is not None and not r.integral:
             pred = static_prediction(spec, d.local, r, d.kalman)
-            offset = pred.hierarchical_z.get(most_probable_delay(replace(r)))
+            offset = pred.hierarchical_z.get(most_probable_delay(r))
         out.append({
             "policy": policy, "objective": objective, "certificate": certificate,
             "integral": r.integral,

@@ -35,7 +35,7 @@ delay-dependent designs share (:func:`search_rate`).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -284,11 +284,8 @@ class LateModes:
     B_late: Array | None = None
     A_gain: Array | None = None
     B_gain: Array | None = None
-    kalman_modes: dict = None  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        if self.kalman_modes is None:
-            object.__setattr__(self, "kalman_modes", {})
+    #: Extra observer modes for the Kalman design: {N: A_late} under the buffered policy.
+    kalman_modes: dict = field(default_factory=dict)
 
 
 def late_modes(fam, policy: str, integral: bool, N: int) -> LateModes:
@@ -339,8 +336,8 @@ def written_gain(choice: PolicyChoice, A: Mapping[int, Array], B: Mapping[int, A
         from maglevctl.remote.delay_dependent import design_delay_dependent_gain
 
         dd = design_delay_dependent_gain(A, B, T, start=common.theta_max, **kw)
-        main = max(probs, key=lambda d: probs[d]) if probs else min(dd.X)
-        main = main if main in dd.X else min(dd.X)
+        # X holds the most probable delay's X_d (what a reader of the common-X layout finds there)
+        main = max(dd.X, key=lambda d: probs.get(d, 0.0))
         return WrittenGain(dd.F, dd.X[main], dd.theta_max, dd.theta_used, dd.theta_certified, dd.n_solves,
                            "CLARABEL (delay-dependent)", dict(dd.X), False)
     return WrittenGain(common.F, common.X, common.theta_max, common.theta_used, common.theta_certified, 0,
