@@ -55,7 +55,7 @@ def run_design_remote(
     objective: str | None = None,
     certificate: str | None = None,
 ) -> RemoteStage:
-    """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (DESIGN.md 4).
+    """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (docs/method.md §4).
 
     ``policy``, ``objective``, ``certificate`` default to the spec's
     ``network.policy``, ``remote_design.objective`` and
