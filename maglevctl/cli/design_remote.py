@@ -225,9 +225,10 @@ def print_remote_summary(s: dict[str, Any]) -> None:
 
     typer.echo(f"remote design for {s['plant']}: N = {s['N']}, T = {s['T'] * 1e3:g} ms, delays {s['delays']}, "
                f"{'with' if s['integral'] else 'without'} integral action, F is {s['F_shape'][0]} x {s['F_shape'][1]}")
-    if s["policy"] != "gridded" or s["objective"] != "worst-case" or s["certificate"] != "common":
-        late = f", late packets (dropouts) at p = {s['late_probability']:g}" if s["policy"] == "buffered" else ""
-        wc = "" if s["theta_max_worst_case"] is None else \
+    policy, objective = s.get("policy", "gridded"), s.get("objective", "worst-case")
+    if policy != "gridded" or objective != "worst-case" or s.get("certificate", "common") != "common":
+        late = f", late packets (dropouts) at p = {s['late_probability']:g}" if policy == "buffered" else ""
+        wc = "" if s.get("theta_max_worst_case") is None else \
             f"; the common worst-case design reaches {s['theta_max_worst_case']:.3f} 1/s"
         typer.echo(f"  policy {s['policy']}{late}; objective {s['objective']}; certificate {s['certificate']}{wc}")
     bound = s.get("theta_search_bounds")
