@@ -113,7 +113,11 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
         raise InputFileError("design file has no /local controllers; run design-local first")
     r = design.remote
     assert r is not None
-    fam = simulate_lifted(spec, design.local, design_grid(spec).delays)
+    from maglevctl.certify.policies import restrict_family
+
+    # buffered: the d_max pair alone
+    fam, policy_problems = restrict_family(simulate_lifted(spec, design.local, design_grid(spec).delays), r)
+    problems += policy_problems
     diffs: dict[str, float] = {}
     if design.local_closed_loop is not None:
         diffs["local/closed_loop/A0"] = _rel_diff(design.local_closed_loop["A0"], fam.A0)
@@ -197,6 +201,9 @@ def verify_design(
     # a reason to stop.
     spec = plant.spec if plant is not None else validate_spec(json.loads(design.plant_json))
     r = design.remote
+    from maglevctl.certify.policies import policy_checks, required_for
+
+    required = required_for(r, tuple(required))
     checks: dict[str, CheckResult] = {}
     checks["model_match"], fam = _model_match(design, spec, plant)
     C_int = r.integrator_map if r.integral else None
@@ -238,7 +245,9 @@ def verify_design(
     checks["attenuation"] = deployed.attenuation_check(spec, design, fam)
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 
-    outside = [d for d in sorted({0, spec.sampling.N - 1}) if d not in r.A_star]
+    checks.update(policy_checks(r, fam, Acls, Acls_exact, T, spec))
+    # Under the buffered policy every delay up to d_max is applied at d_max: no other delay occurs.
+    outside = [d for d in sorted({0, spec.sampling.N - 1}) if d not in r.A_star] if r.policy == "gridded" else []
     if outside:
         A_out, B_out = simulate_lifted(spec, design.local, outside).pairs(C_int)
         checks["out_of_grid"] = certify.out_of_grid_radii({d: A_out[d] - B_out[d] @ r.F for d in outside}, P=P)

@@ -29,6 +29,22 @@ def design_remote(
              "deployable design (theta, gamma, ||F||, offset, amplitude headroom, robust share); with "
              "remote_design.deployable false, gain norm and offset of the decay-rate gains.",
     ),
+    policy: str | None = typer.Option(
+        None, "--policy", help="Delay policy: gridded (apply on arrival, any delay) or buffered (apply at the "
+                               "largest delay; a later packet is a dropout) [default: the spec's network.policy].",
+    ),
+    objective: str | None = typer.Option(
+        None, "--objective", help="worst-case (any delay sequence) or mean-square (i.i.d. delays with the spec's "
+                                  "probabilities) [default: the spec's remote_design.objective].",
+    ),
+    certificate: str | None = typer.Option(
+        None, "--certificate", help="Lyapunov certificate of a gridded worst-case design: common or "
+                                    "delay-dependent [default: the spec's remote_design.certificate].",
+    ),
+    compare: bool = typer.Option(
+        False, "--compare", help="Design every policy/objective and print one row each (certified rates, ||F||, "
+                                 "offset, robust share, simulated settling time); writes nothing.",
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
 ) -> None:
@@ -43,8 +59,19 @@ def design_remote(
     """
 
     def body() -> None:
+        from maglevctl.domain.errors import InputFileError
+
+        for name, value, allowed in (("--policy", policy, ("gridded", "buffered")),
+                                     ("--objective", objective, ("worst-case", "mean-square")),
+                                     ("--certificate", certificate, ("common", "delay-dependent"))):
+            if value is not None and value not in allowed:
+                raise InputFileError(f"{name}: unknown value '{value}' (choose {' or '.join(allowed)})")
+        if compare:
+            _compare(plant, design, integral, solver, json_out)
+            return
         summary = design_remote_command(plant, design, output, integral=integral, solver=solver,
-                                        per_delay=per_delay, tradeoff=tradeoff, progress=not json_out, force=force)
+                                        per_delay=per_delay, tradeoff=tradeoff, progress=not json_out, force=force,
+                                        policy=policy, objective=objective, certificate=certificate)
         if json_out:
             echo_json(summary)
         else:
@@ -57,6 +84,7 @@ def design_remote_command(
     plant: Path, design: Path | None, output: Path | None, *, integral: bool | None = None,
     solver: str | None = None, per_delay: bool = True, tradeoff: int = 0, progress: bool = False,
     force: bool = False, loaded: Any = None, note_replaced: bool = True,
+    policy: str | None = None, objective: str | None = None, certificate: str | None = None,
 ) -> dict[str, Any]:
     """Everything ``design-remote`` does but printing; returns the JSON summary.
 
@@ -91,6 +119,7 @@ def design_remote_command(
         loaded.spec, base, integral=integral,
         solver=None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper()),
         per_delay=per_delay, on_step=_progress if progress else None,
+        policy=policy, objective=objective, certificate=certificate,
     )
     write_design_output(out, stage.design, note_replaced=note_replaced)
     summary = remote_summary(loaded.spec, stage)
@@ -100,6 +129,30 @@ def design_remote_command(
         summary["tradeoff"] = rate_tradeoff(loaded.spec, stage, tradeoff, stage.design.remote.solver)
     summary["output"] = str(out)
     return summary
+
+
+def _compare(plant: Path, design: Path | None, integral: bool | None, solver: str | None, json_out: bool) -> None:
+    """``--compare``: every policy/objective designed and measured; prints, writes nothing."""
+    from maglevctl.cli.compare import print_comparison
+    from maglevctl.domain.errors import InputFileError
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.design_h5 import read_design
+    from maglevctl.local.stage import run_design_local
+    from maglevctl.remote.compare import compare_policies
+
+    loaded = load_spec_file(plant)
+    if design is not None:
+        base = read_design(design)
+        if base.plant_sha256 != loaded.sha256:
+            raise InputFileError(f"{design}: made from another plant spec; re-run design-local with {plant}")
+    else:
+        base = run_design_local(loaded).design
+    use_solver = None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper())
+    rows = compare_policies(loaded.spec, base, integral=integral, solver=use_solver)
+    if json_out:
+        echo_json({"plant": loaded.spec.name, "rows": rows})
+    else:
+        print_comparison(loaded.spec.name, rows)
 
 
 def _progress(step: Any) -> None:
@@ -172,6 +225,12 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
         },
         "observer_error_decay": None if stage.observer_decay is None else {
             str(d): v for d, v in sorted(stage.observer_decay.items())},
+        "policy": r.policy,
+        "objective": r.objective,
+        "certificate": r.certificate,
+        "late_probability": r.late_probability if r.policy == "buffered" else None,
+        # the common worst-case design's rate, when the written gain is another objective's / certificate's
+        "theta_max_worst_case": stage.theta_worst_case,
         "solver": r.solver,
         "n_solves": r.n_solves,
         "solve_time_s": round(res.solve_time_s, 3),
@@ -184,6 +243,12 @@ def print_remote_summary(s: dict[str, Any]) -> None:
 
     typer.echo(f"remote design for {s['plant']}: N = {s['N']}, T = {s['T'] * 1e3:g} ms, delays {s['delays']}, "
                f"{'with' if s['integral'] else 'without'} integral action, F is {s['F_shape'][0]} x {s['F_shape'][1]}")
+    policy, objective = s.get("policy", "gridded"), s.get("objective", "worst-case")
+    if policy != "gridded" or objective != "worst-case" or s.get("certificate", "common") != "common":
+        late = f", late packets (dropouts) at p = {s['late_probability']:g}" if policy == "buffered" else ""
+        wc = "" if s.get("theta_max_worst_case") is None else \
+            f"; the common worst-case design reaches {s['theta_max_worst_case']:.3f} 1/s"
+        typer.echo(f"  policy {s['policy']}{late}; objective {s['objective']}; certificate {s['certificate']}{wc}")
     bound = s.get("theta_search_bounds")
     beyond = (f", above the search bound {fmt(bound[1], 3, 'g')} 1/s: a solve inside it certified more"
               if bound is not None and s["theta_max"] > bound[1] else "")

@@ -90,7 +90,9 @@ def verify_command(design: Path, output: Path | None, plant: Path | None, requir
     cert = with_array_hashes(result.certificate, each)
     write_certificate(out, cert)
     return {"certificate": cert, "output": str(out), "design": str(design),
-            "passed": result.passed, "failed": list(result.failed), "required": list(required)}
+            "passed": result.passed, "failed": list(result.failed),
+            # the design's own gate (a policy, objective or certificate may change the default one)
+            "required": [c["name"] for c in cert["checks"] if c["required"]]}
 
 
 def raise_if_failed(result: dict[str, Any]) -> None:
@@ -174,6 +176,15 @@ def _headline(c: dict) -> str:
         if name == "lyapunov_float":
             return "min relative eigenvalue of lam P - A'PA: " + ", ".join(
                 f"d={k}: {fmt(v, 3, 'g')}" for k, v in n["decrease_min_eig_rel"].items())
+        if name == "late_packet":
+            return (f"dropouts at p = {n['late_probability_checked']:g}: second-moment radius "
+                    f"{n['second_moment_radius']:.4f}, exact {bool(n['exact'] and n['exact']['passed'])}; "
+                    f"tolerates p <= {n['late_probability_tolerated']:.3f}")
+        if name == "mean_square_exact":
+            return (f"exact mean-square decrease {n['exact']['passed']} at theta {n['theta_claimed']:.3f} 1/s; "
+                    f"mean-square rate {n['mean_square_rate']:.3f} 1/s")
+        if name == "lyapunov_delay_dependent":
+            return f"exact: P_d > 0 {n.get('p_positive_definite')}, every pair {n.get('pair_decrease_positive_definite')}"
     except (KeyError, TypeError, AttributeError):
         pass  # a check whose numbers changed shape (a newer schema) still prints its method
     return c["method"]

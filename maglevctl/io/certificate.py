@@ -98,6 +98,10 @@ CHECK_NAMES: tuple[str, ...] = (
     "robust",
     "attenuation",
     "amplitude",
+    # delay policies, objectives and certificates (certify/policies.py)
+    "late_packet",
+    "mean_square_exact",
+    "lyapunov_delay_dependent",
 )
 
 _TOP_KEYS = frozenset({"schema_version", "maglevctl_version", "hashes", "claim", "checks", "verdict"})

@@ -139,8 +139,9 @@ def load_input_chi(spec: PlantSpec, n_chi: int) -> Array:
 
 
 def scenario_model(spec: PlantSpec, local: Sequence[LocalController], integral: bool,
-                   scenario: Scenario | None = None) -> ScenarioModel:
-    """The lifted models of ``scenario`` (default nominal) with the fixed local controllers."""
+                   scenario: Scenario | None = None, delays: Sequence[int] | None = None) -> ScenarioModel:
+    """The lifted models of ``scenario`` (default nominal) with the fixed local controllers, at ``delays``
+    (default every delay of the design grid; the buffered policy designs at d_max alone)."""
     from maglevctl.local.design import local_loop
     from maglevctl.remote.family import lift_design
 
@@ -149,6 +150,8 @@ def scenario_model(spec: PlantSpec, local: Sequence[LocalController], integral: 
     loop = local_loop(pspec, local)
     fam = lift_design(pspec, loop)
     A, B = fam.pairs(integral)
+    if delays is not None:
+        A, B = {d: A[d] for d in delays}, {d: B[d] for d in delays}
     N = spec.sampling.N
     n = spec.n_actuators
     A0, B0, C0 = loop.A0, loop.B0, loop.C0

@@ -24,6 +24,9 @@ class RemoteStage:
     symmetry: object = None  # maglevctl.remote.symmetry.SymmetryBlocks, when the LMI was split
     deployable: object = None  # maglevctl.remote.deployable.DeployableResult, when the deployable design ran
     observer_decay: dict | None = None  # d -> rho((I - L C) A*(d)) of the Kalman predictor
+    #: The worst-case common design's theta_max [1/s] when the written gain is another objective's or
+    #: certificate's (remote/policies.py); None otherwise.
+    theta_worst_case: float | None = None
 
     @property
     def F(self) -> np.ndarray:
@@ -50,8 +53,16 @@ def run_design_remote(
     solver: str | None = None,
     per_delay: bool = True,
     on_step=None,
+    policy: str | None = None,
+    objective: str | None = None,
+    certificate: str | None = None,
 ) -> RemoteStage:
-    """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (docs/method.md §4)."""
+    """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (docs/method.md §4).
+
+    ``policy``, ``objective``, ``certificate`` default to the spec's
+    ``network.policy``, ``remote_design.objective`` and
+    ``remote_design.certificate`` (docs/policies.md).
+    """
     from maglevctl.remote.kalman import design_kalman
     from maglevctl.remote.lmi import design_common_gain, open_loop_decay
 
@@ -62,10 +73,21 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    blocks = symmetry_blocks(spec, design, loop, fam, use_integral) if opts.symmetry else None
-    common_kw = dict(theta_bounds=(opts.theta_search_min, opts.theta_search_max), tol=opts.tolerance, solver=use_solver,
+    from maglevctl.remote import policies
+
+    pol = policies.resolve(spec, policy, objective, certificate)
+    if pol.policy == "buffered":
+        A, B = policies.buffered_pairs(A, B)
+    blocks = (symmetry_blocks(spec, design, loop, fam, use_integral)
+              if opts.symmetry and pol.policy == "gridded" else None)
+    common_kw = dict(theta_bounds=(opts.theta_search_min, opts.theta_search_max), tol=opts.tolerance,
+                     solver=use_solver,
                      on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
-    deployable = opts.deployable and opts.theta_design is None
+    # The deployable requirements (docs/remote-design.md) shape the worst-case common-X design, of either
+    # policy (buffered: on the d_max pair); a mean-square or delay-dependent design is a decay-rate design
+    # (docs/policies.md).
+    deployable = opts.deployable and opts.theta_design is None and pol.objective == "worst-case" \
+        and pol.certificate == "common"
     if deployable and blocks is None:
         # theta_max of the decay-rate LMI alone bounds the deployable search; its gain is not written
         common_kw["resolve"] = False
@@ -75,35 +97,52 @@ def run_design_remote(
         from maglevctl.remote.symmetry import design_common_gain_blocks
 
         result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
-    limits = _per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver) if per_delay else {}
+    if pol.policy == "buffered":
+        result = policies.refine_single_pair(A, B, T, result, tol=opts.tolerance, solver=result.solver,
+                                             backoff=opts.backoff, theta_design=opts.theta_design)
+    limits = (_per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver)
+              if per_delay and pol.policy == "gridded" else {})
     ol = open_loop_decay(A, T)
-    dep = _deployable(spec, design, use_integral, result, ol.bound) if deployable else None
-    F, X, theta_used, theta_cert = (result.F, result.X, result.theta_used, result.theta_certified) if dep is None \
-        else (dep.F, dep.X, dep.theta, dep.theta_certified)
+    dep = _deployable(spec, design, use_integral, result, ol.bound, tuple(sorted(A))) if deployable else None
     n_psi = next(iter(fam.A_star.values())).shape[0]
-    n = spec.n_actuators
+    kept = sorted(A)  # the design's delays: every delay (gridded) or d_max (buffered)
+    late = policies.late_modes(fam, pol.policy, use_integral, spec.sampling.N)
     if spec.kalman.process_noise == "paper":
         V = spec.kalman.V * np.eye(n_psi)
     else:
         V = _physical_noise(spec, loop)
-    kal = design_kalman(fam.A_star, fam.C_star, V, spec.kalman.W * np.eye(n))
+    kal = design_kalman({**{d: fam.A_star[d] for d in kept}, **late.kalman_modes}, fam.C_star, V,
+                        spec.kalman.W * np.eye(spec.n_actuators))
     from maglevctl.domain.design import KalmanGains, RemoteController
     from maglevctl.remote.kalman import error_decay
 
-    extra = {} if dep is None else _deployable_fields(spec, dep)
+    grid = tuple(sorted(fam.A_star))
+    all_probs = dict(zip(grid, _grid_probabilities(spec, grid)))
+    if dep is None:
+        written = policies.written_gain(pol, A, B, T, result, all_probs, spec, late, opts)
+        extra: dict = {}
+    else:
+        written = policies.WrittenGain(dep.F, dep.X, result.theta_max, dep.theta, dep.theta_certified, dep.n_solves,
+                                       f"{result.solver}+BlockSDP", {}, True)
+        extra = _deployable_fields(spec, dep)
     remote = RemoteController(
-        F=F, X=X, theta=theta_used, theta_max=result.theta_max, backoff=theta_used / result.theta_max,
-        lam=float(np.exp(-2 * theta_used * T)), N=spec.sampling.N, T0=spec.sampling.T0,
-        delays=tuple(sorted(fam.A_star)),
-        probabilities=_grid_probabilities(spec, tuple(sorted(fam.A_star))),
-        A_star=fam.A_star, B_star=fam.B_star, C_star=fam.C_star, integral=use_integral,
-        A_aug=fam.A_aug if use_integral else {}, B_aug=fam.B_aug if use_integral else {},
+        F=written.F, X=written.X, theta=written.theta_used, theta_max=written.theta_max,
+        backoff=written.theta_used / written.theta_max if written.theta_max > 0 else 1.0,
+        lam=float(np.exp(-2 * written.theta_used * T)), N=spec.sampling.N, T0=spec.sampling.T0,
+        delays=tuple(kept),
+        probabilities=tuple(all_probs[d] for d in kept) if pol.policy == "gridded" else (1.0,),
+        A_star={d: fam.A_star[d] for d in kept}, B_star={d: fam.B_star[d] for d in kept}, C_star=fam.C_star,
+        integral=use_integral,
+        A_aug={d: fam.A_aug[d] for d in kept} if use_integral else {},
+        B_aug={d: fam.B_aug[d] for d in kept} if use_integral else {},
         C_int=fam.C_int if use_integral else None,
-        solver=result.solver if dep is None else f"{result.solver}+BlockSDP",
-        n_solves=result.n_solves + (0 if dep is None else dep.n_solves),
+        solver=written.solver or result.solver, n_solves=result.n_solves + written.n_solves,
         solve_time_s=result.solve_time_s + (0.0 if dep is None else dep.solve_time_s),
-        theta_certified=theta_cert,
+        theta_certified=written.theta_certified,
         theta_open_loop=ol.bound, theta_per_delay={d: v.theta_max for d, v in limits.items()},
+        policy=pol.policy, late_probability=spec.network.late_probability if pol.policy == "buffered" else 0.0,
+        objective=pol.objective, certificate=pol.certificate, X_delay=written.X_delay,
+        A_late=late.A_late, B_late=late.B_late,
         **extra,
     )
     kalman = KalmanGains(V=kal.V, W=kal.W, C=kal.C, L=kal.L, P=kal.P)
@@ -111,7 +150,9 @@ def run_design_remote(
 
     new = replace(design, remote=remote, kalman=kalman,
                   local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
-    return RemoteStage(new, result, limits, ol, blocks, dep, error_decay(fam.A_star, kal.C, kal.L))
+    return RemoteStage(new, result, limits, ol, blocks, dep,
+                       error_decay({d: fam.A_star[d] for d in kept}, kal.C, kal.L),
+                       theta_worst_case=None if written.is_common else result.theta_max)
 
 
 def requirements(spec: PlantSpec, nominal, integral: bool = False) -> object:
@@ -190,17 +231,18 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
     return check
 
 
-def _deployable(spec: PlantSpec, design: Design, integral: bool, result, theta_ol: float):
+def _deployable(spec: PlantSpec, design: Design, integral: bool, result, theta_ol: float,
+                delays: tuple[int, ...] | None = None):
     from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
     from maglevctl.remote.deployable import design_deployable, state_scaling
     from maglevctl.remote.scenario_models import scenario_model
 
     opts = spec.remote_design
-    nominal = scenario_model(spec, design.local, integral)
+    nominal = scenario_model(spec, design.local, integral, delays=delays)
     checks = []
     if opts.robust_rounds > 0:
         scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-        checks = [scenario_model(spec, design.local, integral, sc) for sc in scen]
+        checks = [scenario_model(spec, design.local, integral, sc, delays) for sc in scen]
     req = requirements(spec, nominal, integral)
     D = state_scaling(nominal, result.F)
     lo = max(opts.theta_search_min, min(theta_ol, result.theta_max) if np.isfinite(theta_ol) else 0.0)
@@ -348,7 +390,7 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
         return []
     opts = spec.remote_design
     scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-    checks = [scenario_model(spec, design.local, r.integral, sc) for sc in scen]
+    checks = [scenario_model(spec, design.local, r.integral, sc, tuple(r.delays)) for sc in scen]
     rows = []
     for theta in np.linspace(dep.theta, hi, points):
         got = dp.solve_at_rate(dep.models, D, float(theta), T, relaxed)
