@@ -43,3 +43,12 @@ disturbances:
     mass: 0.0085
     position: [0.0, 0.0]
     time: 1.0
+
+remote_design:
+  # Experiment 1 is the local level alone; the remote level of this spec is
+  # only exercised by tests.  Its deployable requirements (docs/remote-design.md)
+  # do not fit one maglev with the approximate integral weight: with the
+  # local loop's slow pole (open-loop decay 0.42 1/s) no gain gets the lifted
+  # load-to-gap peak below 24.8 mm, about 90 times the local level's own
+  # static offset (0.265 mm).  So the written gain is the decay-rate design.
+  deployable: false

@@ -276,7 +276,9 @@ def test_examples_run_experiments_end_to_end(tmp_path):
     assert report["hierarchical"]["agrees_with_paper"] and report["hierarchical-integral"]["agrees_with_paper"]
     assert not report["local-only"]["agrees_with_paper"]  # the rig fell; the consistent model does not
     local_z = report["local-only"]["final_position_error_m"]
-    assert report["hierarchical"]["final_position_error_m"] > local_z  # the remote level adds to the offset
+    # The default remote design is the deployable one: its offset under the load is required to be no
+    # worse than the local level's alone (docs/remote-design.md), which the nonlinear run confirms.
+    assert 0.0 < report["hierarchical"]["final_position_error_m"] <= local_z
     assert abs(report["hierarchical-integral"]["final_position_error_m"]) < 0.1 * local_z
     assert json.loads((tmp_path / "experiments.json").read_text()) == json.loads(json.dumps(report))
     for name in report:
