@@ -118,6 +118,10 @@ def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
     return {"local_only": p.local_only_z, "hierarchical": {str(d): z for d, z in sorted(p.hierarchical_z.items())}}
 
 
+def _times(ratio: float) -> str:
+    return "" if ratio == 1 else f"{ratio:g} x "
+
+
 def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
     """JSON-ready summary of a remote design stage."""
     import numpy as np
@@ -159,6 +163,7 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
             "theta": stage.deployable.theta,
             "gamma_m": stage.deployable.gamma,
             "gamma_required_m": stage.deployable.requirements.gamma,
+            "gamma_ratio": stage.deployable.requirements.gamma_ratio,
             "amplitude_margin": stage.deployable.amplitude_margin,
             "r_max_V": [float(v) for v in stage.deployable.requirements.r_max],
             "v_max_V": [float(v) for v in stage.deployable.requirements.v_max],
@@ -223,7 +228,8 @@ def print_remote_summary(s: dict[str, Any]) -> None:
     dep = s.get("deployable")
     if dep is not None:
         typer.echo(f"  deployable gain: theta {dep['theta']:.2f} 1/s, attenuation gamma {dep['gamma_m'] * 1e3:.3g} mm "
-                   f"(required <= {dep['gamma_required_m'] * 1e3:.3g} mm: the local level's own offset), "
+                   f"(required <= {dep['gamma_required_m'] * 1e3:.3g} mm on the nominal plant: "
+                   f"{_times(dep['gamma_ratio'])}the local level's own offset, each scenario plant against its own), "
                    f"|r| <= {max(dep['r_max_V']):g} V and |v| <= {min(dep['v_max_V']):g} V on the load's invariant "
                    f"ellipsoid (alpha {dep['alpha']:g}, headroom {dep['amplitude_margin'] * 100:.1f} %)")
         fail = dep["failing_scenarios"]
