@@ -24,7 +24,7 @@ proposal of a Lyapunov matrix (docs/policies.md).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import fields, replace
 from fractions import Fraction
 from typing import Any
 
@@ -45,8 +45,9 @@ MS_EQUATION_MAX_STATES = 40
 
 
 def restrict_family(fam: Any, r: RemoteController) -> tuple[Any, list[str]]:
-    """The rebuilt family (:class:`maglevctl.certify.rebuild.SimulatedFamily`) restricted to the design's
-    delays: all of them (gridded) or d_max (buffered)."""
+    """A lifted family (rebuilt, :class:`maglevctl.certify.rebuild.SimulatedFamily`, or design-side,
+    :class:`maglevctl.remote.family.LiftedFamily`) restricted to the design's delays: all of them
+    (gridded) or d_max (buffered)."""
     if r.policy != "buffered":
         return fam, []
     d = max(fam.A_star)
@@ -56,7 +57,9 @@ def restrict_family(fam: Any, r: RemoteController) -> tuple[Any, list[str]]:
     def keep(m: Mapping[int, Array]) -> dict[int, Array]:
         return {k: v for k, v in m.items() if k == d}
 
-    return replace(fam, A_star=keep(fam.A_star), B_star=keep(fam.B_star), G=keep(fam.G), H=keep(fam.H)), problems
+    # per-delay maps of either family: rebuilt (G, H: voltage maps) or design-side (A_aug, B_aug)
+    per_delay = {f.name for f in fields(fam)} & {"A_star", "B_star", "A_aug", "B_aug", "G", "H"}
+    return replace(fam, **{name: keep(getattr(fam, name)) for name in per_delay}), problems
 
 
 def required_for(r: RemoteController, required: tuple[str, ...]) -> tuple[str, ...]:
@@ -123,7 +126,7 @@ def mean_square_exact(Acls_exact: Mapping[int, Any], probs: Mapping[int, float],
 def _second_moment_radius(Acls: Mapping[int, Array], probs: Mapping[int, float]) -> float:
     from maglevctl.certify.checks import mean_square_stability
 
-    return float(mean_square_stability(Acls, probs).spectral_radius)
+    return float(mean_square_stability(Acls, probs)["spectral_radius"])
 
 
 def late_packet_check(r: RemoteController, fam: Any, Acl_on_time: Array, Acl_on_time_exact: Any,

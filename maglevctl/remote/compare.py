@@ -89,7 +89,7 @@ def mean_square_rate(spec: PlantSpec, design: Design) -> float:
 
     r = design.remote
     cl, p = _modes(spec, r, lift_design(spec, local_loop_of(spec, design)))
-    rho = mean_square_stability(cl, p).spectral_radius
+    rho = mean_square_stability(cl, p)["spectral_radius"]
     return float(-np.log(rho) / (2.0 * r.T)) if rho > 0 else float("inf")
 
 
@@ -110,7 +110,7 @@ def robust_share(spec: PlantSpec, design: Design, samples: int = ROBUST_SAMPLES,
         stable = all(rho(A) < 1 for A in on_time.values()) and all(
             rho(Ai @ Aj) < 1 for Ai in on_time.values() for Aj in on_time.values())
         if stable and r.policy == "buffered":
-            stable = mean_square_stability(cl, p).spectral_radius < 1
+            stable = mean_square_stability(cl, p)["spectral_radius"] < 1
         ok += bool(stable)
     return ok / samples
 

@@ -141,9 +141,16 @@ class _MeanSquareLMI:
     def solve(self, lam: float) -> tuple[Array, Array] | None:
         import cvxpy as cp
 
+        import warnings
+
         self.lam.value = lam
         try:
-            self.prob.solve(solver=MS_SOLVER, **CLARABEL_OPTIONS)
+            with warnings.catch_warnings():
+                # "Solution may be inaccurate": every returned (X, M) is checked independently by the
+                # search (a gain is accepted only on numpy's mean-square rate), so the warning says nothing
+                # the check does not, and it would reach the user's terminal mid-output.
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                self.prob.solve(solver=MS_SOLVER, **CLARABEL_OPTIONS)
         except cp.error.SolverError:
             return None  # a failed solve certifies nothing; the search treats it as infeasible
         if self.X.value is None or self.M.value is None:
