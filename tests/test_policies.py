@@ -152,7 +152,7 @@ def test_c_buffer_matches_python(buffered_design, tmp_path):
 @pytest.mark.parametrize("integral", [False, True])
 def test_buffered_rig_reaches_the_single_delay_limit_and_verifies(integral, buffered_design,
                                                                   buffered_design_integral):
-    from maglevctl.certify.stage import verify_design
+    from maglevctl.certify.stage import STATE_FEEDBACK_REQUIRED, verify_design
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
 
     path = buffered_design_integral if integral else buffered_design
@@ -170,7 +170,7 @@ def test_buffered_rig_reaches_the_single_delay_limit_and_verifies(integral, buff
 
 @pytest.mark.slow
 def test_verify_fails_a_slightly_wrong_dropout_mode(buffered_design):
-    from maglevctl.certify.stage import verify_design
+    from maglevctl.certify.stage import STATE_FEEDBACK_REQUIRED, verify_design
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
 
     d = read_design(buffered_design)
@@ -232,7 +232,7 @@ def _ms_rate(spec, r, F) -> float:
 
 @pytest.mark.slow
 def test_mean_square_design_is_certified_and_a_slightly_wrong_gain_fails(single_designs):
-    from maglevctl.certify.stage import verify_design
+    from maglevctl.certify.stage import STATE_FEEDBACK_REQUIRED, verify_design
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
 
     spec, designs = single_designs
@@ -242,12 +242,16 @@ def test_mean_square_design_is_certified_and_a_slightly_wrong_gain_fails(single_
     assert r.objective == "mean-square"
     assert r.theta_max >= stage.theta_worst_case - spec.remote_design.tolerance  # it contains the common LMI
     assert _ms_rate(spec, r, r.F) >= r.theta  # the certificate's claim holds for the gain itself
-    res = verify_design(d, design_arrays_sha256(path), None)
+    # A mean-square design is a decay-rate design: the deployed gate (verify's default) refuses it for
+    # want of attenuation and amplitude certificates; its own gate is the state-feedback one, in which
+    # mean_square_exact stands for the per-delay radius and the common P.
+    assert not verify_design(d, design_arrays_sha256(path), None).passed
+    res = verify_design(d, design_arrays_sha256(path), None, STATE_FEEDBACK_REQUIRED)
     assert res.passed and "mean_square_exact" in [c["name"] for c in res.certificate["checks"] if c["required"]]
     # A claim 1 % above the gain's true mean-square rate: no P can prove it, whatever verify tries.
     true = _ms_rate(spec, r, r.F)
     bad = replace(d, remote=replace(r, theta=true * (1 + 0.01)))
-    res = verify_design(bad, design_arrays_sha256(path), None)
+    res = verify_design(bad, design_arrays_sha256(path), None, STATE_FEEDBACK_REQUIRED)
     assert not res.passed and "mean_square_exact" in res.failed
     # verify's exact mean-square check on the design's own P at the rate it certifies, then on a P one
     # entry of which is slightly wrong.
@@ -268,7 +272,7 @@ def test_mean_square_design_is_certified_and_a_slightly_wrong_gain_fails(single_
 
 @pytest.mark.slow
 def test_delay_dependent_certificate_verifies_and_a_slightly_wrong_gain_or_P_fails(single_designs):
-    from maglevctl.certify.stage import verify_design
+    from maglevctl.certify.stage import STATE_FEEDBACK_REQUIRED, verify_design
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design, write_design
 
     spec, designs = single_designs
@@ -276,14 +280,14 @@ def test_delay_dependent_certificate_verifies_and_a_slightly_wrong_gain_or_P_fai
     d = read_design(path)
     r = d.remote
     assert r.certificate == "delay-dependent" and set(r.X_delay) == set(r.delays)
-    res = verify_design(d, design_arrays_sha256(path), None)
+    res = verify_design(d, design_arrays_sha256(path), None, STATE_FEEDBACK_REQUIRED)  # a decay-rate design
     assert res.passed and "lyapunov_delay_dependent" in [c["name"] for c in res.certificate["checks"]
                                                           if c["required"]]
     claim = replace(r, theta=r.theta_certified)  # the certificate's own limit: no slack left
     for bad_r in (replace(claim, F=r.F * (1 + GAIN_PERTURBATION)),
                   replace(claim, X_delay={k: v * (1 + (0.05 if k == min(r.X_delay) else 0.0))
                                           for k, v in r.X_delay.items()})):
-        res = verify_design(replace(d, remote=bad_r), design_arrays_sha256(path), None)
+        res = verify_design(replace(d, remote=bad_r), design_arrays_sha256(path), None, STATE_FEEDBACK_REQUIRED)
         assert not res.passed and "lyapunov_delay_dependent" in res.failed
 
 

@@ -140,9 +140,14 @@ class _PairLMIs:
     def solve(self, lam: float) -> tuple[list[Array], Array, Array] | None:
         import cvxpy as cp
 
+        import warnings
+
         self.lam.value = lam
         try:
-            self.prob.solve(solver=DD_SOLVER, **CLARABEL_OPTIONS)
+            with warnings.catch_warnings():
+                # every answer is checked independently by the search: the warning adds nothing
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+                self.prob.solve(solver=DD_SOLVER, **CLARABEL_OPTIONS)
         except cp.error.SolverError:
             return None  # a failed solve certifies nothing
         if self.G.value is None or self.R.value is None or any(X.value is None for X in self.Xs):
