@@ -21,7 +21,7 @@ from maglevctl.local.stage import run_design_local
 T = 4 * 0.005
 
 
-def _generated(n: int, jitter: float = 0.0):
+def _generated(n: int, jitter: float = 0.0, deployable: bool = True):
     from maglevctl.plant.generator import PolygonOptions, polygon_plant
     from maglevctl.domain.spec.load import LoadedSpec
 
@@ -30,6 +30,8 @@ def _generated(n: int, jitter: float = 0.0):
     from maglevctl.domain.spec.load import sha256_text
 
     mapping = polygon_plant(PolygonOptions(n=n, N=4, jitter=jitter, seed=1))
+    if not deployable:
+        mapping.setdefault("remote_design", {})["deployable"] = False
     text = yaml.safe_dump(mapping, sort_keys=False)
     spec = validate_spec(mapping)
     loaded = LoadedSpec(spec=spec, path=None, text=text, sha256=sha256_text(text))
@@ -40,7 +42,9 @@ def _generated(n: int, jitter: float = 0.0):
 
 @pytest.fixture(scope="module")
 def four():
-    return _generated(4)
+    # The split is a property of the decay-rate LMI; the stages below write its gain (the deployable
+    # design's requirements are tested on the rig, tests/test_deployable_rig.py).
+    return _generated(4, deployable=False)
 
 
 def test_blocks_are_an_exact_orthogonal_split(four):

@@ -154,6 +154,14 @@ def _scaled_identity(k: int, value: fmpq) -> fmpq_mat:
 # robust
 
 
+#: Scenarios of :func:`robust_check` for which a plant's own Lyapunov function is searched when the
+#: design's P and its products do not prove switching stability.  The search ends in a conic LMI
+#: (seconds per plant on the rig, a minute on four maglevs with integrators); a design whose own P
+#: fails on more plants than this is not robust by this check's standard, and the rest of its
+#: scenarios are judged on the design's P alone (measured: the rig's deployable designs need it on
+#: 0 and 1 of 96 scenarios).
+ROBUST_OWN_P_BUDGET = 8
+
 #: Longest switching products whose P-norms :func:`switching_stability` tries (3^4 = 81 products of
 #: 21 x 21 matrices on the rig: milliseconds, against half a second for an LMI).
 PRODUCT_LENGTHS = 4
@@ -267,10 +275,14 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
     if r.scenarios is not None:
         stored = np.atleast_2d(np.asarray(r.scenarios, dtype=float))
         overlap = int(sum(bool(np.any(np.all(stored == s.as_vector(), axis=1))) for s in mine))
+    searches = 0
     for sc in mine + corners:
         fam = _scenario_family(spec, design, sc, delays)
         Acl = _closed_loops(fam, r)
-        st = switching_stability(Acl, P)
+        can_search = searches < ROBUST_OWN_P_BUDGET
+        st = switching_stability(Acl, P, own=can_search)
+        needs_own = st.product_length is None and st.worst < 1.0
+        searches += int(needs_own and can_search)
         radii, pairs, lyap = st.radii, st.pairs, st.lyapunov
         contraction = max(lyap["contraction"].values())
         d_worst = max(radii, key=radii.get)
@@ -295,6 +307,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "worst_pair_radius": max(pairs.values()) if pairs else None,
                 "worst_pair": list(max(pairs, key=pairs.get)) if pairs else None,
                 "P_decreases": lyap.passed,
+                "own_P": None if not needs_own else ("none found" if can_search else
+                                                     f"not searched (budget of {ROBUST_OWN_P_BUDGET} spent)"),
             })
     # Worst first, so the summary's first lines are the plants that diverge.
     failures.sort(key=lambda f: (-max(f["worst_radius"], f["worst_pair_radius"] or 0.0), f["scenario"]))
@@ -307,7 +321,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "the design's P = X^-1; where it does not decrease, the P-norm of every product of up to "
                 f"{PRODUCT_LENGTHS} closed loops below 1 (a joint-spectral-radius bound; listed in "
                 "product_norm_certified with the length); else the scenario's own P from discrete "
-                "Lyapunov equations or an independent LMI (listed in own_P_certified)"),
+                f"Lyapunov equations or an independent LMI (listed in own_P_certified; searched on at most "
+                f"{ROBUST_OWN_P_BUDGET} scenarios, after which the design's P and its products alone decide)"),
         tolerances={"margin_rel": lyap.tolerances["margin_rel"]},
         numbers={
             "samples": samples, "seed": seed, "corners": len(corners), "scenarios_checked": len(mine) + len(corners),
@@ -321,6 +336,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                                    - len(failures)),
             "product_norm_certified": product_certified,
             "own_P_certified": own_certified,
+            "own_P_searches": searches, "own_P_budget": ROBUST_OWN_P_BUDGET,
             "failures": failures,
         },
     )
