@@ -331,7 +331,8 @@ def linear_plant(spec: PlantSpec) -> LinearPlant:
     return LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
 
 
-def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False) -> BatchResult:
+def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False,
+              engine: str = "numba") -> BatchResult:
     """Simulate runs ``runs`` of ``exp`` with seed ``seed``, vectorised over runs.
 
     Parameters
@@ -343,6 +344,12 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         Monte Carlo seed.
     keep_traces : bool
         Return the full time histories (memory ~ K n_steps n_x doubles).
+    engine : {"numba", "numpy"}
+        ``"numba"``: the fast steps of each remote period run in the compiled
+        kernel :func:`maglevctl.simulate.kernel.fast_steps` (one call per
+        period; local-only, one call in all); ``"numpy"``: the original
+        array-at-a-time loop, kept as the reference the kernel is tested
+        against.  Both give the same numbers to rounding.
 
     Returns
     -------
@@ -397,6 +404,23 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     r_before = np.zeros((n, K))
     r_k = np.zeros((n, K))
 
+    def remote_update(k: int, y: Array) -> tuple[Array, Array]:
+        """The remote step at FREEZE of period k (fast step kN): (r_k, what the slaves hold before it)."""
+        nonlocal psi_hat, s, r_prev
+        prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
+        A = np.moveaxis(A_st[prev], 0, -1)
+        B = np.moveaxis(B_st[prev], 0, -1)
+        L = np.moveaxis(L_st[prev], 0, -1)
+        psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
+        psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+        state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
+        before = r_prev
+        r_new = -_matvec(F, state)
+        if remote.integral:
+            s = s - (y if C_int is None else _matvec(C_int, y))
+        r_prev = r_new
+        return r_new, before
+
     if keep_traces:
         tr_states = np.empty((n_steps + 1, nx, K))
         tr_states[0] = x
@@ -407,52 +431,72 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     z_abs_max = np.abs(x[zc]).copy()
     final_from = max(0, n_steps - int(round(FINAL_WINDOW_S / T0)))
     z_sum = np.zeros(K)
-    with np.errstate(all="ignore"):
-        for j in range(n_steps):
-            k, m = divmod(j, N)
-            dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
-            y = plant.K3 * dz + noise[j]
-            if remote is not None:
-                if m == 0:
-                    prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
-                    A = np.moveaxis(A_st[prev], 0, -1)
-                    B = np.moveaxis(B_st[prev], 0, -1)
-                    L = np.moveaxis(L_st[prev], 0, -1)
-                    psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
-                    psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
-                    state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
-                    r_before = r_prev
-                    r_k = -_matvec(F, state)
-                    if remote.integral:
-                        s = s - (y if C_int is None else _matvec(C_int, y))
-                    r_prev = r_k
-                r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
-            e = r_applied - y
-            v = _matvec(bank.C, xc) + bank.D[:, None] * e
-            xc = _matvec(bank.A, xc) + _matvec(bank.B, e)
-            v = np.minimum(np.maximum(v, -lim), lim)
-            loaded = j >= load_step
-            if linear is None:
-                x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,
-                                 h, exp.substeps)
-            else:
-                x_new = _matvec(linear.Ad, x) + _matvec(linear.Bd, v)
-                if loaded:
-                    x_new = x_new + _matvec(linear.Ed, w_load)
-            dz_new = gap_deviation(plant, x_new) if linear is None else _matvec(linear.C, x_new) / plant.K3
-            out = np.any(~(np.abs(dz_new) <= plant.fall_gap), axis=0)  # also catches NaN / inf
-            falls = alive & out
-            fall_time[falls] = (j + 1) * T0
-            alive = alive & ~out
-            x = np.where(alive[None, :], x_new, x)
-            z_abs_max = np.where(alive, np.maximum(z_abs_max, np.abs(x[zc])), z_abs_max)
-            if j + 1 > final_from:
-                z_sum = z_sum + x[zc]
-            if keep_traces:
-                tr_states[j + 1] = x
-                tr_y[j] = y
-                tr_v[j] = v
-                tr_r[j] = r_applied
+    if engine == "numba":
+        from maglevctl.simulate.kernel import fast_steps
+
+        empty = np.zeros((0, 0, 0))
+        lin = linear if linear is not None else LinearPlant(*(np.zeros((1, 1)),) * 4)
+        op = plant.op
+        w_full = np.ascontiguousarray(w_load)
+
+        def advance(j0: int, j1: int, r_seq: Array) -> None:
+            fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum,
+                       linear is not None, plant.J, op.g0, op.I0, op.k, op.P0, plant.R, plant.L, plant.Q,
+                       plant.K3, lim, plant.fall_gap, MM_free, MM_load, w_full,
+                       lin.Ad, lin.Bd, lin.Ed, lin.C, bank.A, bank.B, bank.C, bank.D, h, exp.substeps,
+                       load_step, final_from, T0, keep_traces,
+                       tr_states if keep_traces else empty, tr_y if keep_traces else empty,
+                       tr_v if keep_traces else empty, tr_r if keep_traces else empty)
+
+        x = np.ascontiguousarray(x)
+        if remote is None:
+            advance(0, n_steps, np.zeros((n_steps, n, K)))
+        else:
+            with np.errstate(all="ignore"):
+                for k in range(exp.n_periods):
+                    j0, j1 = k * N, min((k + 1) * N, n_steps)
+                    dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
+                    r_k, r_before = remote_update(k, plant.K3 * dz + noise[j0])
+                    late_m = (np.arange(j1 - j0)[:, None] >= delays_T0[None, :, k])[:, None, :]
+                    advance(j0, j1, np.where(late_m, r_k[None], r_before[None]))
+    elif engine != "numpy":
+        raise ValueError(f"unknown engine {engine!r} (numba or numpy)")
+    else:
+        with np.errstate(all="ignore"):
+            for j in range(n_steps):
+                k, m = divmod(j, N)
+                dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
+                y = plant.K3 * dz + noise[j]
+                if remote is not None:
+                    if m == 0:
+                        r_k, r_before = remote_update(k, y)
+                    r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
+                e = r_applied - y
+                v = _matvec(bank.C, xc) + bank.D[:, None] * e
+                xc = _matvec(bank.A, xc) + _matvec(bank.B, e)
+                v = np.minimum(np.maximum(v, -lim), lim)
+                loaded = j >= load_step
+                if linear is None:
+                    x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,
+                                     h, exp.substeps)
+                else:
+                    x_new = _matvec(linear.Ad, x) + _matvec(linear.Bd, v)
+                    if loaded:
+                        x_new = x_new + _matvec(linear.Ed, w_load)
+                dz_new = gap_deviation(plant, x_new) if linear is None else _matvec(linear.C, x_new) / plant.K3
+                out = np.any(~(np.abs(dz_new) <= plant.fall_gap), axis=0)  # also catches NaN / inf
+                falls = alive & out
+                fall_time[falls] = (j + 1) * T0
+                alive = alive & ~out
+                x = np.where(alive[None, :], x_new, x)
+                z_abs_max = np.where(alive, np.maximum(z_abs_max, np.abs(x[zc])), z_abs_max)
+                if j + 1 > final_from:
+                    z_sum = z_sum + x[zc]
+                if keep_traces:
+                    tr_states[j + 1] = x
+                    tr_y[j] = y
+                    tr_v[j] = v
+                    tr_r[j] = r_applied
     final = np.where(np.isnan(fall_time), z_sum / max(1, n_steps - final_from), np.nan)
     traces: dict[str, Array] = {}
     if keep_traces:

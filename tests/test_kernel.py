@@ -1,0 +1,82 @@
+"""The compiled simulation kernel against the numpy reference integrator.
+
+The expected values come from ``run_batch(..., engine="numpy")``: the
+array-at-a-time loop the engine had before the kernel, kept callable for
+this purpose, on the same fixed seeds.  Both evaluate the same expressions
+in the same order (no fast-math), so they should agree to rounding.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maglevctl.simulate.engine import monte_carlo, run_batch
+from tests.test_simulate import _exp, triple  # noqa: F401  (module fixture reused)
+
+#: Relative agreement of outcomes and traces: the two paths perform the same
+#: IEEE operations in the same order, so the only allowed differences are
+#: from a compiler's choice of instruction (none expected); 1e-12 of the
+#: signal's scale leaves room for that without hiding a wrong formula (a
+#: wrong term changes the 2 s outcomes by >= 1e-6 relative).
+KERNEL_REL_TOL = 1e-12
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> None:
+    a, b = np.asarray(a), np.asarray(b)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    fin = ~np.isnan(a)
+    scale = max(float(np.max(np.abs(b[fin]), initial=0.0)), 1e-300)
+    np.testing.assert_allclose(a[fin], b[fin], rtol=0, atol=KERNEL_REL_TOL * scale)
+
+
+def _compare(exp, runs, seed, keep_traces=True):
+    new = run_batch(exp, runs, seed, keep_traces=keep_traces, engine="numba")
+    ref = run_batch(exp, runs, seed, keep_traces=keep_traces, engine="numpy")
+    np.testing.assert_array_equal(new.fall_time, ref.fall_time)
+    _close(new.peak_error, ref.peak_error)
+    _close(new.final_error, ref.final_error)
+    assert new.traces.keys() == ref.traces.keys()
+    for key in ref.traces:
+        _close(new.traces[key], ref.traces[key])
+    return new, ref
+
+
+def test_nonlinear_local_only_with_spreads_matches_numpy(triple):
+    exp = _exp(triple, duration=1.0, uncertainty=True)
+    new, _ = _compare(exp, [0, 1, 2, 3], seed=5)
+    assert np.all(np.isnan(new.fall_time))  # the rig stays up: the statistics were compared, not NaNs
+
+
+@pytest.mark.parametrize("plant_model", ["nonlinear", "linear"])
+def test_hierarchical_with_delays_matches_numpy(triple, plant_model):
+    exp = _exp(triple, integral=True, duration=1.0, plant_model=plant_model, uncertainty=plant_model == "nonlinear")
+    _compare(exp, [0, 1, 2], seed=11)
+
+
+def test_falling_runs_match_numpy(triple):
+    # A start 60 % of the gap away (beyond the fall criterion's 50 % after
+    # the first step for some runs, recovering or not for others) and the
+    # actuators' spreads: falls at different steps, traces masked after them.
+    loaded = triple[0]
+    x0 = np.zeros(9)
+    x0[3] = 0.012
+    exp = _exp(triple, integral=False, duration=0.4, uncertainty=True, x0=tuple(x0))
+    new, ref = _compare(exp, [0, 1, 2, 3, 4, 5], seed=2)
+    assert np.any(~np.isnan(ref.fall_time)), "the scenario must exercise the fall path"
+    _ = loaded
+
+
+def test_kernel_results_do_not_depend_on_the_batch(triple):
+    exp = _exp(triple, integral=True, duration=0.5, uncertainty=True)
+    together = monte_carlo(exp, 5, seed=3, chunk=5)
+    apart = monte_carlo(exp, 5, seed=3, chunk=2)
+    for name in ("fall_time", "peak_error", "final_error"):
+        np.testing.assert_array_equal(getattr(together, name), getattr(apart, name))
+
+
+def test_unknown_engine_is_refused(triple):
+    with pytest.raises(ValueError, match="engine"):
+        run_batch(dataclasses.replace(_exp(triple, duration=0.01)), [0], seed=0, engine="fortran")
