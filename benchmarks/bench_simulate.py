@@ -15,7 +15,9 @@ Usage: ``python benchmarks/bench_simulate.py [--runs 512] [--duration 2]``
 from __future__ import annotations
 
 import argparse
+import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import control
@@ -29,11 +31,25 @@ from maglevctl.remote.stage import run_design_remote
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _timed(fn, repeats: int) -> tuple[float, float]:
+    """Best wall and best CPU time [s] of ``repeats`` calls (the machine is shared: the best is the
+    least disturbed, and CPU time is what the call itself used)."""
+    walls, cpus = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=512)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--reference-runs", type=int, default=60)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--numpy-runs", type=int, default=128, help="runs of the numpy reference engine")
     args = ap.parse_args()
     loaded = load_spec_file(ROOT / "plants" / "triple_maglev.yaml")
     spec = loaded.spec
@@ -44,25 +60,34 @@ def main() -> None:
     sys = control.ss(cl["A0"], cl["B0"], np.eye(cl["A0"].shape[0]), 0, spec.sampling.T0)
     u = np.zeros((3, n_steps))
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
-    for _ in range(args.reference_runs):
-        control.forced_response(sys, U=u + 0.01 * rng.standard_normal(u.shape))
-    ref_rate = args.reference_runs * n_steps / (time.perf_counter() - t0)
-    print(f"control.forced_response (linear local loop, 1 run/call): {ref_rate:,.0f} steps/s")
+
+    def reference() -> None:
+        for _ in range(args.reference_runs):
+            control.forced_response(sys, U=u + 0.01 * rng.standard_normal(u.shape))
+
+    wall, cpu = _timed(reference, args.repeats)
+    ref = {"wall": args.reference_runs * n_steps / wall, "cpu": args.reference_runs * n_steps / cpu}
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {args.repeats}")
+    print("| what | steps/s (wall) | ratio (wall) | steps/s (CPU) | ratio (CPU) |")
+    print("|---|---|---|---|---|")
+    print(f"| control.forced_response, linear local loop (1 run/call) | {ref['wall']:,.0f} | 1 | {ref['cpu']:,.0f} | 1 |")
 
     hier = run_design_remote(spec, design, per_delay=False).design
-    rates = {}
-    for label, model, remote in (("linear plant, local only", "linear", None),
-                                 ("nonlinear plant, local only", "nonlinear", None),
-                                 ("linear plant, hierarchical", "linear", hier)):
+    for label, model, remote, engine, runs in (
+            ("linear plant, local only", "linear", None, "numba", args.runs),
+            ("nonlinear plant, local only (RK4, spreads)", "nonlinear", None, "numba", args.runs),
+            ("nonlinear plant, local only, numpy engine", "nonlinear", None, "numpy", args.numpy_runs),
+            ("linear plant, hierarchical", "linear", hier, "numba", args.runs),
+            ("nonlinear plant, hierarchical (RK4, spreads)", "nonlinear", hier, "numba", args.runs)):
         exp = Experiment(spec=spec, local=design.local, remote=None if remote is None else remote.remote,
                          kalman=None if remote is None else remote.kalman, duration=args.duration,
                          plant_model=model, uncertainty=model == "nonlinear", substeps=rk4_substeps(spec))
-        t0 = time.perf_counter()
-        monte_carlo(exp, args.runs, seed=0)
-        rates[label] = args.runs * n_steps / (time.perf_counter() - t0)
-        print(f"maglevctl monte_carlo, {label} ({args.runs} runs, batches of 128): {rates[label]:,.0f} steps/s"
-              f"  ratio {rates[label] / ref_rate:.1f}x")
+        # warm-up: numba compiles (or loads its cache) once per process; not part of the throughput
+        monte_carlo(replace(exp, duration=10 * spec.sampling.T0), 2, seed=0, engine=engine)
+        wall, cpu = _timed(lambda: monte_carlo(exp, runs, seed=0, engine=engine), args.repeats)
+        rate = {"wall": runs * n_steps / wall, "cpu": runs * n_steps / cpu}
+        print(f"| monte_carlo, {label}, {runs} runs | {rate['wall']:,.0f} | {rate['wall'] / ref['wall']:.1f}x "
+              f"| {rate['cpu']:,.0f} | {rate['cpu'] / ref['cpu']:.1f}x |", flush=True)
 
 
 if __name__ == "__main__":

@@ -80,3 +80,25 @@ def test_kernel_results_do_not_depend_on_the_batch(triple):
 def test_unknown_engine_is_refused(triple):
     with pytest.raises(ValueError, match="engine"):
         run_batch(dataclasses.replace(_exp(triple, duration=0.01)), [0], seed=0, engine="fortran")
+
+
+def test_threads_do_not_change_the_numbers(triple):
+    exp = _exp(triple, duration=0.5, uncertainty=True)
+    one = run_batch(exp, range(64), seed=4, threads=1, keep_traces=True)
+    two = run_batch(exp, range(64), seed=4, threads=2, keep_traces=True)
+    for name in ("fall_time", "peak_error", "final_error"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+    for key in one.traces:
+        np.testing.assert_array_equal(one.traces[key], two.traces[key])
+
+
+@pytest.mark.parametrize("probs", [[0.2, 0.5, 0.3], [1.0], [0.05, 0.0, 0.9, 0.05]])
+def test_delay_draws_equal_generator_choice(probs):
+    from maglevctl.simulate.engine import delay_cdf, draw_delay_indices, run_generator
+
+    p = np.array(probs) / np.sum(probs)
+    cdf = delay_cdf(p)
+    for run in range(50):
+        ours, theirs = run_generator(9, run), run_generator(9, run)
+        np.testing.assert_array_equal(draw_delay_indices(ours, cdf, 37), theirs.choice(len(p), size=37, p=p))
+        assert ours.standard_normal() == theirs.standard_normal()  # the streams continue alike

@@ -42,6 +42,7 @@ bit the same whatever batch, process or machine computes it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -76,6 +77,10 @@ MIN_SUBSTEPS = 4
 #: constants of ~25-70 ms), short enough to be "final".
 FINAL_WINDOW_S = 0.5
 
+
+#: A thread of the compiled kernel gets at least this many runs: below, the
+#: thread's start-up and the copies of its columns cost more than it saves.
+MIN_RUNS_PER_THREAD = 32
 
 PlantModel = str  # "nonlinear" | "linear"
 
@@ -253,6 +258,7 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int) -> tuple[dict[str, A
         grid = design_grid(spec)
         delays, probs = grid.delays, np.array(grid.probabilities)
     probs = probs / probs.sum()
+    cdf = delay_cdf(probs)
     factors = {name: np.ones((n, K)) for name in UNCERTAIN_ACTUATOR_PARAMETERS}
     factors["mass"] = np.ones(K)
     d_idx = np.zeros((K, exp.n_periods), dtype=np.int64)
@@ -267,7 +273,7 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int) -> tuple[dict[str, A
                 factors[name][:, col] = 1.0 + getattr(unc, name) * xi[p * n:(p + 1) * n]
             factors["mass"][col] = 1.0 + unc.mass * xi[-1]
         if exp.delay_sampler is None:
-            d_idx[col] = rng.choice(len(delays), size=exp.n_periods, p=probs)
+            d_idx[col] = draw_delay_indices(rng, cdf, exp.n_periods)
         else:
             d_idx[col] = _delay_indices(exp.delay_sampler.draw(rng, exp.n_periods), delays)
         if exp.noise:
@@ -277,6 +283,25 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int) -> tuple[dict[str, A
         seq = [lookup[d] for d in exp.delay_trace]
         d_idx[:] = np.array([seq[k % len(seq)] for k in range(exp.n_periods)], dtype=np.int64)[None, :]
     return factors, d_idx, noise
+
+
+def delay_cdf(probs: Array) -> Array:
+    """The cumulative distribution ``Generator.choice`` builds from ``p`` (normalised by its last entry)."""
+    cdf = np.cumsum(probs)
+    cdf /= cdf[-1]
+    return cdf
+
+
+def draw_delay_indices(rng: np.random.Generator, cdf: Array, n: int) -> NDArray[np.int64]:
+    """``rng.choice(len(cdf), size=n, p=probs)`` with the cdf computed once.
+
+    The same uniforms and the same inversion as numpy's ``Generator.choice``
+    (one ``random`` draw per sample, ``searchsorted(..., side="right")``), so
+    the same indices and the same generator state afterwards
+    (``tests/test_kernel.py`` checks it against ``choice``); ``choice`` spends
+    ~10 us per call validating ``p``, as much as the rest of a run's draws.
+    """
+    return np.asarray(cdf.searchsorted(rng.random(n), side="right"), dtype=np.int64)
 
 
 def _delay_indices(drawn: NDArray[np.int64], delays: Sequence[int]) -> NDArray[np.int64]:
@@ -331,8 +356,16 @@ def linear_plant(spec: PlantSpec) -> LinearPlant:
     return LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
 
 
+def _thread_blocks(K: int, threads: int | None) -> list[slice]:
+    """Consecutive run blocks, one per thread, each of at least :data:`MIN_RUNS_PER_THREAD` runs."""
+    t = (os.cpu_count() or 1) if threads is None else threads
+    t = max(1, min(t, K // MIN_RUNS_PER_THREAD))
+    edges = [K * i // t for i in range(t + 1)]
+    return [slice(edges[i], edges[i + 1]) for i in range(t)]
+
+
 def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False,
-              engine: str = "numba") -> BatchResult:
+              engine: str = "numba", threads: int | None = None) -> BatchResult:
     """Simulate runs ``runs`` of ``exp`` with seed ``seed``, vectorised over runs.
 
     Parameters
@@ -350,6 +383,11 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         period; local-only, one call in all); ``"numpy"``: the original
         array-at-a-time loop, kept as the reference the kernel is tested
         against.  Both give the same numbers to rounding.
+    threads : int, optional
+        Threads for a local-only batch in the compiled kernel (default: the
+        machine's cores; a thread gets at least :data:`MIN_RUNS_PER_THREAD`
+        runs).  The hierarchical loop steps one remote period per call and
+        stays on one thread.
 
     Returns
     -------
@@ -434,23 +472,46 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     if engine == "numba":
         from maglevctl.simulate.kernel import fast_steps
 
+        c = np.ascontiguousarray  # the kernel's run loops expect C order
         empty = np.zeros((0, 0, 0))
         lin = linear if linear is not None else LinearPlant(*(np.zeros((1, 1)),) * 4)
         op = plant.op
-        w_full = np.ascontiguousarray(w_load)
+        # per-run arrays (..., K): parameters (read) and the loop's state (stepped in place)
+        params = [c(a) for a in (op.g0, op.I0, op.k, op.P0, plant.R, 1.0 / plant.L, plant.Q, plant.K3, lim,
+                                 plant.fall_gap, 1.0 / MM_free, 1.0 / MM_load, w_load)]
+        x = c(x)
+        noise = c(noise)
+        state = [x, xc, alive, fall_time, z_abs_max, z_sum]
+        tr = [tr_states, tr_y, tr_v, tr_r] if keep_traces else [empty] * 4
 
-        def advance(j0: int, j1: int, r_seq: Array) -> None:
-            fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum,
-                       linear is not None, plant.J, op.g0, op.I0, op.k, op.P0, plant.R, plant.L, plant.Q,
-                       plant.K3, lim, plant.fall_gap, MM_free, MM_load, w_full,
-                       lin.Ad, lin.Bd, lin.Ed, lin.C, bank.A, bank.B, bank.C, bank.D, h, exp.substeps,
-                       load_step, final_from, T0, keep_traces,
-                       tr_states if keep_traces else empty, tr_y if keep_traces else empty,
-                       tr_v if keep_traces else empty, tr_r if keep_traces else empty)
+        def kernel(j0: int, j1: int, r_seq: Array, noise_: Array, state_: list[Array], params_: list[Array],
+                   tr_: list[Array]) -> None:
+            g0, I0, kf, P0, R, inv_L, Q, K3, lim_, fall_gap, inv_MM_free, inv_MM_load, w = params_
+            fast_steps(j0, j1, r_seq, noise_, *state_, linear is not None, plant.J, g0, I0, kf, P0, R, inv_L, Q, K3,
+                       lim_, fall_gap, inv_MM_free, inv_MM_load, w, lin.Ad, lin.Bd, lin.Ed, lin.C,
+                       bank.A, bank.B, bank.C, bank.D, h, exp.substeps, load_step, final_from, T0, keep_traces, *tr_)
 
-        x = np.ascontiguousarray(x)
         if remote is None:
-            advance(0, n_steps, np.zeros((n_steps, n, K)))
+            # One call for the whole run; the runs split over threads (the kernel releases the GIL and
+            # every run is independent, so the numbers do not depend on the split).
+            r_zero = np.zeros((n_steps, n, K))
+            blocks = _thread_blocks(K, threads)
+            if len(blocks) == 1:
+                kernel(0, n_steps, r_zero, noise, state, params, tr)
+            else:
+                from concurrent.futures import ThreadPoolExecutor
+
+                def cut(arrays: list[Array], sl: slice) -> list[Array]:
+                    return [a if a.size == 0 else c(a[..., sl]) for a in arrays]
+
+                jobs = [(sl, cut(state, sl), cut(tr, sl)) for sl in blocks]
+                with ThreadPoolExecutor(len(blocks)) as pool:
+                    list(pool.map(lambda job: kernel(0, n_steps, r_zero[..., job[0]], c(noise[..., job[0]]), job[1],
+                                                     cut(params, job[0]), job[2]), jobs))
+                for sl, st, tr_part in jobs:
+                    for dst, src in zip(state + tr, st + tr_part):
+                        if dst.size:
+                            dst[..., sl] = src
         else:
             with np.errstate(all="ignore"):
                 for k in range(exp.n_periods):
@@ -458,7 +519,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                     dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
                     r_k, r_before = remote_update(k, plant.K3 * dz + noise[j0])
                     late_m = (np.arange(j1 - j0)[:, None] >= delays_T0[None, :, k])[:, None, :]
-                    advance(j0, j1, np.where(late_m, r_k[None], r_before[None]))
+                    kernel(j0, j1, c(np.where(late_m, r_k[None], r_before[None])), noise, state, params, tr)
     elif engine != "numpy":
         raise ValueError(f"unknown engine {engine!r} (numba or numpy)")
     else:
@@ -610,14 +671,16 @@ def monte_carlo(
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[int], None] | None = None,
     keep_traces: bool = False,
+    engine: str = "numba",
 ) -> MonteCarloResult:
     """Simulate ``runs`` runs in this process, batch by batch.
 
-    ``progress`` is called with the number of runs finished after each batch.
+    ``progress`` is called with the number of runs finished after each batch;
+    ``engine`` as in :func:`run_batch`.
     """
     parts = []
     for r in chunks(runs, chunk):
-        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces))
+        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine))
         if progress is not None:
             progress(len(r))
     return merge(seed, runs, parts)

@@ -11,14 +11,18 @@ the array-at-a-time original as the reference); the random draws, the remote
 level and the network policy stay in the engine, which computes the applied
 reference of each step before calling this.
 
-Why a per-run scalar loop: every run is independent, and its state (9 plant
-plus ~12 controller numbers on the paper's rig) fits in registers, so the
-time loop of one run runs without the per-call cost numpy pays on every
-small array operation (about 30 of them per RK4 substep).  Every expression
+Why this is fast: the loops are the numpy path's, written out with the run
+axis innermost, so there is no per-call cost (numpy pays ~1 us on each of
+~30 small array operations per RK4 substep, and allocates each result),
+every intermediate of a batch stays in the L1 cache, and LLVM vectorises
+the run loop (several runs per SIMD instruction, the divisions pipelined).
+A per-run scalar loop (every run's state in registers) was measured first
+and was 5x slower: its chains of dependent divisions left the units idle.  Every expression
 is evaluated in the same order as the numpy path and without ``fastmath``
-(no reassociation, no fused multiply-add), so the results agree with it to
-rounding (in practice bit for bit) and a run's numbers do not depend on its
-batch.
+(no reassociation, no fused multiply-add); the only change is multiplying
+by precomputed reciprocals of the inductances and inertias, so the results
+agree with the numpy path to rounding, and a run's numbers still do not
+depend on its batch (every operation is elementwise over runs).
 """
 
 from __future__ import annotations
@@ -27,197 +31,242 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _deriv(x, v, n, nq, J, g0, I0, kf, P0, R, Lc, Q, w, MM, out):  # pragma: no cover - compiled
-    # Same expressions, same order as plant.nonlinear.derivative.
+@njit(cache=True, error_model="numpy")
+def _deriv(x, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, tmp, out):  # pragma: no cover - compiled
+    # plant.nonlinear.derivative with the same expressions in the same order,
+    # except that 1/L and 1/MM are multiplied (precomputed per batch): a
+    # division costs ~8 multiplications' throughput and these two were 2/3 of
+    # the kernel's divisions; the result differs by rounding only.  The run
+    # axis is the innermost loop everywhere so that LLVM vectorises it.
+    n, nq = J.shape
+    K = x.shape[1]
     for i in range(n):
-        s = J[i, 0] * x[n]
+        for col in range(K):
+            tmp[col] = J[i, 0] * x[n, col]
         for c in range(1, nq):
-            s = s + J[i, c] * x[n + 2 * c]
-        gap = g0[i] + s
-        cur = I0[i] + x[i]
-        # the pull itself is not stored: (P0 - pull) goes straight into the force sum below
-        out[n + 2 * nq + i] = P0[i] - kf[i] * (cur * cur) / (gap * gap)
-        d = J[i, 0] * x[n + 1]
+            for col in range(K):
+                tmp[col] = tmp[col] + J[i, c] * x[n + 2 * c, col]
+        for col in range(K):
+            gap = g0[i, col] + tmp[col]
+            cur = I0[i, col] + x[i, col]
+            pbuf[i, col] = P0[i, col] - kf[i, col] * (cur * cur) / (gap * gap)
+        for col in range(K):
+            tmp[col] = J[i, 0] * x[n + 1, col]
         for c in range(1, nq):
-            d = d + J[i, c] * x[n + 1 + 2 * c]
-        out[i] = (v[i] - R[i] * x[i] - Q[i] * d) / Lc[i]
+            for col in range(K):
+                tmp[col] = tmp[col] + J[i, c] * x[n + 1 + 2 * c, col]
+        for col in range(K):
+            out[i, col] = (v[i, col] - R[i, col] * x[i, col] - Q[i, col] * tmp[col]) * inv_L[i, col]
     for c in range(nq):
-        f = J[0, c] * out[n + 2 * nq]
+        for col in range(K):
+            tmp[col] = J[0, c] * pbuf[0, col]
         for i in range(1, n):
-            f = f + J[i, c] * out[n + 2 * nq + i]
-        f = f + w[c]
-        out[n + 2 * c] = x[n + 1 + 2 * c]
-        out[n + 1 + 2 * c] = f / MM[c]
+            for col in range(K):
+                tmp[col] = tmp[col] + J[i, c] * pbuf[i, col]
+        for col in range(K):
+            out[n + 2 * c, col] = x[n + 1 + 2 * c, col]
+            out[n + 1 + 2 * c, col] = (tmp[col] + w[c, col]) * inv_MM[c, col]
 
 
 @njit(cache=True, error_model="numpy")
+def _deriv3(x, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, f, out):  # pragma: no cover - compiled
+    # _deriv for a rigid platform (n_q = 3, any n): the same sums in the same
+    # order, fused so that each actuator is one pass over the runs (n + 1
+    # vectorised loops instead of ~12 n) with the running force sums f (3, K).
+    n = J.shape[0]
+    K = x.shape[1]
+    for i in range(n):
+        j0, j1, j2 = J[i, 0], J[i, 1], J[i, 2]
+        for col in range(K):
+            gap = g0[i, col] + (j0 * x[n, col] + j1 * x[n + 2, col] + j2 * x[n + 4, col])
+            cur = I0[i, col] + x[i, col]
+            p = P0[i, col] - kf[i, col] * (cur * cur) / (gap * gap)
+            if i == 0:
+                f[0, col] = j0 * p
+                f[1, col] = j1 * p
+                f[2, col] = j2 * p
+            else:
+                f[0, col] = f[0, col] + j0 * p
+                f[1, col] = f[1, col] + j1 * p
+                f[2, col] = f[2, col] + j2 * p
+            d = j0 * x[n + 1, col] + j1 * x[n + 3, col] + j2 * x[n + 5, col]
+            out[i, col] = (v[i, col] - R[i, col] * x[i, col] - Q[i, col] * d) * inv_L[i, col]
+    for col in range(K):
+        out[n, col] = x[n + 1, col]
+        out[n + 1, col] = (f[0, col] + w[0, col]) * inv_MM[0, col]
+        out[n + 2, col] = x[n + 3, col]
+        out[n + 3, col] = (f[1, col] + w[1, col]) * inv_MM[1, col]
+        out[n + 4, col] = x[n + 5, col]
+        out[n + 5, col] = (f[2, col] + w[2, col]) * inv_MM[2, col]
+
+
+@njit(cache=True, error_model="numpy")
+def _axpy(x, a, k, out):  # pragma: no cover - compiled
+    # out = x + a k over the flattened (C-order) arrays: one loop, vectorised
+    xf, kf, of = x.reshape(-1), k.reshape(-1), out.reshape(-1)
+    for t in range(xf.shape[0]):
+        of[t] = xf[t] + a * kf[t]
+
+
+@njit(cache=True, error_model="numpy")
+def _matvec_into(M, x, out):  # pragma: no cover - compiled
+    # engine._matvec: out = M[:, 0] x[0] + M[:, 1] x[1] + ... in this order
+    n_out, n_in = M.shape
+    K = x.shape[1]
+    for a in range(n_out):
+        if n_in == 0:
+            for col in range(K):
+                out[a, col] = 0.0
+            continue
+        for col in range(K):
+            out[a, col] = M[a, 0] * x[0, col]
+        for b in range(1, n_in):
+            for col in range(K):
+                out[a, col] = out[a, col] + M[a, b] * x[b, col]
+
+
+@njit(cache=True, error_model="numpy")
+def _gaps(linear, J, Cl, K3, x, out):  # pragma: no cover - compiled
+    # gap deviations dz (n, K): J q (nonlinear) or C x / K3 (linear)
+    n = K3.shape[0]
+    K = x.shape[1]
+    if linear:
+        _matvec_into(Cl, x, out)
+        for i in range(n):
+            for col in range(K):
+                out[i, col] = out[i, col] / K3[i, col]
+    else:
+        nq = J.shape[1]
+        for i in range(n):
+            for col in range(K):
+                out[i, col] = J[i, 0] * x[n, col]
+            for c in range(1, nq):
+                for col in range(K):
+                    out[i, col] = out[i, col] + J[i, c] * x[n + 2 * c, col]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
 def fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum,
-               linear, J, g0, I0, kf, P0, R, Lc, Q, K3, lim, fall_gap, MM_free, MM_load, w_load,
+               linear, J, g0, I0, kf, P0, R, inv_L, Q, K3, lim, fall_gap, inv_MM_free, inv_MM_load, w_load,
                Ad, Bd, Ed, Cl, cA, cB, cC, cD, h, substeps, load_step, final_from, T0, keep,
                tr_states, tr_y, tr_v, tr_r):  # pragma: no cover - compiled
     """Advance fast steps ``j0 <= j < j1`` of every run in place.
 
-    Array layouts follow the engine (trailing run axis K): ``x`` (n_x, K),
-    ``xc`` (n_c, K), ``r_seq`` (j1 - j0, n, K) applied references,
-    ``noise`` (n_steps, n, K), per-run plant parameters (n, K) / (n_q, K),
-    the linear plant's ``Ad, Bd, Ed, Cl`` and the local bank ``cA, cB, cC,
-    cD`` shared by all runs.  ``keep``: write the traces ``tr_*`` (time axis
-    first, as in the engine); a fallen run is then still stepped (its plant
-    state frozen) so that its trace matches the numpy path up to the NaN
-    mask; otherwise it is skipped.
+    Array layouts follow the engine (trailing run axis K, C order): ``x``
+    (n_x, K), ``xc`` (n_c, K), ``alive`` (K,), ``r_seq`` (j1 - j0, n, K)
+    applied references, ``noise`` (n_steps, n, K), per-run plant parameters
+    (n, K) / (n_q, K) with the reciprocals ``inv_L = 1 / L`` and ``inv_MM_* =
+    1 / MM`` (unloaded / loaded generalised inertia); the linear plant's ``Ad, Bd, Ed, Cl`` and the local
+    bank ``cA, cB, cC, cD`` are shared by all runs.  ``keep``: write the
+    traces ``tr_*`` (time axis first, as in the engine).  A fallen run keeps
+    being stepped with its plant state frozen, exactly as in the numpy loop.
     """
     nx, K = x.shape
     n = K3.shape[0]
-    nq = (nx - n) // 2
     nc = xc.shape[0]
     nw = w_load.shape[0]
-    xs = np.empty(nx)
-    xn = np.empty(nx)
-    xt = np.empty(nx)
-    k1 = np.empty(nx + n)
-    k2 = np.empty(nx + n)
-    k3 = np.empty(nx + n)
-    k4 = np.empty(nx + n)
-    xcs = np.empty(nc)
-    xcn = np.empty(nc)
-    y = np.empty(n)
-    e = np.empty(n)
-    v = np.empty(n)
-    dz = np.empty(n)
-    w = np.empty(nw)
-    MM = np.empty(nq)
-    zero_w = np.zeros(nw)
+    zc = n
+    xn = np.empty((nx, K))
+    xt = np.empty((nx, K))
+    k1 = np.empty((nx, K))
+    k2 = np.empty((nx, K))
+    k3 = np.empty((nx, K))
+    k4 = np.empty((nx, K))
+    pbuf = np.empty((max(n, 3), K))  # (P0 - pull) per actuator, or the force sums of _deriv3
+    tmp = np.empty(K)
+    xcn = np.empty((nc, K))
+    dz = np.empty((n, K))
+    y = np.empty((n, K))
+    e = np.empty((n, K))
+    v = np.empty((n, K))
+    u = np.empty((nx, K))
+    w_zero = np.zeros((nw, K))
+    out = np.empty(K, dtype=np.bool_)
     half = 0.5 * h
     sixth = h / 6.0
-    for col in range(K):
-        if not alive[col] and not keep:
-            continue
-        for a in range(nx):
-            xs[a] = x[a, col]
+    for j in range(j0, j1):
+        _gaps(linear, J, Cl, K3, x, dz)
+        for i in range(n):
+            for col in range(K):
+                y[i, col] = K3[i, col] * dz[i, col] + noise[j, i, col]
+                e[i, col] = r_seq[j - j0, i, col] - y[i, col]
+        # local controllers: v = C xc + D e, xc+ = A xc + B e, then saturation
+        _matvec_into(cC, xc, v)
+        for i in range(n):
+            for col in range(K):
+                v[i, col] = v[i, col] + cD[i] * e[i, col]
+        _matvec_into(cA, xc, xcn)
+        _matvec_into(cB, e, xc)
         for a in range(nc):
-            xcs[a] = xc[a, col]
-        up = alive[col]
-        zmax = z_abs_max[col]
-        zs = z_sum[col]
-        gcol = g0[:, col]
-        icol = I0[:, col]
-        kcol = kf[:, col]
-        pcol = P0[:, col]
-        rcol = R[:, col]
-        lcol = Lc[:, col]
-        qcol = Q[:, col]
-        for j in range(j0, j1):
-            # sensors
-            if linear:
-                for i in range(n):
-                    s = Cl[i, 0] * xs[0]
-                    for a in range(1, nx):
-                        s = s + Cl[i, a] * xs[a]
-                    dz[i] = s / K3[i, col]
-            else:
-                for i in range(n):
-                    s = J[i, 0] * xs[n]
-                    for c in range(1, nq):
-                        s = s + J[i, c] * xs[n + 2 * c]
-                    dz[i] = s
-            for i in range(n):
-                y[i] = K3[i, col] * dz[i] + noise[j, i, col]
-                e[i] = r_seq[j - j0, i, col] - y[i]
-            # local controllers: v = C xc + D e, xc+ = A xc + B e, then saturation
-            for i in range(n):
-                if nc > 0:
-                    s = cC[i, 0] * xcs[0]
-                    for a in range(1, nc):
-                        s = s + cC[i, a] * xcs[a]
-                else:
-                    s = 0.0
-                v[i] = s + cD[i] * e[i]
-            for a in range(nc):
-                s = cA[a, 0] * xcs[0]
-                for b in range(1, nc):
-                    s = s + cA[a, b] * xcs[b]
-                t = cB[a, 0] * e[0]
-                for i in range(1, n):
-                    t = t + cB[a, i] * e[i]
-                xcn[a] = s + t
-            for a in range(nc):
-                xcs[a] = xcn[a]
-            for i in range(n):
+            for col in range(K):
+                xc[a, col] = xcn[a, col] + xc[a, col]
+        for i in range(n):
+            for col in range(K):
                 lo = -lim[i, col]
-                v[i] = min(max(v[i], lo), lim[i, col])
-            loaded = j >= load_step
-            # plant
-            if linear:
+                t = v[i, col]
+                t = lo if t < lo else t  # np.maximum(v, -lim) for finite v
+                v[i, col] = lim[i, col] if t > lim[i, col] else t
+        loaded = j >= load_step
+        if linear:
+            _matvec_into(Ad, x, xn)
+            _matvec_into(Bd, v, u)
+            for a in range(nx):
+                for col in range(K):
+                    xn[a, col] = xn[a, col] + u[a, col]
+            if loaded:
+                _matvec_into(Ed, w_load, u)
                 for a in range(nx):
-                    s = Ad[a, 0] * xs[0]
-                    for b in range(1, nx):
-                        s = s + Ad[a, b] * xs[b]
-                    t = Bd[a, 0] * v[0]
-                    for i in range(1, n):
-                        t = t + Bd[a, i] * v[i]
-                    xn[a] = s + t
-                    if loaded:
-                        u = Ed[a, 0] * w_load[0, col]
-                        for c in range(1, nw):
-                            u = u + Ed[a, c] * w_load[c, col]
-                        xn[a] = xn[a] + u
-            else:
-                for c in range(nq):
-                    MM[c] = MM_load[c, col] if loaded else MM_free[c, col]
-                    w[c] = w_load[c, col] if loaded else zero_w[c]
-                for a in range(nx):
-                    xn[a] = xs[a]
-                for _ in range(substeps):
-                    _deriv(xn, v, n, nq, J, gcol, icol, kcol, pcol, rcol, lcol, qcol, w, MM, k1)
-                    for a in range(nx):
-                        xt[a] = xn[a] + half * k1[a]
-                    _deriv(xt, v, n, nq, J, gcol, icol, kcol, pcol, rcol, lcol, qcol, w, MM, k2)
-                    for a in range(nx):
-                        xt[a] = xn[a] + half * k2[a]
-                    _deriv(xt, v, n, nq, J, gcol, icol, kcol, pcol, rcol, lcol, qcol, w, MM, k3)
-                    for a in range(nx):
-                        xt[a] = xn[a] + h * k3[a]
-                    _deriv(xt, v, n, nq, J, gcol, icol, kcol, pcol, rcol, lcol, qcol, w, MM, k4)
-                    for a in range(nx):
-                        xn[a] = xn[a] + sixth * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
-            # fall test on the new gaps (NaN / inf count as a fall)
-            out = False
-            for i in range(n):
-                if linear:
-                    s = Cl[i, 0] * xn[0]
-                    for a in range(1, nx):
-                        s = s + Cl[i, a] * xn[a]
-                    d = s / K3[i, col]
+                    for col in range(K):
+                        xn[a, col] = xn[a, col] + u[a, col]
+        else:
+            inv_MM = inv_MM_load if loaded else inv_MM_free
+            w = w_load if loaded else w_zero
+            xn[:, :] = x
+            rigid = J.shape[1] == 3
+            xnf, k1f, k2f, k3f, k4f = xn.reshape(-1), k1.reshape(-1), k2.reshape(-1), k3.reshape(-1), k4.reshape(-1)
+            for _ in range(substeps):
+                if rigid:
+                    _deriv3(xn, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, k1)
+                    _axpy(xn, half, k1, xt)
+                    _deriv3(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, k2)
+                    _axpy(xn, half, k2, xt)
+                    _deriv3(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, k3)
+                    _axpy(xn, h, k3, xt)
+                    _deriv3(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, k4)
                 else:
-                    s = J[i, 0] * xn[n]
-                    for c in range(1, nq):
-                        s = s + J[i, c] * xn[n + 2 * c]
-                    d = s
-                if not (abs(d) <= fall_gap[i, col]):
-                    out = True
-            if up and out:
+                    _deriv(xn, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, tmp, k1)
+                    _axpy(xn, half, k1, xt)
+                    _deriv(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, tmp, k2)
+                    _axpy(xn, half, k2, xt)
+                    _deriv(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, tmp, k3)
+                    _axpy(xn, h, k3, xt)
+                    _deriv(xt, v, J, g0, I0, kf, P0, R, inv_L, Q, w, inv_MM, pbuf, tmp, k4)
+                for t in range(xnf.shape[0]):
+                    xnf[t] = xnf[t] + sixth * (k1f[t] + 2.0 * k2f[t] + 2.0 * k3f[t] + k4f[t])
+        # fall test on the new gaps (NaN / inf count as a fall)
+        _gaps(linear, J, Cl, K3, xn, dz)
+        for col in range(K):
+            out[col] = False
+        for i in range(n):
+            for col in range(K):
+                out[col] = out[col] or not (abs(dz[i, col]) <= fall_gap[i, col])
+        for col in range(K):
+            if alive[col] and out[col]:
                 fall_time[col] = (j + 1) * T0
-                up = False
-            if up:
-                for a in range(nx):
-                    xs[a] = xn[a]
-                zmax = max(zmax, abs(xs[n]))
-            if j + 1 > final_from:
-                zs = zs + xs[n]
-            if keep:
-                for a in range(nx):
-                    tr_states[j + 1, a, col] = xs[a]
-                for i in range(n):
-                    tr_y[j, i, col] = y[i]
-                    tr_v[j, i, col] = v[i]
-                    tr_r[j, i, col] = r_seq[j - j0, i, col]
-            elif not up:
-                break
+            alive[col] = alive[col] and not out[col]
         for a in range(nx):
-            x[a, col] = xs[a]
-        for a in range(nc):
-            xc[a, col] = xcs[a]
-        alive[col] = up
-        z_abs_max[col] = zmax
-        z_sum[col] = zs
+            for col in range(K):
+                if alive[col]:
+                    x[a, col] = xn[a, col]
+        for col in range(K):
+            if alive[col]:
+                zabs = abs(x[zc, col])
+                z_abs_max[col] = zabs if zabs > z_abs_max[col] else z_abs_max[col]
+        if j + 1 > final_from:
+            for col in range(K):
+                z_sum[col] = z_sum[col] + x[zc, col]
+        if keep:
+            tr_states[j + 1, :, :] = x
+            tr_y[j, :, :] = y
+            tr_v[j, :, :] = v
+            tr_r[j, :, :] = r_seq[j - j0]
