@@ -117,6 +117,14 @@ def _jordan_inv(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
     return 2.0 * r / (lam[:, None] + lam[None, :])
 
 
+def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
+    """The X-X block of H in svec coordinates (:func:`maglevctl.remote.lmi_kernels.svec_xx`)."""
+    # imported here: only an interior-point solve needs numba (~0.3 s to import)
+    from maglevctl.remote.lmi_kernels import svec_xx
+
+    svec_xx(M1, M2, M3, M4, I, J, out)
+
+
 class MarginSDP:
     """The margin LMI family for fixed pairs; :meth:`solve` for each lam.
 
@@ -234,6 +242,57 @@ class MarginSDP:
         return 2.0 * H.reshape(rv * cv, rw * cw)
 
     def _schur(self, Vs: list[np.ndarray], lam: float) -> np.ndarray:
+        """The normal-equation matrix H in x = (svec X, vec M, t) coordinates.
+
+        The X-X block, the largest (svec X has n(n+1)/2 entries), is assembled
+        directly in svec coordinates by :func:`_svec_xx` from n x n products
+        of V with the terms' factors (see :meth:`_xx_factors`), without the
+        n^2 x n^2 vec-coordinate matrix and its reduction; the X-M and M-M
+        blocks use :meth:`_pair`.  :meth:`_schur_vec` is the former all-GEMM
+        assembly, kept as the reference the tests compare against.
+        """
+        n, m, nX = self.n, self.m, self.nX
+        terms = [self._terms(d, lam) for d in range(self.p)]
+        tx = [tt[0] for tt in terms]
+        tm = [tt[1] for tt in terms]
+        Vl = Vs[: self.p]
+        M1, M2, M3, M4 = self._xx_factors(Vl, tx, Vs[self.p])
+        Hx = np.empty((nX, nX))
+        _svec_xx(M1, M2, M3, M4, self.iu[0].astype(np.int64), self.iu[1].astype(np.int64), Hx)
+        return self._assemble(Hx, Vs, lam, tx, tm)
+
+    def _xx_factors(self, Vl, tx, VX) -> tuple[np.ndarray, ...]:
+        """Factors of the X-X block: ``H[(i,j),(k,l)] = 2 sum_t M1[j,k,t] M2[l,i,t] + M3[j,l,t] M4[k,i,t]``.
+
+        One t per block and term pair (q, r): ``M1 = Q_q'V P_r``, ``M2 = Q_r'V P_q``,
+        ``M3 = Q_q'V Q_r``, ``M4 = P_r'V P_q`` (the identities of :meth:`_pair`),
+        plus ``G_X(x) = X``'s ``tr(V_X X V_X Y)`` as ``M1 = V_X``, ``M2 = V_X / 2``
+        (exact: a power of two), ``M3 = M4 = 0``.  Laid out (n, n, t), t
+        contiguous, for the inner products of :func:`_svec_xx`.
+        """
+        n = self.n
+        parts: list[list[np.ndarray]] = [[], [], [], []]
+        for V, tv in zip(Vl, tx):
+            Pv = np.hstack([P for P, _ in tv])
+            Qv = np.hstack([Q for _, Q in tv])
+            nq = len(tv)
+            VPv, VQv = V @ Pv, V @ Qv
+            QVP = (Qv.T @ VPv).reshape(nq, n, nq, n)  # [q,j,r,k]
+            QVQ = (Qv.T @ VQv).reshape(nq, n, nq, n)  # [q,j,r,l]
+            PVP = (Pv.T @ VPv).reshape(nq, n, nq, n)  # [r,k,q,i]
+            parts[0].append(QVP.transpose(1, 3, 0, 2).reshape(n, n, nq * nq))  # [j,k,(q,r)]
+            parts[1].append(QVP.transpose(1, 3, 2, 0).reshape(n, n, nq * nq))  # [l,i,(q,r)] = (Q_r'VP_q)[l,i]
+            parts[2].append(QVQ.transpose(1, 3, 0, 2).reshape(n, n, nq * nq))  # [j,l,(q,r)]
+            parts[3].append(PVP.transpose(1, 3, 2, 0).reshape(n, n, nq * nq))  # [k,i,(q,r)] = (P_r'VP_q)[k,i]
+        zero = np.zeros((n, n, 1))
+        parts[0].append(VX[:, :, None])
+        parts[1].append(0.5 * VX[:, :, None])
+        parts[2].append(zero)
+        parts[3].append(zero)
+        return tuple(np.ascontiguousarray(np.concatenate(q, axis=2)) for q in parts)
+
+    def _schur_vec(self, Vs: list[np.ndarray], lam: float) -> np.ndarray:
+        """The former assembly: the X-X block in vec coordinates (n^2 x n^2), then reduced to svec."""
         n, m, nX = self.n, self.m, self.nX
         nn = n * n
         terms = [self._terms(d, lam) for d in range(self.p)]
@@ -241,8 +300,6 @@ class MarginSDP:
         tm = [tt[1] for tt in terms]
         Vl = Vs[: self.p]
         HXX = self._pair(Vl, tx, tx, n, n, n, n)
-        HXM = self._pair(Vl, tx, tm, n, n, m, n)
-        HMM = self._pair(Vl, tm, tm, m, n, m, n)
         # X block: G_X(x) = X -> tr(V X V Y) = sum X_ij V_jk Y_kl V_li.
         VX = Vs[self.p]
         HXX += np.multiply.outer(VX, VX).transpose(3, 0, 1, 2).reshape(nn, nn)
@@ -250,9 +307,18 @@ class MarginSDP:
         r1, r2, off = self._r1, self._r2, self._off
         Hx = HXX[r1] + off[:, None] * HXX[r2]
         Hx = Hx[:, r1] + Hx[:, r2] * off[None, :]
+        return self._assemble(Hx, Vs, lam, tx, tm)
+
+    def _assemble(self, Hx: np.ndarray, Vs: list[np.ndarray], lam: float, tx, tm) -> np.ndarray:
+        """H from its svec X-X block Hx (without the trace term): the trace, X-M, M-M and t parts."""
+        n, m, nX = self.n, self.m, self.nX
+        Vl = Vs[: self.p]
+        r1, r2, off = self._r1, self._r2, self._off
         # trace block: G_tr(x) = -tr X, a rank-one term v^2 g g'
         g = (r1 == r2).astype(float)
         Hx += float(Vs[self.p + 1][0, 0]) ** 2 * np.outer(g, g)
+        HXM = self._pair(Vl, tx, tm, n, n, m, n)
+        HMM = self._pair(Vl, tm, tm, m, n, m, n)
         Hxm = HXM[r1] + off[:, None] * HXM[r2]
         H = np.empty((self.nv, self.nv))
         H[:nX, :nX] = Hx
