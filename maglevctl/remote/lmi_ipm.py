@@ -86,6 +86,11 @@ STEP_FRACTION = 0.99
 #: the step a descent direction and changes it by ~1e-13 relative.
 SCHUR_SHIFT = 1e-13
 
+#: Shifted Cholesky retries before the eigendecomposition (see _factor_schur),
+#: the shift growing by this factor each time: 1e-13 .. 1e-9 relative.
+SCHUR_SHIFT_TRIES = 3
+SCHUR_SHIFT_GROWTH = 100.0
+
 
 @dataclass(frozen=True)
 class IPMResult:
@@ -110,6 +115,36 @@ class IPMResult:
     M: np.ndarray
     iterations: int
     gap: float
+
+
+def _factor_schur(H: np.ndarray):
+    """Cholesky factor of H, shifted by a multiple of SCHUR_SHIFT when H is numerically singular.
+
+    Near the optimum H is ill-conditioned and a plain Cholesky fails a few
+    times per solve.  The shift ``SCHUR_SHIFT * max(diag H, 1)`` (the largest
+    diagonal entry is within a factor nv of the largest eigenvalue) is tried
+    first, growing by SCHUR_SHIFT_GROWTH up to SCHUR_SHIFT_TRIES times, and
+    only then the eigenvalue floor by a full eigendecomposition: at 66 lifted
+    states (nv = 3004) one ``eigh`` costs as much as 30 Cholesky factorisations
+    and had been half of a solve's time.  Returns ``(factor, None, None)`` or
+    ``(None, eigenvalues, eigenvectors)``.
+    """
+    try:
+        return cho_factor(H, lower=True, check_finite=False), None, None
+    except LinAlgError:
+        pass
+    scale = max(float(np.max(np.diag(H))), 1.0)
+    shift = SCHUR_SHIFT * scale
+    for _ in range(SCHUR_SHIFT_TRIES):
+        Hs = H.copy()
+        Hs[np.diag_indices_from(Hs)] += shift
+        try:
+            return cho_factor(Hs, lower=True, check_finite=False), None, None
+        except LinAlgError:
+            shift *= SCHUR_SHIFT_GROWTH
+    w, U = eigh(H)
+    w = np.maximum(w, SCHUR_SHIFT * max(w[-1], 1.0))
+    return None, w, U
 
 
 def _jordan_inv(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -257,15 +292,18 @@ class MarginSDP:
         tm = [tt[1] for tt in terms]
         Vl = Vs[: self.p]
         M1, M2, M3, M4 = self._xx_factors(Vl, tx, Vs[self.p])
-        Hx = np.empty((nX, nX))
-        _svec_xx(M1, M2, M3, M4, self.iu[0].astype(np.int64), self.iu[1].astype(np.int64), Hx)
-        return self._assemble(Hx, Vs, lam, tx, tm)
+        H = np.empty((self.nv, self.nv))
+        # written in place into H's X-X block (a strided view): no copy of the largest block
+        _svec_xx(M1, M2, M3, M4, self.iu[0].astype(np.int64), self.iu[1].astype(np.int64), H[:nX, :nX])
+        return self._assemble(H, Vs, lam, tx, tm)
 
     def _xx_factors(self, Vl, tx, VX) -> tuple[np.ndarray, ...]:
-        """Factors of the X-X block: ``H[(i,j),(k,l)] = 2 sum_t M1[j,k,t] M2[l,i,t] + M3[j,l,t] M4[k,i,t]``.
+        """Factors of the X-X block: ``H[(i,j),(k,l)] = 2 sum_t M1[j,k,t] M2[i,l,t] + M3[j,l,t] M4[i,k,t]``.
 
         One t per block and term pair (q, r): ``M1 = Q_q'V P_r``, ``M2 = Q_r'V P_q``,
-        ``M3 = Q_q'V Q_r``, ``M4 = P_r'V P_q`` (the identities of :meth:`_pair`),
+        ``M3 = Q_q'V Q_r``, ``M4 = P_r'V P_q`` (the identities of :meth:`_pair`; M2
+        and M4 stored transposed, so that a row a = (i, j) of H reads only the
+        slices M[i], M[j] of each factor, which stay in cache),
         plus ``G_X(x) = X``'s ``tr(V_X X V_X Y)`` as ``M1 = V_X``, ``M2 = V_X / 2``
         (exact: a power of two), ``M3 = M4 = 0``.  Laid out (n, n, t), t
         contiguous, for the inner products of :func:`_svec_xx`.
@@ -281,12 +319,12 @@ class MarginSDP:
             QVQ = (Qv.T @ VQv).reshape(nq, n, nq, n)  # [q,j,r,l]
             PVP = (Pv.T @ VPv).reshape(nq, n, nq, n)  # [r,k,q,i]
             parts[0].append(QVP.transpose(1, 3, 0, 2).reshape(n, n, nq * nq))  # [j,k,(q,r)]
-            parts[1].append(QVP.transpose(1, 3, 2, 0).reshape(n, n, nq * nq))  # [l,i,(q,r)] = (Q_r'VP_q)[l,i]
+            parts[1].append(QVP.transpose(3, 1, 2, 0).reshape(n, n, nq * nq))  # [i,l,(q,r)] = (Q_r'VP_q)[l,i]
             parts[2].append(QVQ.transpose(1, 3, 0, 2).reshape(n, n, nq * nq))  # [j,l,(q,r)]
-            parts[3].append(PVP.transpose(1, 3, 2, 0).reshape(n, n, nq * nq))  # [k,i,(q,r)] = (P_r'VP_q)[k,i]
+            parts[3].append(PVP.transpose(3, 1, 2, 0).reshape(n, n, nq * nq))  # [i,k,(q,r)] = (P_r'VP_q)[k,i]
         zero = np.zeros((n, n, 1))
         parts[0].append(VX[:, :, None])
-        parts[1].append(0.5 * VX[:, :, None])
+        parts[1].append(0.5 * VX.T[:, :, None])
         parts[2].append(zero)
         parts[3].append(zero)
         return tuple(np.ascontiguousarray(np.concatenate(q, axis=2)) for q in parts)
@@ -307,21 +345,22 @@ class MarginSDP:
         r1, r2, off = self._r1, self._r2, self._off
         Hx = HXX[r1] + off[:, None] * HXX[r2]
         Hx = Hx[:, r1] + Hx[:, r2] * off[None, :]
-        return self._assemble(Hx, Vs, lam, tx, tm)
+        H = np.empty((self.nv, self.nv))
+        H[:nX, :nX] = Hx
+        return self._assemble(H, Vs, lam, tx, tm)
 
-    def _assemble(self, Hx: np.ndarray, Vs: list[np.ndarray], lam: float, tx, tm) -> np.ndarray:
-        """H from its svec X-X block Hx (without the trace term): the trace, X-M, M-M and t parts."""
+    def _assemble(self, H: np.ndarray, Vs: list[np.ndarray], lam: float, tx, tm) -> np.ndarray:
+        """Complete H (nv x nv) whose svec X-X block is filled (without the trace term): the trace,
+        X-M, M-M and t parts, in place."""
         n, m, nX = self.n, self.m, self.nX
         Vl = Vs[: self.p]
         r1, r2, off = self._r1, self._r2, self._off
-        # trace block: G_tr(x) = -tr X, a rank-one term v^2 g g'
-        g = (r1 == r2).astype(float)
-        Hx += float(Vs[self.p + 1][0, 0]) ** 2 * np.outer(g, g)
+        # trace block: G_tr(x) = -tr X, a rank-one term v^2 g g' on the diagonal entries of svec X
+        dg = np.flatnonzero(r1 == r2)
+        H[np.ix_(dg, dg)] += float(Vs[self.p + 1][0, 0]) ** 2
         HXM = self._pair(Vl, tx, tm, n, n, m, n)
         HMM = self._pair(Vl, tm, tm, m, n, m, n)
         Hxm = HXM[r1] + off[:, None] * HXM[r2]
-        H = np.empty((self.nv, self.nv))
-        H[:nX, :nX] = Hx
         H[:nX, nX:-1] = Hxm
         H[nX:-1, :nX] = Hxm.T
         H[nX:-1, nX:-1] = HMM
@@ -388,12 +427,7 @@ class MarginSDP:
                 break
             Vs = [Gi @ Gi.T for Gi in Gits]  # W^-1 = G^-T G^-1
             H = self._schur(Vs, lam)
-            try:
-                fac = cho_factor(H, lower=True, check_finite=False)
-            except LinAlgError:
-                w, U = eigh(H)
-                w = np.maximum(w, SCHUR_SHIFT * max(w[-1], 1.0))
-                fac = None
+            fac, w, U = _factor_schur(H)
 
             def hsolve(r):
                 if fac is not None:

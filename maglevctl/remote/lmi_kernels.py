@@ -4,7 +4,11 @@
 svec coordinates.  With the factors of :meth:`MarginSDP._xx_factors
 <maglevctl.remote.lmi_ipm.MarginSDP._xx_factors>`, in vec coordinates
 
-    H[(i,j),(k,l)] = 2 sum_t M1[j,k,t] M2[l,i,t] + M3[j,l,t] M4[k,i,t],
+    H[(i,j),(k,l)] = 2 sum_t M1[j,k,t] M2[i,l,t] + M3[j,l,t] M4[i,k,t]
+
+(M2 and M4 stored transposed: for a row (i, j) every read is in the slices
+M1[j], M2[i], M3[j], M4[i] or, for the swapped pair, M1[i], M2[j], ..., n x t
+each, which stay in cache while the row is filled),
 
 and the svec entry of the basis pair (i <= j), (k <= l) is the sum of H over
 (i,j) and, off the diagonal, (j,i), times (k,l) and (l,k).  Computing those
@@ -31,16 +35,16 @@ def _row(a, M1, M2, M3, M4, I, J, out):  # pragma: no cover - compiled
         k, l = I[b], J[b]
         s = 0.0
         for t in range(T):
-            s += M1[j, k, t] * M2[l, i, t] + M3[j, l, t] * M4[k, i, t]
+            s += M1[j, k, t] * M2[i, l, t] + M3[j, l, t] * M4[i, k, t]
         if k != l:
             for t in range(T):
-                s += M1[j, l, t] * M2[k, i, t] + M3[j, k, t] * M4[l, i, t]
+                s += M1[j, l, t] * M2[i, k, t] + M3[j, k, t] * M4[i, l, t]
         if i != j:
             for t in range(T):
-                s += M1[i, k, t] * M2[l, j, t] + M3[i, l, t] * M4[k, j, t]
+                s += M1[i, k, t] * M2[j, l, t] + M3[i, l, t] * M4[j, k, t]
             if k != l:
                 for t in range(T):
-                    s += M1[i, l, t] * M2[k, j, t] + M3[i, k, t] * M4[l, j, t]
+                    s += M1[i, l, t] * M2[j, k, t] + M3[i, k, t] * M4[j, l, t]
         out[a, b] = 2.0 * s
         out[b, a] = 2.0 * s
 
