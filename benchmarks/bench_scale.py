@@ -47,14 +47,26 @@ DEFAULT_TIMEOUT_S = 1800.0
 KIB_PER_MIB = 1024.0
 
 
+def _cpu_s() -> float:
+    """User + system CPU of this process (all threads) and its finished children [s]."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+#: CPU seconds of each stage of the current case (the machine is shared: CPU
+#: time is the load-independent figure, wall time what a user waits).
+CPU: dict[str, float] = {}
+
+
 def _invoke(args: list[str]) -> tuple[float, str]:
     from typer.testing import CliRunner
 
     from maglevctl.cli.main import app
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     result = CliRunner().invoke(app, args)
     dt = time.perf_counter() - t0
+    CPU[args[0]] = _cpu_s() - c0
     if result.exit_code != 0:
         raise RuntimeError(f"{args[0]} exited {result.exit_code}: {result.output.strip().splitlines()[-1:]}")
     return dt, result.stdout
@@ -101,6 +113,10 @@ def run_case(kind: str, value: int) -> dict[str, object]:
         "solver": remote["solver"], "t_verify_s": t_verify,
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / KIB_PER_MIB,
         "theta_certified": remote["theta_certified"], "theta_max": remote["theta_max"], "verified": passed,
+        "cpu_local_s": CPU["design-local"], "cpu_remote_s": CPU["design-remote"], "cpu_verify_s": CPU["verify"],
+        "t_pipeline_s": t_local + t_remote + t_verify,
+        "cpu_pipeline_s": CPU["design-local"] + CPU["design-remote"] + CPU["verify"],
+        "load_average": os.getloadavg()[0],
     }
 
 
@@ -119,7 +135,8 @@ def _spawn(kind: str, value: int, timeout: float) -> dict[str, object]:
 
 
 HEADER = (f"{'case':<6} {'n':>3} {'N':>2} {'dim':>4} {'local s':>8} {'remote s':>9} {'(SDP s)':>8} "
-          f"{'solves':>6} {'verify s':>9} {'peak MiB':>9} {'theta_max':>10} {'theta_cert':>10} {'pass':>5}")
+          f"{'solves':>6} {'verify s':>9} {'total s':>8} {'cpu s':>8} {'load':>5} {'peak MiB':>9} {'theta_max':>10} "
+          f"{'theta_cert':>10} {'pass':>5}")
 
 
 def format_row(r: dict[str, object]) -> str:
@@ -127,16 +144,20 @@ def format_row(r: dict[str, object]) -> str:
         return f"{r['case']:<6} {r['error']}"
     return (f"{r['case']:<6} {r['n']:>3} {r['N']:>2} {r['lifted_dim']:>4} {r['t_local_s']:>8.2f} "
             f"{r['t_remote_s']:>9.2f} {r['t_remote_common_sdp_s']:>8.2f} {r['n_solves']:>6} "
-            f"{r['t_verify_s']:>9.2f} {r['peak_rss_mib']:>9.0f} {r['theta_max']:>10.3f} {r['theta_certified']:>10.3f} "
+            f"{r['t_verify_s']:>9.2f} {r['t_pipeline_s']:>8.1f} {r['cpu_pipeline_s']:>8.1f} {r['load_average']:>5.1f} "
+            f"{r['peak_rss_mib']:>9.0f} {r['theta_max']:>10.3f} {r['theta_certified']:>10.3f} "
             f"{'yes' if r['verified'] else 'NO':>5}")
 
 
-def fit_exponent(rows: list[dict[str, object]], prefix: str = "n=") -> float | None:
-    """Least-squares k in (remote + verify time) ~ dim^k over the finished cases of one sweep."""
+def fit_exponent(rows: list[dict[str, object]], prefix: str = "n=", key: str | None = None) -> float | None:
+    """Least-squares k in time ~ dim^k over the finished cases of one sweep.
+
+    ``key``: a row's time to fit (e.g. ``"cpu_pipeline_s"``); default remote + verify wall time.
+    """
     import numpy as np
 
-    pts = [(r["lifted_dim"], r["t_remote_s"] + r["t_verify_s"]) for r in rows
-           if "error" not in r and str(r["case"]).startswith(prefix)]
+    pts = [(r["lifted_dim"], r[key] if key else r["t_remote_s"] + r["t_verify_s"]) for r in rows
+           if "error" not in r and str(r["case"]).startswith(prefix) and (key is None or key in r)]
     if len(pts) < 2:
         return None
     x, y = np.log(np.array(pts, dtype=float)).T
@@ -198,8 +219,10 @@ def main(argv: list[str]) -> None:
             args.json.write_text(json.dumps(rows, indent=2) + "\n")
     for prefix, what in (("n=", "n sweep, symmetry split"), ("j=", "jittered n sweep, full LMI")):
         k = fit_exponent(rows, prefix)
+        kc = fit_exponent(rows, prefix, "cpu_pipeline_s")
         if k is not None:
-            print(f"fitted exponent ({what}: remote + verify time ~ dim^k): {k:.2f}")
+            print(f"fitted exponent ({what}: remote + verify wall time ~ dim^k): {k:.2f}; "
+                  f"local + remote + verify CPU time ~ dim^{kc:.2f}")
     if args.plot:
         plot(rows, args.plot)
         print(f"wrote {args.plot}")

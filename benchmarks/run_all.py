@@ -39,7 +39,7 @@ def _run(label: str, args: list[str]) -> int:
 def main(argv: list[str]) -> int:
     codes = [
         _run("remote vs straightforward", ["-m", "benchmarks.bench_remote"]),
-        _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), "--jittered", "3,4,6,8", *argv]),
+        _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), "--jittered", "3,4,6,8,12", *argv]),
     ]
     if (ROOT / "benchmarks" / "bench_simulate.py").exists():
         codes.append(_run("simulate throughput", ["benchmarks/bench_simulate.py"]))

@@ -52,3 +52,18 @@ def test_svec_schur_equals_the_vec_assembly():
     prob, Vs = _problem(12, 4, 3, seed=3)
     H, ref = prob._schur(Vs, 0.55), prob._schur_vec(Vs, 0.55)
     np.testing.assert_allclose(H, ref, rtol=0, atol=SCHUR_REL_TOL * np.max(np.abs(ref)))
+
+
+def test_a_process_forked_after_the_parallel_kernel_can_run_it():
+    # The per-delay searches fork workers after the common search ran the
+    # kernel; with GNU OpenMP as numba's threading layer the child would die.
+    import os
+
+    prob, Vs = _problem(5, 2, 2, seed=1)
+    H = prob._schur(Vs, 0.6)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        ok = np.allclose(prob._schur(Vs, 0.6), H, rtol=0, atol=SCHUR_REL_TOL * np.max(np.abs(H)))
+        os._exit(0 if ok else 3)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, f"forked child ended with status {status}"

@@ -95,6 +95,20 @@ PER_DELAY_CAP_FACTOR = 2.0
 PER_DELAY_PARALLEL_STATES = 30
 
 
+#: From this many lifted states the per-delay searches resolve only
+#: PER_DELAY_COARSE_REL_TOLERANCE of the common rate: each solve there costs
+#: seconds to tens of seconds and the three searches had cost more than the
+#: common design itself; a quarter of the common rate still answers the
+#: report's question (does a delay alone allow much more?).
+PER_DELAY_COARSE_STATES = 40
+PER_DELAY_COARSE_REL_TOLERANCE = 0.25
+
+
+def per_delay_rel_tolerance(n_states: int) -> float:
+    """Relative tolerance of the per-delay searches for a lifted model of ``n_states`` states."""
+    return PER_DELAY_COARSE_REL_TOLERANCE if n_states >= PER_DELAY_COARSE_STATES else PER_DELAY_REL_TOLERANCE
+
+
 def per_delay_cap(theta_common: float, T: float) -> float:
     """Upper end of the per-delay searches [1/s] (see PER_DELAY_CAP_FACTOR)."""
     from maglevctl.remote.lmi import THETA_CAP_CONTRACTION
@@ -108,13 +122,14 @@ def _per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result
     """What each delay alone allows, from the common rate up to PER_DELAY_CAP_FACTOR times it."""
     from maglevctl.remote.lmi import best_decay_per_delay
 
-    kw = dict(tol=max(tol, PER_DELAY_TOLERANCE, PER_DELAY_REL_TOLERANCE * result.theta_max), solver=solver,
+    n_states = next(iter(A.values())).shape[0]
+    rel = per_delay_rel_tolerance(n_states) if blocks is None else PER_DELAY_REL_TOLERANCE
+    kw = dict(tol=max(tol, PER_DELAY_TOLERANCE, rel * result.theta_max), solver=solver,
               theta_cap=per_delay_cap(result.theta_max, T), theta_floor=result.theta_max)
     if blocks is not None:
         from maglevctl.remote.symmetry import best_decay_per_delay_blocks
 
         return best_decay_per_delay_blocks(blocks, A, B, T, **kw)
-    n_states = next(iter(A.values())).shape[0]
     workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
     return best_decay_per_delay(A, B, T, floor_gain=result.F, workers=workers, **kw)
 

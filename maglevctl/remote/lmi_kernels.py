@@ -20,7 +20,17 @@ arithmetic, were the cost.  H is symmetric, so only b >= a is computed.
 
 from __future__ import annotations
 
-from numba import njit, prange
+import os
+
+from numba import config, njit, prange
+
+# The per-delay searches fork worker processes after the common search has
+# run this parallel kernel; GNU OpenMP, numba's default layer where it is
+# installed, kills a forked child ("fork() called from a process already
+# using GNU OpenMP"), and numba's own workqueue layer does not.  A layer the
+# user chose explicitly is kept.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    config.THREADING_LAYER = "workqueue"
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"}, inline="always")
