@@ -264,20 +264,27 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int) -> tuple[dict[str, A
     d_idx = np.zeros((K, exp.n_periods), dtype=np.int64)
     noise = np.zeros((exp.n_steps, n, K))
     sigma_y = math.sqrt(spec.kalman.W)
+    # Each run's numbers are drawn in the fixed order into per-run rows (``out=`` fills exactly what
+    # ``standard_normal(size)`` returns); clipping, scaling and the transposition to the run-last layout
+    # are done once for the batch, elementwise, so the values are those of a per-run computation.
+    xi = np.empty((K, len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1))
+    z = np.empty((K, exp.n_steps, n)) if exp.noise else None
     for col, run in enumerate(runs):
         rng = run_generator(seed, int(run))
-        xi = np.clip(rng.standard_normal(len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1),
-                     -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
-        if exp.uncertainty:
-            for p, name in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS):
-                factors[name][:, col] = 1.0 + getattr(unc, name) * xi[p * n:(p + 1) * n]
-            factors["mass"][col] = 1.0 + unc.mass * xi[-1]
+        rng.standard_normal(out=xi[col])
         if exp.delay_sampler is None:
             d_idx[col] = draw_delay_indices(rng, cdf, exp.n_periods)
         else:
             d_idx[col] = _delay_indices(exp.delay_sampler.draw(rng, exp.n_periods), delays)
-        if exp.noise:
-            noise[:, :, col] = sigma_y * rng.standard_normal((exp.n_steps, n))
+        if z is not None:
+            rng.standard_normal(out=z[col])
+    if exp.uncertainty:
+        xi = np.clip(xi, -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
+        for p, name in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS):
+            factors[name] = np.ascontiguousarray((1.0 + getattr(unc, name) * xi[:, p * n:(p + 1) * n]).T)
+        factors["mass"] = 1.0 + unc.mass * xi[:, -1]
+    if z is not None:
+        np.multiply(sigma_y, z.transpose(1, 2, 0), out=noise)
     if exp.delay_trace is not None:
         lookup = {d: i for i, d in enumerate(delays)}
         seq = [lookup[d] for d in exp.delay_trace]
