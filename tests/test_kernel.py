@@ -102,3 +102,11 @@ def test_delay_draws_equal_generator_choice(probs):
         ours, theirs = run_generator(9, run), run_generator(9, run)
         np.testing.assert_array_equal(draw_delay_indices(ours, cdf, 37), theirs.choice(len(p), size=37, p=p))
         assert ours.standard_normal() == theirs.standard_normal()  # the streams continue alike
+
+
+def test_monte_carlo_threads_do_not_change_the_numbers(triple):
+    exp = _exp(triple, integral=True, duration=0.3, uncertainty=True)
+    one = monte_carlo(exp, 7, seed=8, chunk=2, threads=1)
+    two = monte_carlo(exp, 7, seed=8, chunk=2, threads=2)
+    for name in ("fall_time", "peak_error", "final_error"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))

@@ -679,15 +679,35 @@ def monte_carlo(
     progress: Callable[[int], None] | None = None,
     keep_traces: bool = False,
     engine: str = "numba",
+    threads: int | None = None,
 ) -> MonteCarloResult:
     """Simulate ``runs`` runs in this process, batch by batch.
 
     ``progress`` is called with the number of runs finished after each batch;
-    ``engine`` as in :func:`run_batch`.
+    ``engine`` as in :func:`run_batch`.  With the compiled engine the batches
+    run in ``threads`` threads (default: the machine's cores): the kernel
+    releases the GIL and numpy's random fills do too, so two batches proceed
+    at once; each batch is computed exactly as alone and merged by run index,
+    so the result does not depend on the thread count.
     """
+    parts_of = chunks(runs, chunk)
+    t = (os.cpu_count() or 1) if threads is None else threads
+    if engine == "numba" and t > 1 and len(parts_of) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def one(r: range) -> BatchResult:
+            return run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=1)
+
+        parts = []
+        with ThreadPoolExecutor(min(t, len(parts_of))) as pool:
+            for part in pool.map(one, parts_of):
+                parts.append(part)
+                if progress is not None:
+                    progress(len(part.runs))
+        return merge(seed, runs, parts)
     parts = []
-    for r in chunks(runs, chunk):
-        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine))
+    for r in parts_of:
+        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=threads))
         if progress is not None:
             progress(len(r))
     return merge(seed, runs, parts)
