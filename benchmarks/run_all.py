@@ -8,7 +8,11 @@ b. ``benchmarks/bench_scale.py``: design-remote + verify for n = 3, 4, 6, 8,
    12 at N = 4 (regular polygons, symmetry split), for jittered polygons of
    n = 3, 4, 6, 8 (full LMI), and for N = 2, 4, 6, 8 on the paper's rig (each
    case in its own process), with the log-log plot in ``benchmarks/plots/``;
-c. ``benchmarks/bench_simulate.py``: Monte Carlo throughput (if present);
+c. ``benchmarks/bench_ipm.py``: one interior-point solve of the full LMI on
+   jittered n = 6, 8, 12 with its CPU breakdown, and the svec Schur assembly
+   against the former vec one;
+   ``benchmarks/bench_simulate.py``: Monte Carlo throughput against
+   ``control.forced_response`` and the numpy engine (wall and CPU);
 d. ``benchmarks/bench_startup.py``: start-up time of ``maglevctl --help``.
 
 Each prints its own table; nothing is written to the tests.  Extra
@@ -41,6 +45,7 @@ def main(argv: list[str]) -> int:
         _run("remote vs straightforward", ["-m", "benchmarks.bench_remote"]),
         _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), "--jittered", "3,4,6,8,12", *argv]),
     ]
+    codes.append(_run("interior-point solve at scale", ["benchmarks/bench_ipm.py", "--n", "6,8,12", "--vec"]))
     if (ROOT / "benchmarks" / "bench_simulate.py").exists():
         codes.append(_run("simulate throughput", ["benchmarks/bench_simulate.py"]))
     codes.append(_run("start-up", ["benchmarks/bench_startup.py"]))
