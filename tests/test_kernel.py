@@ -57,16 +57,14 @@ def test_hierarchical_with_delays_matches_numpy(triple, plant_model):
 
 
 def test_falling_runs_match_numpy(triple):
-    # A start 60 % of the gap away (beyond the fall criterion's 50 % after
-    # the first step for some runs, recovering or not for others) and the
-    # actuators' spreads: falls at different steps, traces masked after them.
-    loaded = triple[0]
+    # A start 12 mm below the operating gap (~45 % of it, near the fall
+    # criterion's 50 %) with the actuators' spreads: some runs fall, at
+    # different steps, and their traces are masked after the fall.
     x0 = np.zeros(9)
     x0[3] = 0.012
     exp = _exp(triple, integral=False, duration=0.4, uncertainty=True, x0=tuple(x0))
-    new, ref = _compare(exp, [0, 1, 2, 3, 4, 5], seed=2)
+    _, ref = _compare(exp, [0, 1, 2, 3, 4, 5], seed=2)
     assert np.any(~np.isnan(ref.fall_time)), "the scenario must exercise the fall path"
-    _ = loaded
 
 
 def test_kernel_results_do_not_depend_on_the_batch(triple):
