@@ -42,6 +42,7 @@ bit the same whatever batch, process or machine computes it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -76,6 +77,10 @@ MIN_SUBSTEPS = 4
 #: constants of ~25-70 ms), short enough to be "final".
 FINAL_WINDOW_S = 0.5
 
+
+#: A thread of the compiled kernel gets at least this many runs: below, the
+#: thread's start-up and the copies of its columns cost more than it saves.
+MIN_RUNS_PER_THREAD = 32
 
 PlantModel = str  # "nonlinear" | "linear"
 
@@ -258,6 +263,7 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
         grid = design_grid(spec)
         delays, probs = grid.delays, np.array(grid.probabilities)
     probs = probs / probs.sum()
+    cdf = delay_cdf(probs)
     factors = {name: np.ones((n, K)) for name in UNCERTAIN_ACTUATOR_PARAMETERS}
     factors["mass"] = np.ones(K)
     d_idx = np.zeros((K, exp.n_periods), dtype=np.int64)
@@ -267,27 +273,53 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
         exp.remote.late_probability if exp.late_probability is None else exp.late_probability)
     noise = np.zeros((exp.n_steps, n, K))
     sigma_y = math.sqrt(spec.kalman.W)
+    # Each run's numbers are drawn in the fixed order into per-run rows (``out=`` fills exactly what
+    # ``standard_normal(size)`` returns); clipping, scaling and the transposition to the run-last layout
+    # are done once for the batch, elementwise, so the values are those of a per-run computation.
+    xi = np.empty((K, len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1))
+    z = np.empty((K, exp.n_steps, n)) if exp.noise else None
     for col, run in enumerate(runs):
         rng = run_generator(seed, int(run))
-        xi = np.clip(rng.standard_normal(len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1),
-                     -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
-        if exp.uncertainty:
-            for p, name in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS):
-                factors[name][:, col] = 1.0 + getattr(unc, name) * xi[p * n:(p + 1) * n]
-            factors["mass"][col] = 1.0 + unc.mass * xi[-1]
+        rng.standard_normal(out=xi[col])
         if exp.delay_sampler is None:
-            d_idx[col] = rng.choice(len(delays), size=exp.n_periods, p=probs)
+            d_idx[col] = draw_delay_indices(rng, cdf, exp.n_periods)
         else:
             d_idx[col] = _delay_indices(exp.delay_sampler.draw(rng, exp.n_periods), delays)
-        if exp.noise:
-            noise[:, :, col] = sigma_y * rng.standard_normal((exp.n_steps, n))
-        if p_late > 0:
+        if z is not None:
+            rng.standard_normal(out=z[col])
+        if p_late > 0:  # after every other stream, so a gridded run keeps its numbers
             late[col] = rng.random(exp.n_periods) < p_late
+    if exp.uncertainty:
+        xi = np.clip(xi, -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
+        for p, name in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS):
+            factors[name] = np.ascontiguousarray((1.0 + getattr(unc, name) * xi[:, p * n:(p + 1) * n]).T)
+        factors["mass"] = 1.0 + unc.mass * xi[:, -1]
+    if z is not None:
+        np.multiply(sigma_y, z.transpose(1, 2, 0), out=noise)
     if exp.delay_trace is not None:
         lookup = {d: i for i, d in enumerate(delays)}
         seq = [lookup[d] for d in exp.delay_trace]
         d_idx[:] = np.array([seq[k % len(seq)] for k in range(exp.n_periods)], dtype=np.int64)[None, :]
     return factors, d_idx, noise, late
+
+
+def delay_cdf(probs: Array) -> Array:
+    """The cumulative distribution ``Generator.choice`` builds from ``p`` (normalised by its last entry)."""
+    cdf = np.cumsum(probs)
+    cdf /= cdf[-1]
+    return cdf
+
+
+def draw_delay_indices(rng: np.random.Generator, cdf: Array, n: int) -> NDArray[np.int64]:
+    """``rng.choice(len(cdf), size=n, p=probs)`` with the cdf computed once.
+
+    The same uniforms and the same inversion as numpy's ``Generator.choice``
+    (one ``random`` draw per sample, ``searchsorted(..., side="right")``), so
+    the same indices and the same generator state afterwards
+    (``tests/test_kernel.py`` checks it against ``choice``); ``choice`` spends
+    ~10 us per call validating ``p``, as much as the rest of a run's draws.
+    """
+    return np.asarray(cdf.searchsorted(rng.random(n), side="right"), dtype=np.int64)
 
 
 def _delay_indices(drawn: NDArray[np.int64], delays: Sequence[int]) -> NDArray[np.int64]:
@@ -342,7 +374,16 @@ def linear_plant(spec: PlantSpec) -> LinearPlant:
     return LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
 
 
-def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False) -> BatchResult:
+def _thread_blocks(K: int, threads: int | None) -> list[slice]:
+    """Consecutive run blocks, one per thread, each of at least :data:`MIN_RUNS_PER_THREAD` runs."""
+    t = (os.cpu_count() or 1) if threads is None else threads
+    t = max(1, min(t, K // MIN_RUNS_PER_THREAD))
+    edges = [K * i // t for i in range(t + 1)]
+    return [slice(edges[i], edges[i + 1]) for i in range(t)]
+
+
+def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool = False,
+              engine: str = "numba", threads: int | None = None) -> BatchResult:
     """Simulate runs ``runs`` of ``exp`` with seed ``seed``, vectorised over runs.
 
     Parameters
@@ -354,6 +395,17 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         Monte Carlo seed.
     keep_traces : bool
         Return the full time histories (memory ~ K n_steps n_x doubles).
+    engine : {"numba", "numpy"}
+        ``"numba"``: the fast steps of each remote period run in the compiled
+        kernel :func:`maglevctl.simulate.kernel.fast_steps` (one call per
+        period; local-only, one call in all); ``"numpy"``: the original
+        array-at-a-time loop, kept as the reference the kernel is tested
+        against.  Both give the same numbers to rounding.
+    threads : int, optional
+        Threads for a local-only batch in the compiled kernel (default: the
+        machine's cores; a thread gets at least :data:`MIN_RUNS_PER_THREAD`
+        runs).  The hierarchical loop steps one remote period per call and
+        stays on one thread.
 
     Returns
     -------
@@ -418,7 +470,27 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             delays_T0 = np.where(late, N, remote.d_max).astype(np.int64)
     r_applied = np.zeros((n, K))
     r_before = np.zeros((n, K))
+    r_held = np.zeros((n, K))
     r_k = np.zeros((n, K))
+
+    def remote_update(k: int, y: Array) -> tuple[Array, Array]:
+        """The remote step at FREEZE of period k (fast step kN): (r_k, what the slaves hold before it)."""
+        nonlocal psi_hat, s, r_prev, r_held
+        prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
+        A = np.moveaxis(A_st[prev], 0, -1)
+        B = np.moveaxis(B_st[prev], 0, -1)
+        L = np.moveaxis(L_st[prev], 0, -1)
+        psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
+        psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+        state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
+        # what the slaves hold at the period's start: r_{k-1}, unless its packet was late (buffered)
+        before = r_prev if not (buffered and k > 0) else np.where(late[:, k - 1][None, :], r_held, r_prev)
+        r_held = before
+        r_new = -_matvec(F, state)
+        if remote.integral:
+            s = s - (y if C_int is None else _matvec(C_int, y))
+        r_prev = r_new
+        return r_new, before
 
     if keep_traces:
         tr_states = np.empty((n_steps + 1, nx, K))
@@ -430,54 +502,95 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     z_abs_max = np.abs(x[zc]).copy()
     final_from = max(0, n_steps - int(round(FINAL_WINDOW_S / T0)))
     z_sum = np.zeros(K)
-    with np.errstate(all="ignore"):
-        for j in range(n_steps):
-            k, m = divmod(j, N)
-            dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
-            y = plant.K3 * dz + noise[j]
-            if remote is not None:
-                if m == 0:
-                    prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
-                    A = np.moveaxis(A_st[prev], 0, -1)
-                    B = np.moveaxis(B_st[prev], 0, -1)
-                    L = np.moveaxis(L_st[prev], 0, -1)
-                    psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
-                    psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
-                    state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
-                    # what the slaves hold at the period's start: r_{k-1}, unless its packet was late
-                    r_before = r_prev if not (buffered and k > 0) else np.where(late[:, k - 1][None, :], r_before,
-                                                                                  r_prev)
-                    r_k = -_matvec(F, state)
-                    if remote.integral:
-                        s = s - (y if C_int is None else _matvec(C_int, y))
-                    r_prev = r_k
-                r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
-            e = r_applied - y
-            v = _matvec(bank.C, xc) + bank.D[:, None] * e
-            xc = _matvec(bank.A, xc) + _matvec(bank.B, e)
-            v = np.minimum(np.maximum(v, -lim), lim)
-            loaded = j >= load_step
-            if linear is None:
-                x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,
-                                 h, exp.substeps)
+    if engine == "numba":
+        from maglevctl.simulate.kernel import fast_steps
+
+        c = np.ascontiguousarray  # the kernel's run loops expect C order
+        empty = np.zeros((0, 0, 0))
+        lin = linear if linear is not None else LinearPlant(*(np.zeros((1, 1)),) * 4)
+        op = plant.op
+        # per-run arrays (..., K): parameters (read) and the loop's state (stepped in place)
+        params = [c(a) for a in (op.g0, op.I0, op.k, op.P0, plant.R, 1.0 / plant.L, plant.Q, plant.K3, lim,
+                                 plant.fall_gap, 1.0 / MM_free, 1.0 / MM_load, w_load)]
+        x = c(x)
+        noise = c(noise)
+        state = [x, xc, alive, fall_time, z_abs_max, z_sum]
+        tr = [tr_states, tr_y, tr_v, tr_r] if keep_traces else [empty] * 4
+
+        def kernel(j0: int, j1: int, r_seq: Array, noise_: Array, state_: list[Array], params_: list[Array],
+                   tr_: list[Array]) -> None:
+            g0, I0, kf, P0, R, inv_L, Q, K3, lim_, fall_gap, inv_MM_free, inv_MM_load, w = params_
+            fast_steps(j0, j1, r_seq, noise_, *state_, linear is not None, plant.J, g0, I0, kf, P0, R, inv_L, Q, K3,
+                       lim_, fall_gap, inv_MM_free, inv_MM_load, w, lin.Ad, lin.Bd, lin.Ed, lin.C,
+                       bank.A, bank.B, bank.C, bank.D, h, exp.substeps, load_step, final_from, T0, keep_traces, *tr_)
+
+        if remote is None:
+            # One call for the whole run; the runs split over threads (the kernel releases the GIL and
+            # every run is independent, so the numbers do not depend on the split).
+            r_zero = np.zeros((n_steps, n, K))
+            blocks = _thread_blocks(K, threads)
+            if len(blocks) == 1:
+                kernel(0, n_steps, r_zero, noise, state, params, tr)
             else:
-                x_new = _matvec(linear.Ad, x) + _matvec(linear.Bd, v)
-                if loaded:
-                    x_new = x_new + _matvec(linear.Ed, w_load)
-            dz_new = gap_deviation(plant, x_new) if linear is None else _matvec(linear.C, x_new) / plant.K3
-            out = np.any(~(np.abs(dz_new) <= plant.fall_gap), axis=0)  # also catches NaN / inf
-            falls = alive & out
-            fall_time[falls] = (j + 1) * T0
-            alive = alive & ~out
-            x = np.where(alive[None, :], x_new, x)
-            z_abs_max = np.where(alive, np.maximum(z_abs_max, np.abs(x[zc])), z_abs_max)
-            if j + 1 > final_from:
-                z_sum = z_sum + x[zc]
-            if keep_traces:
-                tr_states[j + 1] = x
-                tr_y[j] = y
-                tr_v[j] = v
-                tr_r[j] = r_applied
+                from concurrent.futures import ThreadPoolExecutor
+
+                def cut(arrays: list[Array], sl: slice) -> list[Array]:
+                    return [a if a.size == 0 else c(a[..., sl]) for a in arrays]
+
+                jobs = [(sl, cut(state, sl), cut(tr, sl)) for sl in blocks]
+                with ThreadPoolExecutor(len(blocks)) as pool:
+                    list(pool.map(lambda job: kernel(0, n_steps, r_zero[..., job[0]], c(noise[..., job[0]]), job[1],
+                                                     cut(params, job[0]), job[2]), jobs))
+                for sl, st, tr_part in jobs:
+                    for dst, src in zip(state + tr, st + tr_part):
+                        if dst.size:
+                            dst[..., sl] = src
+        else:
+            with np.errstate(all="ignore"):
+                for k in range(exp.n_periods):
+                    j0, j1 = k * N, min((k + 1) * N, n_steps)
+                    dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
+                    r_k, r_before = remote_update(k, plant.K3 * dz + noise[j0])
+                    late_m = (np.arange(j1 - j0)[:, None] >= delays_T0[None, :, k])[:, None, :]
+                    kernel(j0, j1, c(np.where(late_m, r_k[None], r_before[None])), noise, state, params, tr)
+    elif engine != "numpy":
+        raise ValueError(f"unknown engine {engine!r} (numba or numpy)")
+    else:
+        with np.errstate(all="ignore"):
+            for j in range(n_steps):
+                k, m = divmod(j, N)
+                dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
+                y = plant.K3 * dz + noise[j]
+                if remote is not None:
+                    if m == 0:
+                        r_k, r_before = remote_update(k, y)
+                    r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
+                e = r_applied - y
+                v = _matvec(bank.C, xc) + bank.D[:, None] * e
+                xc = _matvec(bank.A, xc) + _matvec(bank.B, e)
+                v = np.minimum(np.maximum(v, -lim), lim)
+                loaded = j >= load_step
+                if linear is None:
+                    x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,
+                                     h, exp.substeps)
+                else:
+                    x_new = _matvec(linear.Ad, x) + _matvec(linear.Bd, v)
+                    if loaded:
+                        x_new = x_new + _matvec(linear.Ed, w_load)
+                dz_new = gap_deviation(plant, x_new) if linear is None else _matvec(linear.C, x_new) / plant.K3
+                out = np.any(~(np.abs(dz_new) <= plant.fall_gap), axis=0)  # also catches NaN / inf
+                falls = alive & out
+                fall_time[falls] = (j + 1) * T0
+                alive = alive & ~out
+                x = np.where(alive[None, :], x_new, x)
+                z_abs_max = np.where(alive, np.maximum(z_abs_max, np.abs(x[zc])), z_abs_max)
+                if j + 1 > final_from:
+                    z_sum = z_sum + x[zc]
+                if keep_traces:
+                    tr_states[j + 1] = x
+                    tr_y[j] = y
+                    tr_v[j] = v
+                    tr_r[j] = r_applied
     final = np.where(np.isnan(fall_time), z_sum / max(1, n_steps - final_from), np.nan)
     traces: dict[str, Array] = {}
     if keep_traces:
@@ -591,14 +704,36 @@ def monte_carlo(
     chunk: int = DEFAULT_CHUNK,
     progress: Callable[[int], None] | None = None,
     keep_traces: bool = False,
+    engine: str = "numba",
+    threads: int | None = None,
 ) -> MonteCarloResult:
     """Simulate ``runs`` runs in this process, batch by batch.
 
-    ``progress`` is called with the number of runs finished after each batch.
+    ``progress`` is called with the number of runs finished after each batch;
+    ``engine`` as in :func:`run_batch`.  With the compiled engine the batches
+    run in ``threads`` threads (default: the machine's cores): the kernel
+    releases the GIL and numpy's random fills do too, so two batches proceed
+    at once; each batch is computed exactly as alone and merged by run index,
+    so the result does not depend on the thread count.
     """
+    parts_of = chunks(runs, chunk)
+    t = (os.cpu_count() or 1) if threads is None else threads
+    if engine == "numba" and t > 1 and len(parts_of) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        def one(r: range) -> BatchResult:
+            return run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=1)
+
+        parts = []
+        with ThreadPoolExecutor(min(t, len(parts_of))) as pool:
+            for part in pool.map(one, parts_of):
+                parts.append(part)
+                if progress is not None:
+                    progress(len(part.runs))
+        return merge(seed, runs, parts)
     parts = []
-    for r in chunks(runs, chunk):
-        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces))
+    for r in parts_of:
+        parts.append(run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=threads))
         if progress is not None:
             progress(len(r))
     return merge(seed, runs, parts)
