@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from maglevctl.simulate.engine import monte_carlo, run_batch
+from maglevctl.simulate.engine import Experiment, monte_carlo, rk4_substeps, run_batch
 from tests.test_simulate import _exp, triple  # noqa: F401  (module fixture reused)
 
 #: Relative agreement of outcomes and traces: the two paths perform the same
@@ -108,3 +108,18 @@ def test_monte_carlo_threads_do_not_change_the_numbers(triple):
     two = monte_carlo(exp, 7, seed=8, chunk=2, threads=2)
     for name in ("fall_time", "peak_error", "final_error"):
         np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+
+
+def test_buffered_policy_with_late_packets_matches_numpy(triple, buffered_design):
+    """The buffered slaves (r applied at d_max, a late packet's period keeps the held r) in the compiled
+    engine's remote step, against the reference loop, with a late probability high enough that most
+    runs see several dropouts."""
+    from maglevctl.io.design_h5 import read_design
+
+    d = read_design(buffered_design)
+    loaded, _, _ = triple
+    exp = Experiment(spec=loaded.spec, local=d.local, remote=d.remote, kalman=d.kalman, duration=1.0,
+                     uncertainty=True, late_probability=0.2, substeps=rk4_substeps(loaded.spec))
+    new, _ = _compare(exp, [0, 1, 2], seed=13)
+    delays = new.traces["delays"]
+    assert np.any(delays == d.remote.N) and np.any(delays == d.remote.d_max)  # dropouts and on-time periods
