@@ -672,15 +672,15 @@ def lyapunov_from_equations(Acls: Mapping[int, np.ndarray], lam: float) -> np.nd
 
 
 def common_lyapunov_cheap_first(
-    Acls: Mapping[int, np.ndarray], lam: float, solver: str = "CLARABEL"
+    Acls: Mapping[int, np.ndarray], lam: float, solver: str = "CLARABEL", lmi: bool = True
 ) -> tuple[np.ndarray | None, str]:
-    """:func:`lyapunov_from_equations`, else (up to :data:`LYAPUNOV_LMI_MAX_STATES` states) the LMI
-    of :func:`find_common_lyapunov`: ``(P, how it was found)``, or ``(None, "")`` if nothing passes
-    the float check."""
+    """:func:`lyapunov_from_equations`, else (up to :data:`LYAPUNOV_LMI_MAX_STATES` states, and
+    if ``lmi``) the LMI of :func:`find_common_lyapunov`: ``(P, how it was found)``, or
+    ``(None, "")`` if nothing passes the float check."""
     P = lyapunov_from_equations(Acls, lam)
     if P is not None:
         return P, "P from a discrete Lyapunov equation"
-    if next(iter(Acls.values())).shape[0] > LYAPUNOV_LMI_MAX_STATES:
+    if not lmi or next(iter(Acls.values())).shape[0] > LYAPUNOV_LMI_MAX_STATES:
         return None, ""
     P = find_common_lyapunov(Acls, lam, solver)
     return P, ("P from an independent LMI" if P is not None else "")

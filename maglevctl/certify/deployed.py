@@ -154,13 +154,13 @@ def _scaled_identity(k: int, value: fmpq) -> fmpq_mat:
 # robust
 
 
-#: Scenarios of :func:`robust_check` for which a plant's own Lyapunov function is searched when the
-#: design's P and its products do not prove switching stability.  The search ends in a conic LMI
-#: (seconds per plant on the rig, a minute on four maglevs with integrators); a design whose own P
-#: fails on more plants than this is not robust by this check's standard, and the rest of its
-#: scenarios are judged on the design's P alone (measured: the rig's deployable designs need it on
-#: 0 and 1 of 96 scenarios).
-ROBUST_OWN_P_BUDGET = 8
+#: Scenarios of :func:`robust_check` on which a plant's own Lyapunov function may be looked for by
+#: an LMI when the design's P, its products and the Lyapunov-equation candidates do not prove
+#: switching stability.  The LMI is a conic solve (seconds on the rig, 14 s at 36 states, refused
+#: above LYAPUNOV_LMI_MAX_STATES); a design whose own P fails on more plants than this is not robust
+#: by this check's standard, and the rest of its scenarios are judged without the LMI (measured:
+#: the rig's deployable designs need an own P on 0 and 1 of 96 scenarios).
+ROBUST_OWN_P_BUDGET = 3
 
 #: Longest switching products whose P-norms :func:`switching_stability` tries (3^4 = 81 products of
 #: 21 x 21 matrices on the rig: milliseconds, against half a second for an LMI).
@@ -180,6 +180,8 @@ class SwitchingStability:
     product_length: int | None = None
     #: Contraction per step asked for (1: stability).
     rate: float = 1.0
+    #: Whether the own-P search went as far as the LMI (the Lyapunov equations gave no P).
+    own_lmi_tried: bool = False
 
     @property
     def passed(self) -> bool:
@@ -193,7 +195,7 @@ class SwitchingStability:
 
 
 def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
-                        rate: float = 1.0) -> SwitchingStability:
+                        rate: float = 1.0, lmi: bool = True) -> SwitchingStability:
     """rho(A_cl(d)) per delay, rho(A_cl(i) A_cl(j)) per pair, and a Lyapunov function decreasing on all.
 
     The candidate is ``P`` (the design's ``X^-1``).  Where it does not
@@ -210,7 +212,7 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
     radii = {d: spectral_radius(Acl[d]) for d in delays}
     pairs = {(i, j): spectral_radius(Acl[i] @ Acl[j]) for i in delays for j in delays if i < j}
     lyap = lyapunov_check_float(Acl, P, 1.0)
-    search_own, own = own, None
+    search_own, own, lmi_tried = own, None, False
     length = 1 if lyap.passed else None
     if rate < 1.0:
         length = 1 if product_norm_bound(Acl, P, 1) < rate * (1.0 - PRODUCT_NORM_MARGIN) else None
@@ -226,13 +228,14 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
         # The design's common P need not be this plant's certificate: switching stability of the
         # plant holds if any P decreases on all its closed loops (Lyapunov equations, float-checked).
         try:
-            own, _how = common_lyapunov_cheap_first(Acl, 1.0)
+            own, how = common_lyapunov_cheap_first(Acl, 1.0, lmi=lmi)
+            lmi_tried = lmi and not how.startswith("P from a discrete Lyapunov equation")
         except Exception:  # noqa: BLE001 - a solver failure means "no certificate found"
-            own = None
+            own, lmi_tried = None, lmi
         if own is not None and not lyapunov_check_float(Acl, own, 1.0).passed:
             own = None
     return SwitchingStability(radii=radii, pairs=pairs, lyapunov=lyap, own_P=own, product_length=length,
-                              rate=rate)
+                              rate=rate, own_lmi_tried=lmi_tried)
 
 
 def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPLES,
@@ -280,9 +283,9 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
         fam = _scenario_family(spec, design, sc, delays)
         Acl = _closed_loops(fam, r)
         can_search = searches < ROBUST_OWN_P_BUDGET
-        st = switching_stability(Acl, P, own=can_search)
+        st = switching_stability(Acl, P, lmi=can_search)
         needs_own = st.product_length is None and st.worst < 1.0
-        searches += int(needs_own and can_search)
+        searches += int(st.own_lmi_tried)
         radii, pairs, lyap = st.radii, st.pairs, st.lyapunov
         contraction = max(lyap["contraction"].values())
         d_worst = max(radii, key=radii.get)
@@ -308,7 +311,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "worst_pair": list(max(pairs, key=pairs.get)) if pairs else None,
                 "P_decreases": lyap.passed,
                 "own_P": None if not needs_own else ("none found" if can_search else
-                                                     f"not searched (budget of {ROBUST_OWN_P_BUDGET} spent)"),
+                                                     f"none from Lyapunov equations; LMI not tried (budget of "
+                                                     f"{ROBUST_OWN_P_BUDGET} spent)"),
             })
     # Worst first, so the summary's first lines are the plants that diverge.
     failures.sort(key=lambda f: (-max(f["worst_radius"], f["worst_pair_radius"] or 0.0), f["scenario"]))
@@ -321,8 +325,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "the design's P = X^-1; where it does not decrease, the P-norm of every product of up to "
                 f"{PRODUCT_LENGTHS} closed loops below 1 (a joint-spectral-radius bound; listed in "
                 "product_norm_certified with the length); else the scenario's own P from discrete "
-                f"Lyapunov equations or an independent LMI (listed in own_P_certified; searched on at most "
-                f"{ROBUST_OWN_P_BUDGET} scenarios, after which the design's P and its products alone decide)"),
+                f"Lyapunov equations or an independent LMI (listed in own_P_certified; the LMI on at most "
+                f"{ROBUST_OWN_P_BUDGET} scenarios)"),
         tolerances={"margin_rel": lyap.tolerances["margin_rel"]},
         numbers={
             "samples": samples, "seed": seed, "corners": len(corners), "scenarios_checked": len(mine) + len(corners),
@@ -336,7 +340,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                                    - len(failures)),
             "product_norm_certified": product_certified,
             "own_P_certified": own_certified,
-            "own_P_searches": searches, "own_P_budget": ROBUST_OWN_P_BUDGET,
+            "own_P_lmi_solves": searches, "own_P_budget": ROBUST_OWN_P_BUDGET,
             "failures": failures,
         },
     )
