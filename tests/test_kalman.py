@@ -100,3 +100,19 @@ def test_bad_shapes_are_rejected():
         steady_state_kalman(np.eye(3), np.ones((1, 3)), np.eye(2), np.eye(1))
     with pytest.raises(DesignError, match="W must be positive"):
         steady_state_kalman(np.eye(3), np.ones((1, 3)), np.eye(3), np.zeros((1, 1)))
+
+
+def test_process_noise_psd_up_to_rounding_is_accepted_and_an_indefinite_one_is_not():
+    """A covariance that is PSD in exact arithmetic (a rank-1 G G' here, with its float rounding
+    pushing zero eigenvalues a few eps below zero) is accepted; one with a real negative direction
+    (-1e-6 of its scale) is refused, naming V."""
+    rng = np.random.default_rng(2)
+    A = 0.5 * np.eye(4)
+    C = np.ones((1, 4))
+    g = rng.standard_normal((4, 1))
+    V = g @ g.T
+    V_rounded = V - 1e-16 * np.max(np.abs(V)) * np.eye(4)  # what rounding can do, at most
+    assert np.min(np.linalg.eigvalsh(V_rounded)) < 0
+    steady_state_kalman(A, C, V_rounded, np.eye(1))
+    with pytest.raises(DesignError, match="V must be positive semidefinite"):
+        steady_state_kalman(A, C, V - 1e-6 * np.max(np.abs(V)) * np.eye(4), np.eye(1))

@@ -46,6 +46,10 @@ RICCATI_REL_TOL = 1e-12
 RICCATI_MAX_ITER = 20000
 
 
+#: Eigenvalues of V down to this fraction of its largest below zero count as rounding of a PSD matrix.
+V_PSD_RTOL = 1e-12
+
+
 @dataclass(frozen=True)
 class KalmanStep:
     """One covariance update.
@@ -104,8 +108,12 @@ def _check(A: np.ndarray, C: np.ndarray, V: np.ndarray, W: np.ndarray):
         raise DesignError(f"W must be ({p}, {p}), got {W.shape}")
     if np.min(np.linalg.eigvalsh(0.5 * (W + W.T))) <= 0:
         raise DesignError("W must be positive definite")
-    if np.min(np.linalg.eigvalsh(0.5 * (V + V.T))) < 0:
-        raise DesignError("V must be positive semidefinite")
+    ev = np.linalg.eigvalsh(0.5 * (V + V.T))
+    # A covariance built as a sum of P Q P' (remote.kalman.physical_process_noise) is PSD in exact
+    # arithmetic; its float eigenvalues may sit a few eps of the largest below zero (measured: a
+    # generated N = 2 rig).
+    if ev[0] < -V_PSD_RTOL * max(float(ev[-1]), 0.0):
+        raise DesignError(f"V must be positive semidefinite (smallest eigenvalue {ev[0]:.3g}, largest {ev[-1]:.3g})")
     return A, C, V, W
 
 
