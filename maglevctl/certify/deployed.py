@@ -279,10 +279,13 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
         stored = np.atleast_2d(np.asarray(r.scenarios, dtype=float))
         overlap = int(sum(bool(np.any(np.all(stored == s.as_vector(), axis=1))) for s in mine))
     searches = 0
+    # The LMI is spent on confirming a claim: a deployable design states robustness (its scenario set);
+    # a decay-rate design does not, and is judged on its P, their products and the equations alone.
+    budget = ROBUST_OWN_P_BUDGET if r.gamma is not None else 0
     for sc in mine + corners:
         fam = _scenario_family(spec, design, sc, delays)
         Acl = _closed_loops(fam, r)
-        can_search = searches < ROBUST_OWN_P_BUDGET
+        can_search = searches < budget
         st = switching_stability(Acl, P, lmi=can_search)
         needs_own = st.product_length is None and st.worst < 1.0
         searches += int(st.own_lmi_tried)
@@ -312,7 +315,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "P_decreases": lyap.passed,
                 "own_P": None if not needs_own else ("none found" if can_search else
                                                      f"none from Lyapunov equations; LMI not tried (budget of "
-                                                     f"{ROBUST_OWN_P_BUDGET} spent)"),
+                                                     f"{budget} spent)"),
             })
     # Worst first, so the summary's first lines are the plants that diverge.
     failures.sort(key=lambda f: (-max(f["worst_radius"], f["worst_pair_radius"] or 0.0), f["scenario"]))
@@ -326,7 +329,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 f"{PRODUCT_LENGTHS} closed loops below 1 (a joint-spectral-radius bound; listed in "
                 "product_norm_certified with the length); else the scenario's own P from discrete "
                 f"Lyapunov equations or an independent LMI (listed in own_P_certified; the LMI on at most "
-                f"{ROBUST_OWN_P_BUDGET} scenarios)"),
+                f"{budget} scenarios: {ROBUST_OWN_P_BUDGET} for a deployable design, 0 for a decay-rate one)"),
         tolerances={"margin_rel": lyap.tolerances["margin_rel"]},
         numbers={
             "samples": samples, "seed": seed, "corners": len(corners), "scenarios_checked": len(mine) + len(corners),
@@ -340,7 +343,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                                    - len(failures)),
             "product_norm_certified": product_certified,
             "own_P_certified": own_certified,
-            "own_P_lmi_solves": searches, "own_P_budget": ROBUST_OWN_P_BUDGET,
+            "own_P_lmi_solves": searches, "own_P_budget": budget,
             "failures": failures,
         },
     )
