@@ -80,6 +80,11 @@ def balancing_scale(family: Iterable[np.ndarray]) -> Array:
     return np.asarray(scale, dtype=np.float64)
 
 
+#: Largest eigenvector-matrix condition number for which :func:`frequency_peak` evaluates the
+#: transfer function through the eigendecomposition (relative error ~ cond * eps: 1e-8 at 1e8).
+SWEEP_EIGVEC_COND_MAX = 1e8
+
+
 def frequency_peak(Acl: Array, E: Array, Cz: Array, D: Array, T: float, points: int = SWEEP_POINTS,
                    refine: int = SWEEP_REFINE_ITERATIONS) -> tuple[float, float, float]:
     """Largest singular value of ``C_z (z I - A_cl)^-1 E + D`` on the unit circle: (peak, omega, DC gain).
@@ -91,12 +96,29 @@ def frequency_peak(Acl: Array, E: Array, Cz: Array, D: Array, T: float, points: 
     """
     n = Acl.shape[0]
     nyq = np.pi / T
+    E, Cz, D = np.atleast_2d(E), np.atleast_2d(Cz), np.atleast_2d(D)
+
+    def norm2(G: Array) -> Array:
+        if G.shape[2] == 1 or G.shape[1] == 1:  # one input or one output: the vector 2-norm, no SVD
+            return np.sqrt(np.sum(G.real ** 2 + G.imag ** 2, axis=(1, 2)))
+        return np.linalg.norm(G, ord=2, axis=(1, 2))
+
+    # Diagonalised, C_z (z I - A)^-1 E = (C_z V) diag(1 / (z - lam)) (V^-1 E): one eigendecomposition,
+    # then a product per frequency instead of a solve.  Used only when V is well conditioned (the
+    # error grows as cond(V) eps); otherwise the resolvent is solved at every frequency.
+    lam, V = np.linalg.eig(Acl)
+    diagonal = bool(np.all(np.isfinite(lam))) and np.linalg.cond(V) < SWEEP_EIGVEC_COND_MAX
+    if diagonal:
+        CV, VE = Cz @ V, np.linalg.solve(V, E)
 
     def gain(omegas: Array) -> Array:
         z = np.exp(1j * omegas * T)
-        M = z[:, None, None] * np.eye(n)[None] - Acl[None]
-        G = np.einsum("ij,fjk->fik", Cz, np.linalg.solve(M, np.broadcast_to(E, (len(z),) + E.shape))) + D[None]
-        return np.linalg.norm(G, ord=2, axis=(1, 2))
+        if diagonal:
+            G = np.einsum("ij,fj,jk->fik", CV, 1.0 / (z[:, None] - lam[None, :]), VE) + D[None]
+        else:
+            M = z[:, None, None] * np.eye(n)[None] - Acl[None]
+            G = np.einsum("ij,fjk->fik", Cz, np.linalg.solve(M, np.broadcast_to(E, (len(z),) + E.shape))) + D[None]
+        return norm2(G)
 
     omegas = np.concatenate([[0.0], np.geomspace(SWEEP_LOW_FRACTION * nyq, nyq, points)])
     g = gain(omegas)
