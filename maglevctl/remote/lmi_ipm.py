@@ -164,21 +164,12 @@ def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
     svec_xx(M1, M2, M3, M4, I, J, out)
 
 
-class MarginSDP:
-    """The margin LMI family for fixed pairs; :meth:`solve` for each lam.
+class _XMVariables:
+    """The decision vector of both SDPs below: x = (svec X, vec M, t), X symmetric n x n (its upper
+    triangle, row-major), M general m x n, t the margin."""
 
-    Parameters
-    ----------
-    A_list, B_list : list of ndarray
-        Pairs (n x n, n x m), ideally balanced.
-    """
-
-    def __init__(self, A_list: list[np.ndarray], B_list: list[np.ndarray]):
-        self.A_list = [np.asarray(A, dtype=float) for A in A_list]
-        self.B_list = [np.asarray(B, dtype=float) for B in B_list]
-        n = self.A_list[0].shape[0]
-        m = self.B_list[0].shape[1]
-        self.n, self.m, self.p = n, m, len(A_list)
+    def _init_variables(self, n: int, m: int) -> None:
+        self.n, self.m = n, m
         self.iu = np.triu_indices(n)
         self.nX = len(self.iu[0])
         self.nv = self.nX + m * n + 1
@@ -186,19 +177,6 @@ class MarginSDP:
         self._r1 = i * n + j  # row-major index of (i, j) in vec X
         self._r2 = j * n + i
         self._off = (i != j).astype(float)
-        I, Z = np.eye(n), np.zeros((n, n))
-        self._E1 = np.vstack([I, Z])
-        self._E2 = np.vstack([Z, I])
-        self._E2A = [self._E2 @ A for A in self.A_list]
-        self._E2B = [self._E2 @ B for B in self.B_list]
-
-    # -- the linear map G and its adjoint -----------------------------------
-    def _terms(self, d: int, lam: float):
-        """(P, Q) lists for X and for M with G_d(x) = K + K' + t I, K = sum P Y Q'."""
-        E1, E2 = self._E1, self._E2
-        tx = [(-0.5 * lam * E1, E1), (-0.5 * E2, E2), (-self._E2A[d], E1)]
-        tm = [(self._E2B[d], E1)]
-        return tx, tm
 
     def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         n, m = self.n, self.m
@@ -212,6 +190,37 @@ class MarginSDP:
         """Gradient w.r.t. svec X of <Gx, X> (Gx general n x n)."""
         g = Gx.ravel()
         return g[self._r1] + self._off * g[self._r2]
+
+
+class MarginSDP(_XMVariables):
+    """The margin LMI family for fixed pairs; :meth:`solve` for each lam.
+
+    Parameters
+    ----------
+    A_list, B_list : list of ndarray
+        Pairs (n x n, n x m), ideally balanced.
+    """
+
+    def __init__(self, A_list: list[np.ndarray], B_list: list[np.ndarray]):
+        self.A_list = [np.asarray(A, dtype=float) for A in A_list]
+        self.B_list = [np.asarray(B, dtype=float) for B in B_list]
+        n = self.A_list[0].shape[0]
+        m = self.B_list[0].shape[1]
+        self._init_variables(n, m)
+        self.p = len(A_list)
+        I, Z = np.eye(n), np.zeros((n, n))
+        self._E1 = np.vstack([I, Z])
+        self._E2 = np.vstack([Z, I])
+        self._E2A = [self._E2 @ A for A in self.A_list]
+        self._E2B = [self._E2 @ B for B in self.B_list]
+
+    # -- the linear map G and its adjoint -----------------------------------
+    def _terms(self, d: int, lam: float):
+        """(P, Q) lists for X and for M with G_d(x) = K + K' + t I, K = sum P Y Q'."""
+        E1, E2 = self._E1, self._E2
+        tx = [(-0.5 * lam * E1, E1), (-0.5 * E2, E2), (-self._E2A[d], E1)]
+        tm = [(self._E2B[d], E1)]
+        return tx, tm
 
     def _slacks(self, x: np.ndarray, lam: float) -> list[np.ndarray]:
         """S = h - G(x): [L_d - t I for each d] + [I - X]."""
@@ -521,7 +530,7 @@ class LMIBlock:
         return int(self.C.shape[0])
 
 
-class BlockSDP:
+class BlockSDP(_XMVariables):
     """maximise t s.t. every :class:`LMIBlock` is positive semidefinite.
 
     The same Nesterov-Todd predictor-corrector as :class:`MarginSDP` (strictly
@@ -543,15 +552,8 @@ class BlockSDP:
     """
 
     def __init__(self, n: int, m: int, blocks: list[LMIBlock], x_start: float = 1.0):
-        self.n, self.m = n, m
+        self._init_variables(n, m)
         self.blocks = list(blocks)
-        self.iu = np.triu_indices(n)
-        self.nX = len(self.iu[0])
-        self.nv = self.nX + m * n + 1
-        i, j = self.iu
-        self._r1 = i * n + j
-        self._r2 = j * n + i
-        self._off = (i != j).astype(float)
         self.x_start = float(x_start)
         # the (P, Q) terms of each block stacked once (they do not change between iterations)
         self._stk = [(self._stack(b.x_terms), self._stack(b.m_terms)) for b in self.blocks]
@@ -580,18 +582,6 @@ class BlockSDP:
         C2 = (np.hstack(A2) @ np.vstack(B2)).reshape(cv, cw, rw, rv)
         H = C1.transpose(3, 0, 1, 2) + C2.transpose(3, 0, 2, 1)
         return 2.0 * H.reshape(rv * cv, rw * cw)
-
-    def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        n, m = self.n, self.m
-        X = np.zeros((n, n))
-        X[self.iu] = x[: self.nX]
-        X = X + np.triu(X, 1).T
-        M = x[self.nX: self.nX + m * n].reshape(m, n)
-        return X, M, float(x[-1])
-
-    def _svec_grad(self, Gx: np.ndarray) -> np.ndarray:
-        g = Gx.ravel()
-        return g[self._r1] + self._off * g[self._r2]
 
     def _linear(self, x: np.ndarray) -> list[np.ndarray]:
         """The linear part A_b(x) of every block (no constant)."""
