@@ -3,7 +3,9 @@
 Runs, from the repository root and in this order:
 
 a. ``benchmarks/bench_remote.py``: design-remote on the paper's rig against
-   the straightforward cvxpy script;
+   the straightforward cvxpy script; ``benchmarks/bench_deployable.py``: the
+   robust default (deployable) design-remote, and one of its solves against
+   the same LMI blocks in cvxpy + Clarabel;
 b. ``benchmarks/bench_scale.py``: design-remote + verify for n = 3, 4, 6, 8,
    12 at N = 4 (regular polygons, symmetry split), for jittered polygons of
    n = 3, 4, 6, 8 (full LMI), and for N = 2, 4, 6, 8 on the paper's rig (each
@@ -43,6 +45,7 @@ def _run(label: str, args: list[str]) -> int:
 def main(argv: list[str]) -> int:
     codes = [
         _run("remote vs straightforward", ["-m", "benchmarks.bench_remote"]),
+        _run("deployable design-remote vs straightforward", ["-m", "benchmarks.bench_deployable"]),
         _run("scale", ["benchmarks/bench_scale.py", "--plot", str(PLOT), "--jittered", "3,4,6,8,12", *argv]),
     ]
     codes.append(_run("interior-point solve at scale", ["benchmarks/bench_ipm.py", "--n", "6,8,12", "--vec"]))
