@@ -160,11 +160,13 @@ def product_norm_bound(Acls: Mapping[int, np.ndarray], P: np.ndarray, length: in
     """
     mats = [np.asarray(A, dtype=np.float64) for _, A in sorted(Acls.items())]
     L = np.linalg.cholesky(_sym(P))
-    tr = [sla.solve_triangular(L, (L.T @ A).T, lower=True).T for A in mats]  # L' A L^-T
+    tr = np.stack([sla.solve_triangular(L, (L.T @ A).T, lower=True).T for A in mats])  # L' A L^-T
     level = tr
     for _ in range(length - 1):
-        level = [A @ W for W in level for A in tr]
-    return float(max(np.linalg.norm(W, 2) for W in level)) ** (1.0 / length)
+        # every member times every product so far, as one stack (p^k matrices at length k)
+        level = np.matmul(tr[None, :], level[:, None]).reshape(-1, *tr.shape[1:])
+    # one batched SVD for the whole level instead of a 2-norm call per product
+    return float(np.max(np.linalg.svd(level, compute_uv=False)[:, 0])) ** (1.0 / length)
 
 
 # --------------------------------------------------------------------------
