@@ -49,8 +49,9 @@ def printed_spec():
     return load_spec(PLANTS / "triple_maglev_paper_printed.yaml")
 
 
-def _paper_design(tmp_path_factory, integral: bool) -> Path:
-    """The paper's hierarchical design, built once per session (design-local + design-remote)."""
+def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -> Path:
+    """The paper's hierarchical design, built once per session (design-local + design-remote);
+    ``policy="buffered"``: under the buffered delay policy (one lifted pair at d_max)."""
     from maglevctl.io.design_h5 import write_design
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.local.stage import run_design_local
@@ -58,8 +59,9 @@ def _paper_design(tmp_path_factory, integral: bool) -> Path:
 
     loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
     local = run_design_local(loaded).design
-    stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False)
-    path = tmp_path_factory.mktemp("paper") / ("design_integral.h5" if integral else "design.h5")
+    stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False, policy=policy)
+    folder = tmp_path_factory.mktemp("paper" if policy is None else policy)
+    path = folder / ("design_integral.h5" if integral else "design.h5")
     write_design(path, stage.design)
     return path
 
@@ -76,28 +78,13 @@ def paper_design_integral(tmp_path_factory) -> Path:
     return _paper_design(tmp_path_factory, integral=True)
 
 
-def _buffered_design(tmp_path_factory, integral: bool) -> Path:
-    """The paper's rig under the buffered delay policy (one lifted pair at d_max), built once per session."""
-    from maglevctl.io.design_h5 import write_design
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.local.stage import run_design_local
-    from maglevctl.remote.stage import run_design_remote
-
-    loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
-    local = run_design_local(loaded).design
-    stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False, policy="buffered")
-    path = tmp_path_factory.mktemp("buffered") / ("design_integral.h5" if integral else "design.h5")
-    write_design(path, stage.design)
-    return path
-
-
 @pytest.fixture(scope="session")
 def buffered_design(tmp_path_factory) -> Path:
     """design.h5 of the rig, buffered policy, no remote integrator (read-only)."""
-    return _buffered_design(tmp_path_factory, integral=False)
+    return _paper_design(tmp_path_factory, integral=False, policy="buffered")
 
 
 @pytest.fixture(scope="session")
 def buffered_design_integral(tmp_path_factory) -> Path:
     """design.h5 of the rig, buffered policy, with the remote integrator (read-only)."""
-    return _buffered_design(tmp_path_factory, integral=True)
+    return _paper_design(tmp_path_factory, integral=True, policy="buffered")
