@@ -254,24 +254,16 @@ def policy_checks(r: RemoteController, fam: Any, Acls: Mapping[int, Array], Acls
                   T: float, spec: Any) -> dict[str, Any]:
     """Every check this design's policy, objective and certificate call for (empty for the defaults)."""
     from maglevctl.certify import exact
-    from maglevctl.remote.policies import late_pair_augmented, stochastic_modes
+    from maglevctl.remote.policies import design_modes
 
     out: dict[str, Any] = {}
     if r.policy == "buffered":
         d = max(Acls)
         out["late_packet"] = late_packet_check(r, fam, Acls[d], Acls_exact[d], spec.network.late_probability)
     if r.objective == "mean-square":
-        A_g = B_g = None
-        if r.policy == "buffered":
-            d = max(fam.A_star)
-            C_s = (r.integrator_map @ fam.C_star) if r.integral else None
-            A_g, B_g = late_pair_augmented(fam.A_star[d], fam.B_star[d], C_s)
-        from maglevctl.network.grid import design_grid
-
-        grid = design_grid(spec)  # measured delays, or the bus model's
-        probs = dict(zip(grid.delays, grid.probabilities))
+        C_s = (r.integrator_map @ fam.C_star) if r.integral else None
         A, B = fam.pairs(r.integrator_map if r.integral else None)
-        Am, Bm, pm = stochastic_modes(A, B, probs, r.policy, spec.network.late_probability, r.N, A_g, B_g)
+        Am, Bm, pm = design_modes(r, A, B, fam.A_star, fam.B_star, C_s, spec)
         modes = {m: Am[m] - Bm[m] @ r.F for m in Am}
         modes_exact = {m: (Acls_exact[m] if m in Acls_exact else exact.closed_loop_exact(Am[m], Bm[m], r.F))
                        for m in Am}

@@ -64,20 +64,12 @@ SETTLE_SEED = 0
 def _modes(spec: PlantSpec, r: Any, fam: Any) -> tuple[dict, dict]:
     """Closed loops of the row's i.i.d. modes and their probabilities, on the spec's (or a scenario's) family."""
     from maglevctl.certify.policies import restrict_family
-    from maglevctl.remote.policies import late_pair_augmented, stochastic_modes
+    from maglevctl.remote.policies import design_modes
 
     fam, _ = restrict_family(fam, r)
     A, B = fam.pairs(r.integral)
-    A_g = B_g = None
-    if r.policy == "buffered":
-        d = max(fam.A_star)
-        C_s = (fam.integrator_map @ fam.C_star) if r.integral else None
-        A_g, B_g = late_pair_augmented(fam.A_star[d], fam.B_star[d], C_s)
-    from maglevctl.network.grid import design_grid
-
-    grid = design_grid(spec)  # measured delays, or the bus model's
-    probs = dict(zip(grid.delays, grid.probabilities))
-    Am, Bm, pm = stochastic_modes(A, B, probs, r.policy, spec.network.late_probability, r.N, A_g, B_g)
+    C_s = (fam.integrator_map @ fam.C_star) if r.integral else None
+    Am, Bm, pm = design_modes(r, A, B, fam.A_star, fam.B_star, C_s, spec)
     return {m: Am[m] - Bm[m] @ r.F for m in Am}, pm
 
 

@@ -245,6 +245,24 @@ def stochastic_modes(A: Mapping[int, Array], B: Mapping[int, Array], probs: Mapp
     return {d: A[d], k: A_late}, {d: B[d], k: B_late}, {d: 1.0 - p, k: p}
 
 
+def design_modes(r, A: Mapping[int, Array], B: Mapping[int, Array], A_star: Mapping[int, Array],
+                 B_star: Mapping[int, Array], C_s: Array | None, spec
+                 ) -> tuple[dict[int, Array], dict[int, Array], dict[int, float]]:
+    """:func:`stochastic_modes` of design ``r`` (a RemoteController) on a lifted family: ``(A, B)`` the
+    pairs on the gain's state, ``A_star``, ``B_star`` per delay on Psi (the dropout mode is built from
+    d_max's under the buffered policy, with the integrators summing ``C_s`` Psi), the probabilities
+    those of the spec's design grid (measured delays, or the bus model's)."""
+    from maglevctl.network.grid import design_grid
+
+    A_g = B_g = None
+    if r.policy == "buffered":
+        d = max(A_star)
+        A_g, B_g = late_pair_augmented(A_star[d], B_star[d], C_s)
+    grid = design_grid(spec)
+    probs = dict(zip(grid.delays, grid.probabilities))
+    return stochastic_modes(A, B, probs, r.policy, spec.network.late_probability, r.N, A_g, B_g)
+
+
 @dataclass(frozen=True)
 class PolicyChoice:
     """Delay policy, objective and certificate of one design (validated together)."""
