@@ -673,6 +673,16 @@ def lyapunov_from_equations(Acls: Mapping[int, np.ndarray], lam: float) -> np.nd
     return None
 
 
+#: How :func:`common_lyapunov_cheap_first` found its P (the second item of its answer).
+HOW_EQUATION = "P from a discrete Lyapunov equation"
+HOW_LMI = "P from an independent LMI"
+
+
+def lmi_would_run(n_states: int, lmi: bool = True) -> bool:
+    """Whether :func:`common_lyapunov_cheap_first` goes on to the LMI when the equations give no P."""
+    return lmi and n_states <= LYAPUNOV_LMI_MAX_STATES
+
+
 def common_lyapunov_cheap_first(
     Acls: Mapping[int, np.ndarray], lam: float, solver: str = "CLARABEL", lmi: bool = True
 ) -> tuple[np.ndarray | None, str]:
@@ -681,11 +691,11 @@ def common_lyapunov_cheap_first(
     ``(None, "")`` if nothing passes the float check."""
     P = lyapunov_from_equations(Acls, lam)
     if P is not None:
-        return P, "P from a discrete Lyapunov equation"
-    if not lmi or next(iter(Acls.values())).shape[0] > LYAPUNOV_LMI_MAX_STATES:
+        return P, HOW_EQUATION
+    if not lmi_would_run(next(iter(Acls.values())).shape[0], lmi):
         return None, ""
     P = find_common_lyapunov(Acls, lam, solver)
-    return P, ("P from an independent LMI" if P is not None else "")
+    return P, (HOW_LMI if P is not None else "")
 
 
 def out_of_grid_radii(

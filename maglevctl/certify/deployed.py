@@ -24,8 +24,10 @@ from flint import fmpq, fmpq_mat
 from maglevctl.certify import exact
 from maglevctl.certify.checks import (
     FLOAT_LYAPUNOV_MARGIN,
+    HOW_EQUATION,
     PRODUCT_NORM_MARGIN,
     common_lyapunov_cheap_first,
+    lmi_would_run,
     lyapunov_check_float,
     product_norm_bound,
     lyapunov_from_equations,
@@ -229,9 +231,10 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
         # plant holds if any P decreases on all its closed loops (Lyapunov equations, float-checked).
         try:
             own, how = common_lyapunov_cheap_first(Acl, 1.0, lmi=lmi)
-            lmi_tried = lmi and not how.startswith("P from a discrete Lyapunov equation")
         except Exception:  # noqa: BLE001 - a solver failure means "no certificate found"
-            own, lmi_tried = None, lmi
+            own, how = None, ""
+        # the LMI ran unless the equations gave a P first (or it was not allowed, or the family is too large)
+        lmi_tried = how != HOW_EQUATION and lmi_would_run(P.shape[0], lmi)
         if own is not None and not lyapunov_check_float(Acl, own, 1.0).passed:
             own = None
     return SwitchingStability(radii=radii, pairs=pairs, lyapunov=lyap, own_P=own, product_length=length,
