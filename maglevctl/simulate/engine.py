@@ -62,6 +62,7 @@ from maglevctl.plant.nonlinear import (
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import PlantSpec
 from maglevctl.plant.uncertainty import FACTOR_CLIP_SIGMAS, UNCERTAIN_ACTUATOR_PARAMETERS
+from maglevctl.simulate.streams import run_generator, run_streams
 
 Array = NDArray[np.float64]
 
@@ -196,11 +197,6 @@ def rk4_substeps(spec: PlantSpec) -> int:
     return max(MIN_SUBSTEPS, math.ceil(lam * spec.sampling.T0 / RK4_LAMBDA_H))
 
 
-def run_generator(seed: int, run: int) -> np.random.Generator:
-    """The generator of run ``run``: the run-th child of ``SeedSequence(seed)``."""
-    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(run,))))
-
-
 # --------------------------------------------------------------------------
 # Batch-independent linear algebra: y = M x with x of shape (n_in, K).
 
@@ -264,6 +260,9 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
         delays, probs = grid.delays, np.array(grid.probabilities)
     probs = probs / probs.sum()
     cdf = delay_cdf(probs)
+    # Without the remote level the delays are drawn for the stream's sake only (the noise follows them):
+    # i.i.d. draws take one 64-bit output each, so the generator is advanced past them instead.
+    skip_delays = exp.remote is None and exp.delay_sampler is None
     factors = {name: np.ones((n, K)) for name in UNCERTAIN_ACTUATOR_PARAMETERS}
     factors["mass"] = np.ones(K)
     d_idx = np.zeros((K, exp.n_periods), dtype=np.int64)
@@ -278,10 +277,11 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
     # are done once for the batch, elementwise, so the values are those of a per-run computation.
     xi = np.empty((K, len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1))
     z = np.empty((K, exp.n_steps, n)) if exp.noise else None
-    for col, run in enumerate(runs):
-        rng = run_generator(seed, int(run))
+    for col, rng in enumerate(run_streams(seed, runs)):
         rng.standard_normal(out=xi[col])
-        if exp.delay_sampler is None:
+        if skip_delays:
+            rng.bit_generator.advance(exp.n_periods)
+        elif exp.delay_sampler is None:
             d_idx[col] = draw_delay_indices(rng, cdf, exp.n_periods)
         else:
             d_idx[col] = _delay_indices(exp.delay_sampler.draw(rng, exp.n_periods), delays)
