@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=512)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--reference-runs", type=int, default=60)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--numpy-runs", type=int, default=128, help="runs of the numpy reference engine")
     args = ap.parse_args()
     loaded = load_spec_file(ROOT / "plants" / "triple_maglev.yaml")

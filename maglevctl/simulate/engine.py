@@ -43,8 +43,10 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -82,6 +84,11 @@ FINAL_WINDOW_S = 0.5
 #: A thread of the compiled kernel gets at least this many runs: below, the
 #: thread's start-up and the copies of its columns cost more than it saves.
 MIN_RUNS_PER_THREAD = 32
+
+#: The interpreter's thread switch interval while batches run in threads [s]: a thread returning from
+#: the compiled kernel waits for the GIL at most this long while the other thread runs Python (the
+#: default 5 ms is about one kernel call; 0.2 ms measured 5-10 % more Monte Carlo throughput).
+KERNEL_SWITCH_INTERVAL_S = 2e-4
 
 PlantModel = str  # "nonlinear" | "linear"
 
@@ -155,6 +162,11 @@ class Experiment:
     def n_periods(self) -> int:
         """Remote periods started within the simulation."""
         return -(-self.n_steps // self.spec.sampling.N)
+
+    @cached_property
+    def local_bank(self) -> _LocalBank:
+        """The local controllers as one block-diagonal bank (built once, shared by the batches)."""
+        return _local_bank(self.local)
 
 
 @dataclass(frozen=True)
@@ -422,7 +434,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                                fall_gap_fraction=exp.fall_gap_fraction)
     linear = linear_plant(spec) if exp.plant_model == "linear" else None
     nx = plant.n_x
-    bank = _local_bank(exp.local)
+    bank = exp.local_bank
     lim = plant.voltage_limit
     load = spec.disturbances.load
     load_step = n_steps + 1 if load is None else int(math.ceil(load.time / T0 - 1e-9))
@@ -725,11 +737,19 @@ def monte_carlo(
             return run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=1)
 
         parts = []
-        with ThreadPoolExecutor(min(t, len(parts_of))) as pool:
-            for part in pool.map(one, parts_of):
-                parts.append(part)
-                if progress is not None:
-                    progress(len(part.runs))
+        # A thread leaving the compiled kernel needs the GIL back; while the other thread draws its next
+        # batch in Python it would wait for up to the interpreter's switch interval (5 ms, about a
+        # kernel call's length), so the interval is shortened while the batches run.
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch, KERNEL_SWITCH_INTERVAL_S))
+        try:
+            with ThreadPoolExecutor(min(t, len(parts_of))) as pool:
+                for part in pool.map(one, parts_of):
+                    parts.append(part)
+                    if progress is not None:
+                        progress(len(part.runs))
+        finally:
+            sys.setswitchinterval(switch)
         return merge(seed, runs, parts)
     parts = []
     for r in parts_of:
