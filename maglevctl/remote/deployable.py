@@ -30,6 +30,7 @@ import numpy as np
 
 from maglevctl.domain.design import Array
 from maglevctl.domain.errors import InfeasibleError
+from maglevctl.domain.parallel import default_workers, fork_map
 from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
 
@@ -395,7 +396,8 @@ def common_x_check(theta: float, T: float, req: Requirements, D: Array) -> Scena
 def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioModel], T: float, req: Requirements,
                       theta_hi: float, *, theta_lo: float = 0.0, theta_floor: float | None = None,
                       tol: float = 2.0, rounds: int = 3,
-                      D: Array | None = None, scenario_check: ScenarioCheck | None = None) -> DeployableResult:
+                      D: Array | None = None, scenario_check: ScenarioCheck | None = None,
+                      workers: int | None = None) -> DeployableResult:
     """Largest theta in [theta_floor, theta_hi] whose gain meets ``req`` on a scenario set found by constraint generation.
 
     Each round's search starts at the previous round's rate, else at
@@ -409,7 +411,8 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     feasible set).  ``scenario_check`` decides what "fails" means on a check
     plant; by default :func:`common_x_check` (every block with the design's X).
     ``common_x`` of the result counts the check plants on which the design's
-    own certificates hold as well.
+    own certificates hold as well.  The check plants are split over ``workers``
+    processes (default: the machine's cores; :func:`maglevctl.domain.parallel.fork_map`).
 
     Raises
     ------
@@ -417,6 +420,7 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
         If no rate meets the requirements even at theta_lo on the design set.
     """
     t_start = time.perf_counter()
+    workers = default_workers() if workers is None else workers
     theta_floor = theta_lo if theta_floor is None else min(theta_floor, theta_lo)
     D = state_scaling(nominal, None) if D is None else D
     models = [nominal]
@@ -426,45 +430,50 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     r = 0
     failures: list[str] = []
     for r in range(1, rounds + 2):
-        lo_sol = None
-        lo = None
+        lo, lo_sol = None, None
+        h = hi
+        failed = np.inf  # the lowest rate known to fail on this round's set
         # most solves are spent near the previous answer: probe it first
         start = best[0] if best is not None else None
         if start is not None:
             got = _try(models, D, start, T, req, steps)
             if got is not None:
                 lo, lo_sol = start, got
-        if lo is None:
-            for cand in dict.fromkeys((theta_lo, theta_floor)):  # the local loop's rate, then the floor
-                got = _try(models, D, cand, T, req, steps)
+            else:
+                failed = start
+        # Bisect on (base, h) before confirming base itself: the mids are the same as after confirming
+        # it first, so the answer is too, and base costs a solve only if no rate above it passes.  A mid
+        # at or above a rate that failed fails without a solve (a rate that fails at theta fails above).
+        base = lo if lo is not None else theta_lo
+        while True:
+            while h - base > tol:
+                mid = 0.5 * (base + h)
+                got = _try(models, D, mid, T, req, steps) if mid < failed else None
                 if got is not None:
-                    theta_lo = cand
-                    break
-            if got is None:
+                    base, lo, lo_sol = mid, mid, got
+                else:
+                    h = mid
+            if lo is not None:
+                break
+            got = _try(models, D, base, T, req, steps)
+            if got is not None:
+                lo, lo_sol = base, got
+                theta_lo = min(theta_lo, base)
+                break
+            if base <= theta_floor:
                 names = ", ".join(m.scenario.name for m in models)
                 raise InfeasibleError(
                     f"no remote gain meets remote_design's requirements (attenuation gamma <= {req.gamma * 1e3:.3g} mm, "
                     f"|r| <= {np.max(req.r_max):.3g} V, |v| <= {np.min(req.v_max):.3g} V) even at theta = {theta_floor:g} 1/s "
                     f"on the scenarios {names}: relax remote_design.attenuation_ratio, reference_limit or "
                     "voltage_noise_margin, or set remote_design.deployable: false")
-            lo, lo_sol = theta_lo, got
-        h = hi
-        while h - lo > tol:
-            mid = 0.5 * (lo + h)
-            got = _try(models, D, mid, T, req, steps)
-            if got is not None:
-                lo, lo_sol = mid, got
-            else:
-                h = mid
+            h, base = base, theta_floor  # not even the local loop's rate: search down to the floor
         best = (lo, lo_sol)
         hi = lo + tol  # a larger scenario set cannot allow more
         F, X = lo_sol
         check = scenario_check if scenario_check is not None else common_x_check(lo, T, req, D)
-        bad = []
-        for cm in check_models:
-            ok, severity, reason = check(cm, F, X)
-            if not ok:
-                bad.append((severity, cm, reason))
+        verdicts = fork_map(lambda cm: check(cm, F, X), check_models, workers)
+        bad = [(severity, cm, reason) for cm, (ok, severity, reason) in zip(check_models, verdicts) if not ok]
         failures = [f"{cm.scenario.name} ({reason})" for _, cm, reason in bad]
         if not bad or r > rounds:
             break
@@ -481,7 +490,7 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     # check needs it strictly definite, so the stored bound sits GAMMA_STORE_MARGIN above it.
     gamma = max(brl_gamma(m, d, X, F) for m in models for d in m.A) * (1.0 + GAMMA_STORE_MARGIN)
     amp = min(amplitudes(m, F, X, req) for m in models)
-    common = sum(passes(check_design([cm], F, X, theta, T, req, D)) for cm in check_models)
+    common = sum(fork_map(lambda cm: passes(check_design([cm], F, X, theta, T, req, D)), check_models, workers))
     return DeployableResult(F=F, X=X, theta=float(theta), theta_certified=float(theta_cert), gamma=float(gamma),
                             amplitude_margin=float(amp), requirements=req, models=models, rounds=r,
                             checked=len(check_models), failures=failures, common_x=int(common), steps=steps, n_solves=len(steps),

@@ -721,19 +721,9 @@ def best_decay_per_delay(
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
     jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor) for d in ds]
-    found = None
-    if workers > 1 and len(ds) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+    from maglevctl.domain.parallel import fork_map
 
-        try:
-            with ProcessPoolExecutor(max_workers=min(workers, len(ds)),
-                                     mp_context=multiprocessing.get_context("fork")) as pool:
-                found = list(pool.map(_delay_alone, jobs))
-        except (OSError, ValueError, RuntimeError):  # no fork here, or no processes: run them in turn
-            found = None
-    if found is None:
-        found = [_delay_alone(job) for job in jobs]
+    found = fork_map(_delay_alone, jobs, workers)
     out: dict[int, DelayDecay] = {}
     for d, (theta, F) in zip(ds, found):
         if F is None:

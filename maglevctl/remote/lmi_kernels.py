@@ -24,7 +24,8 @@ import os
 
 from numba import config, njit, prange
 
-# The per-delay searches fork worker processes after the common search has
+# The per-delay searches and the deployable design's scenario checks fork
+# worker processes (maglevctl.domain.parallel) after the common search has
 # run this parallel kernel; GNU OpenMP, numba's default layer where it is
 # installed, kills a forked child ("fork() called from a process already
 # using GNU OpenMP"), and numba's own workqueue layer does not.  A layer the

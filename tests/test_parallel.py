@@ -1,0 +1,44 @@
+"""fork_map against the serial loop it replaces (the expected values are ``[fn(x) for x in items]``)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from maglevctl.domain.parallel import fork_map
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3, 8])
+def test_results_are_the_serial_loops_in_order(workers):
+    rng = np.random.default_rng(4)
+    mats = [rng.standard_normal((6, 6)) for _ in range(7)]
+    scale = 3.0  # a closure: the forked workers inherit it, nothing is pickled but the results
+    got = fork_map(lambda a: np.linalg.eigvals(scale * a), mats, workers)
+    expect = [np.linalg.eigvals(scale * a) for a in mats]
+    assert len(got) == len(expect)
+    for g, e in zip(got, expect):
+        np.testing.assert_array_equal(g, e)
+
+
+def test_work_runs_in_other_processes():
+    pids = set(fork_map(lambda _: os.getpid(), range(4), 2))
+    assert os.getpid() in pids and len(pids) == 2
+
+
+def test_an_error_in_the_function_propagates():
+    def boom(x):
+        if x == 3:
+            raise ValueError("item 3")
+        return x
+
+    with pytest.raises(ValueError, match="item 3"):
+        fork_map(boom, range(6), 2)
+    with pytest.raises(ValueError, match="item 3"):  # in this process's own slice too
+        fork_map(boom, [0, 3], 2)
+
+
+def test_empty_and_single_item():
+    assert fork_map(lambda x: x + 1, [], 4) == []
+    assert fork_map(lambda x: x + 1, [1], 4) == [2]
