@@ -530,6 +530,83 @@ class LMIBlock:
         return int(self.C.shape[0])
 
 
+class _BlockGroup:
+    """The blocks of one size, with their (P, Q) terms stacked for batched products.
+
+    A block with fewer terms than the group's most gets zero terms (their
+    products are exact zeros), so that every linear-map and adjoint product
+    of the group is one batched matmul instead of a Python loop over blocks.
+    """
+
+    def __init__(self, index: list[int], blocks: list[LMIBlock], n: int, m: int):
+        self.index = index
+        G, k = len(blocks), blocks[0].size
+        self.G, self.k = G, k
+        tx = max(len(b.x_terms) for b in blocks)
+        tm = max(len(b.m_terms) for b in blocks)
+        self.C = np.stack([b.C for b in blocks])
+        self.Px, self.Qx = np.zeros((G, tx, k, n)), np.zeros((G, tx, k, n))
+        self.Pm, self.Qm = np.zeros((G, tm, k, m)), np.zeros((G, tm, k, n))
+        for g, b in enumerate(blocks):
+            for t, (P, Q) in enumerate(b.x_terms):
+                self.Px[g, t], self.Qx[g, t] = P, Q
+            for t, (P, Q) in enumerate(b.m_terms):
+                self.Pm[g, t], self.Qm[g, t] = P, Q
+        self.PxT, self.QxT = np.swapaxes(self.Px, 2, 3).copy(), np.swapaxes(self.Qx, 2, 3).copy()
+        self.PmT, self.QmT = np.swapaxes(self.Pm, 2, 3).copy(), np.swapaxes(self.Qm, 2, 3).copy()
+        self.margin = np.array([1.0 if b.margin else 0.0 for b in blocks])
+        self.diag = np.arange(k)
+        # the terms side by side per block (P_1 .. P_t): (G, k, t n) and (G, k, t m), for the Schur complement
+        self.x_stacked = (self.Px.transpose(0, 2, 1, 3).reshape(G, k, tx * n),
+                          self.Qx.transpose(0, 2, 1, 3).reshape(G, k, tx * n), tx)
+        self.m_stacked = (self.Pm.transpose(0, 2, 1, 3).reshape(G, k, tm * m),
+                          self.Qm.transpose(0, 2, 1, 3).reshape(G, k, tm * n), tm)
+
+    def linear(self, X: np.ndarray, M: np.ndarray, t: float) -> np.ndarray:
+        """A(x) of every block of the group, (G, k, k)."""
+        K = np.zeros((self.G, self.k, self.k))
+        if self.Px.shape[1]:
+            K += ((self.Px @ X) @ self.QxT).sum(axis=1)
+        if self.Pm.shape[1]:
+            K += ((self.Pm @ M) @ self.QmT).sum(axis=1)
+        S = K + np.swapaxes(K, 1, 2)
+        S[:, self.diag, self.diag] -= t * self.margin[:, None]
+        return S
+
+    def adjoint(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The group's share of A*(Z): (gX, gM, gt)."""
+        Zb = Z[:, None]
+        gX = 2.0 * (self.PxT @ Zb @ self.Qx).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
+        gM = 2.0 * (self.PmT @ Zb @ self.Qm).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
+        gt = -float(self.margin @ np.trace(Z, axis1=1, axis2=2))
+        return gX, gM, gt
+
+    def eye(self, scale: np.ndarray | float = 1.0) -> np.ndarray:
+        """(G, k, k) with ``scale`` (per block and diagonal entry, or a number) on the diagonals."""
+        D = np.zeros((self.G, self.k, self.k))
+        D[:, self.diag, self.diag] = scale
+        return D
+
+
+def _merge_terms(terms: tuple) -> tuple:
+    """The same linear map with the terms that share a Q summed: ``sum_p (P_p Y Q' + Q Y P_p')`` is
+    ``(sum_p P_p) Y Q' + Q Y (sum_p P_p)'``.  Fewer terms make every product of the solve cheaper (the
+    Schur complement's cost grows with the square of a block's term count)."""
+    merged: list[list] = []
+    for P, Q in terms:
+        for entry in merged:
+            if entry[1].shape == Q.shape and np.array_equal(entry[1], Q):
+                entry[0] = entry[0] + P
+                break
+        else:
+            merged.append([np.asarray(P, dtype=float), Q])
+    return tuple((P, Q) for P, Q in merged)
+
+
+def _sym(Y: np.ndarray) -> np.ndarray:
+    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
+
+
 class BlockSDP(_XMVariables):
     """maximise t s.t. every :class:`LMIBlock` is positive semidefinite.
 
@@ -538,7 +615,9 @@ class BlockSDP(_XMVariables):
     from the (P, Q) terms of each block), for any list of blocks affine in a
     symmetric X (n x n), a general M (m x n) and the margin t.  The dual
     start is not feasible: its residual is driven to zero by the Newton steps
-    (as in CVXOPT's conelp).
+    (as in CVXOPT's conelp).  Blocks of one size are held as one stack
+    (:class:`_BlockGroup`): the scaling, the step length, the linear map and
+    its adjoint are batched over each stack.
 
     Parameters
     ----------
@@ -555,81 +634,79 @@ class BlockSDP(_XMVariables):
         self._init_variables(n, m)
         self.blocks = list(blocks)
         self.x_start = float(x_start)
-        # the (P, Q) terms of each block stacked once (they do not change between iterations)
-        self._stk = [(self._stack(b.x_terms), self._stack(b.m_terms)) for b in self.blocks]
+        sizes: dict[int, list[int]] = {}
+        for i, b in enumerate(self.blocks):
+            sizes.setdefault(b.size, []).append(i)
+        merged = [LMIBlock(b.C, _merge_terms(b.x_terms), _merge_terms(b.m_terms), b.margin) for b in self.blocks]
+        self.groups = [_BlockGroup(idx, [merged[i] for i in idx], n, m) for idx in sizes.values()]
 
     @staticmethod
-    def _stack(terms):
-        if not terms:
-            return None
-        return np.hstack([P for P, _ in terms]), np.hstack([Q for _, Q in terms]), len(terms)
+    def _pair_groups(Vs, sv, sw, rv, cv, rw, cw) -> np.ndarray:
+        """:meth:`MarginSDP._pair` batched over the blocks of each group.
 
-    @staticmethod
-    def _pair_stacked(Vs, sv, sw, rv, cv, rw, cw) -> np.ndarray:
-        """:meth:`MarginSDP._pair` with the terms already stacked per block."""
+        ``Vs``: one (G, k, k) stack per group; ``sv``, ``sw``: per group the
+        terms side by side, (P (G, k, t r), Q (G, k, t c), t).  Every block's
+        products are those of the per-block formula; the sum over blocks and
+        term pairs is one matrix product over all groups.
+        """
         A1, B1, A2, B2 = [], [], [], []
         for V, (Pv, Qv, nq), (Pw, Qw, nr) in zip(Vs, sv, sw):
+            if nq == 0 or nr == 0:
+                continue
+            G = V.shape[0]
             VPv, VPw, VQw = V @ Pv, V @ Pw, V @ Qw
-            QvVPw = (Qv.T @ VPw).reshape(nq, cv, nr, rw)
-            QwVPv = (Qw.T @ VPv).reshape(nr, cw, nq, rv)
-            QvVQw = (Qv.T @ VQw).reshape(nq, cv, nr, cw)
-            PwVPv = (Pw.T @ VPv).reshape(nr, rw, nq, rv)
-            A1.append(QvVPw.transpose(1, 3, 0, 2).reshape(cv * rw, nq * nr))
-            B1.append(QwVPv.transpose(2, 0, 1, 3).reshape(nq * nr, cw * rv))
-            A2.append(QvVQw.transpose(1, 3, 0, 2).reshape(cv * cw, nq * nr))
-            B2.append(PwVPv.transpose(2, 0, 1, 3).reshape(nq * nr, rw * rv))
+            QvT, QwT, PwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2), np.swapaxes(Pw, 1, 2)
+            QvVPw = (QvT @ VPw).reshape(G, nq, cv, nr, rw)
+            QwVPv = (QwT @ VPv).reshape(G, nr, cw, nq, rv)
+            QvVQw = (QvT @ VQw).reshape(G, nq, cv, nr, cw)
+            PwVPv = (PwT @ VPv).reshape(G, nr, rw, nq, rv)
+            A1.append(QvVPw.transpose(2, 4, 0, 1, 3).reshape(cv * rw, G * nq * nr))
+            B1.append(QwVPv.transpose(0, 3, 1, 2, 4).reshape(G * nq * nr, cw * rv))
+            A2.append(QvVQw.transpose(2, 4, 0, 1, 3).reshape(cv * cw, G * nq * nr))
+            B2.append(PwVPv.transpose(0, 3, 1, 2, 4).reshape(G * nq * nr, rw * rv))
+        if not A1:
+            return np.zeros((rv * cv, rw * cw))
         C1 = (np.hstack(A1) @ np.vstack(B1)).reshape(cv, rw, cw, rv)
         C2 = (np.hstack(A2) @ np.vstack(B2)).reshape(cv, cw, rw, rv)
         H = C1.transpose(3, 0, 1, 2) + C2.transpose(3, 0, 2, 1)
         return 2.0 * H.reshape(rv * cv, rw * cw)
 
     def _linear(self, x: np.ndarray) -> list[np.ndarray]:
-        """The linear part A_b(x) of every block (no constant)."""
+        """The linear part A(x) of every block (no constant), one (G, k, k) stack per group."""
         X, M, t = self._unpack(x)
-        out = []
-        for b in self.blocks:
-            K = np.zeros_like(b.C)
-            for P, Q in b.x_terms:
-                K += P @ X @ Q.T
-            for P, Q in b.m_terms:
-                K += P @ M @ Q.T
-            S = K + K.T
-            if b.margin:
-                S[np.diag_indices(b.size)] -= t
-            out.append(S)
-        return out
+        return [g.linear(X, M, t) for g in self.groups]
+
+    def _slacks(self, x: np.ndarray) -> list[np.ndarray]:
+        return [g.C + L for g, L in zip(self.groups, self._linear(x))]
 
     def slacks(self, x: np.ndarray) -> list[np.ndarray]:
-        return [b.C + L for b, L in zip(self.blocks, self._linear(x))]
+        """S_b = C_b + A_b(x) of every block, in the order of ``blocks``."""
+        out: list = [None] * len(self.blocks)
+        for g, S in zip(self.groups, self._slacks(x)):
+            for j, i in enumerate(g.index):
+                out[i] = S[j]
+        return out
 
     def _adjoint(self, Zs: list[np.ndarray]) -> np.ndarray:
-        """A*(Z) in x coordinates (A the linear part, S = C + A(x))."""
-        n, m = self.n, self.m
-        gX = np.zeros((n, n))
-        gM = np.zeros((m, n))
+        """A*(Z) in x coordinates (A the linear part, S = C + A(x)); Z one stack per group."""
+        gX = np.zeros((self.n, self.n))
+        gM = np.zeros((self.m, self.n))
         gt = 0.0
-        for b, Z in zip(self.blocks, Zs):
-            for P, Q in b.x_terms:
-                gX += 2.0 * P.T @ Z @ Q
-            for P, Q in b.m_terms:
-                gM += 2.0 * P.T @ Z @ Q
-            if b.margin:
-                gt -= float(np.trace(Z))
+        for g, Z in zip(self.groups, Zs):
+            x_, m_, t_ = g.adjoint(Z)
+            gX += x_
+            gM += m_
+            gt += t_
         return np.concatenate([self._svec_grad(gX), gM.ravel(), [gt]])
 
     def _schur(self, Vs: list[np.ndarray]) -> np.ndarray:
+        """The Schur complement H for the scalings V (one (G, k, k) stack per group)."""
         n, m, nX = self.n, self.m, self.nX
-        nn = n * n
-        bx = [(V, sx) for V, (sx, _) in zip(Vs, self._stk) if sx is not None]
-        bm = [(V, sm) for V, (_, sm) in zip(Vs, self._stk) if sm is not None]
-        bxm = [(V, sx, sm) for V, (sx, sm) in zip(Vs, self._stk) if sx is not None and sm is not None]
-        pair = self._pair_stacked
-        HXX = pair([v for v, _ in bx], [t for _, t in bx], [t for _, t in bx], n, n, n, n) \
-            if bx else np.zeros((nn, nn))
-        HXM = pair([v for v, _, _ in bxm], [t for _, t, _ in bxm], [u for _, _, u in bxm], n, n, m, n) \
-            if bxm else np.zeros((nn, m * n))
-        HMM = pair([v for v, _ in bm], [t for _, t in bm], [t for _, t in bm], m, n, m, n) \
-            if bm else np.zeros((m * n, m * n))
+        xs = [g.x_stacked for g in self.groups]
+        ms = [g.m_stacked for g in self.groups]
+        HXX = self._pair_groups(Vs, xs, xs, n, n, n, n)
+        HXM = self._pair_groups(Vs, xs, ms, n, n, m, n)
+        HMM = self._pair_groups(Vs, ms, ms, m, n, m, n)
         r1, r2, off = self._r1, self._r2, self._off
         Hx = HXX[r1] + off[:, None] * HXX[r2]
         Hx = Hx[:, r1] + Hx[:, r2] * off[None, :]
@@ -640,8 +717,7 @@ class BlockSDP(_XMVariables):
         H[nX:-1, :nX] = Hxm.T
         H[nX:-1, nX:-1] = HMM
         # t: A_t = -I on margin blocks -> H(t, y) = <V (-I) V, A(y)> = A*(-V^2)
-        V2 = [-(V @ V) if b.margin else np.zeros_like(V) for V, b in zip(Vs, self.blocks)]
-        ht = self._adjoint(V2)
+        ht = self._adjoint([-(V @ V) * g.margin[:, None, None] for g, V in zip(self.groups, Vs)])
         H[:, -1] = ht
         H[-1, :] = ht
         return H
@@ -660,20 +736,18 @@ class BlockSDP(_XMVariables):
         independently, and an "infeasible" one only makes a search conservative.
         """
         n = self.n
+        groups = self.groups
         c = np.zeros(self.nv)
         c[-1] = -1.0
         x = np.zeros(self.nv)
         x[: self.nX] = self.x_start * np.eye(n)[self.iu]
-        Ss = self.slacks(x)
-        x[-1] = min(np.linalg.eigvalsh(S)[0] for S, b in zip(Ss, self.blocks) if b.margin) - 1.0
-        Ss = self.slacks(x)
-        total = sum(b.size for b in self.blocks if b.margin)
-        Zs = [np.eye(b.size) / total for b in self.blocks]
-        nu = sum(b.size for b in self.blocks)
-        sizes: dict[int, list[int]] = {}
-        for i, b in enumerate(self.blocks):
-            sizes.setdefault(b.size, []).append(i)
-        groups = list(sizes.values())
+        Ss = self._slacks(x)
+        x[-1] = min(float(np.min(np.linalg.eigvalsh(S)[:, 0][g.margin > 0]))
+                    for S, g in zip(Ss, groups) if np.any(g.margin > 0)) - 1.0
+        Ss = self._slacks(x)
+        total = sum(g.k * float(np.sum(g.margin)) for g in groups)
+        Zs = [g.eye(1.0 / total) for g in groups]
+        nu = sum(g.G * g.k for g in groups)
         status, it, gap = "maxiters", 0, float("inf")
         best = None
         for it in range(1, maxiters + 1):
@@ -694,20 +768,19 @@ class BlockSDP(_XMVariables):
                 status = "infeasible"
                 break
             mu = gap / nu
-            Gits, ls = [None] * len(Ss), [None] * len(Ss)
+            Gis, ls = [], []
             try:
-                for idx in groups:  # one batched factorisation per block size
-                    Ls = np.linalg.cholesky(np.stack([Ss[i] for i in idx]))
-                    Lz = np.linalg.cholesky(np.stack([Zs[i] for i in idx]))
+                for S, Z in zip(Ss, Zs):  # one batched factorisation per block size
+                    Ls = np.linalg.cholesky(S)
+                    Lz = np.linalg.cholesky(Z)
                     U, lv, _ = np.linalg.svd(np.swapaxes(Lz, 1, 2) @ Ls)
-                    Gi = (Lz @ U) / np.sqrt(lv)[:, None, :]
-                    for k, i in enumerate(idx):
-                        Gits[i], ls[i] = Gi[k], lv[k]
+                    Gis.append((Lz @ U) / np.sqrt(lv)[:, None, :])
+                    ls.append(lv)
             except np.linalg.LinAlgError:
                 status = "stalled"
                 break
-            Vs = [Gi @ Gi.T for Gi in Gits]
-            H = self._schur(Vs)
+            GiTs = [np.swapaxes(Gi, 1, 2) for Gi in Gis]
+            H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])
             try:
                 fac = cho_factor(H, lower=True, check_finite=False)
                 w = U_ = None
@@ -722,42 +795,38 @@ class BlockSDP(_XMVariables):
                 return U_ @ ((U_.T @ r) / w)
 
             def direction(qs):
-                rhs = rd + self._adjoint([Gi @ q @ Gi.T for Gi, q in zip(Gits, qs)])
+                rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
                 dx = hsolve(rhs)
-                dS = self._linear(dx)
-                sh = [Gi.T @ ds @ Gi for Gi, ds in zip(Gits, dS)]
+                sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
                 zh = [q - s for q, s in zip(qs, sh)]
                 return dx, sh, zh
 
             def maxstep(sh, zh):
                 emin = 0.0
-                for idx in groups:
-                    r = 1.0 / np.sqrt(np.stack([ls[i] for i in idx]))
-                    for y in (sh, zh):
-                        Y = np.stack([y[i] for i in idx])
-                        Y = r[:, :, None] * (0.5 * (Y + np.swapaxes(Y, 1, 2))) * r[:, None, :]
+                for lv, s_, z_ in zip(ls, sh, zh):
+                    r = 1.0 / np.sqrt(lv)
+                    for Y in (s_, z_):
+                        Y = r[:, :, None] * _sym(Y) * r[:, None, :]
                         emin = min(emin, float(np.min(np.linalg.eigvalsh(Y)[:, 0])))
                 return np.inf if emin >= 0 else -1.0 / emin
 
-            qa = [-np.diag(lv) for lv in ls]
-            dxa, sha, zha = direction(qa)
+            lams = [g.eye(lv) for g, lv in zip(groups, ls)]
+            dxa, sha, zha = direction([-L for L in lams])
             aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(float(np.sum((np.diag(lv) + aa * s_) * (np.diag(lv) + aa * z_)))
-                        for lv, s_, z_ in zip(ls, sha, zha))
+            gap_a = sum(float(np.sum((L + aa * s_) * (L + aa * z_))) for L, s_, z_ in zip(lams, sha, zha))
             sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
             qs = []
-            for lv, s_, z_ in zip(ls, sha, zha):
-                r = -np.diag(lv * lv) + sigma * mu * np.eye(len(lv)) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(_jordan_inv(lv, r))
+            for g, lv, s_, z_ in zip(groups, ls, sha, zha):
+                r = g.eye(sigma * mu - lv * lv) - 0.5 * (s_ @ z_ + z_ @ s_)
+                qs.append(2.0 * r / (lv[:, :, None] + lv[:, None, :]))  # _jordan_inv per block
             dx, sh, zh = direction(qs)
             alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
             if alpha < 1e-12:
                 status = "stalled"
                 break
             x = x + alpha * dx
-            Ss = self.slacks(x)
-            Zs = [0.5 * (Z + alpha * (Gi @ z_ @ Gi.T) + (Z + alpha * (Gi @ z_ @ Gi.T)).T)
-                  for Z, Gi, z_ in zip(Zs, Gits, zh)]
+            Ss = self._slacks(x)
+            Zs = [_sym(Z + alpha * (Gi @ z_ @ GiT)) for Z, Gi, z_, GiT in zip(Zs, Gis, zh, GiTs)]
         else:
             status = "maxiters"
         xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
