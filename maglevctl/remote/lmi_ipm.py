@@ -805,9 +805,8 @@ class BlockSDP(_XMVariables):
                 emin = 0.0
                 for lv, s_, z_ in zip(ls, sh, zh):
                     r = 1.0 / np.sqrt(lv)
-                    for Y in (s_, z_):
-                        Y = r[:, :, None] * _sym(Y) * r[:, None, :]
-                        emin = min(emin, float(np.min(np.linalg.eigvalsh(Y)[:, 0])))
+                    Y = r[None, :, :, None] * _sym(np.stack([s_, z_])) * r[None, :, None, :]
+                    emin = min(emin, float(np.min(np.linalg.eigvalsh(Y)[..., 0])))
                 return np.inf if emin >= 0 else -1.0 / emin
 
             lams = [g.eye(lv) for g, lv in zip(groups, ls)]

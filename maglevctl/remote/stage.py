@@ -242,7 +242,10 @@ def _deployable(spec: PlantSpec, design: Design, integral: bool, result, theta_o
     checks = []
     if opts.robust_rounds > 0:
         scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-        checks = [scenario_model(spec, design.local, integral, sc, delays) for sc in scen]
+        from maglevctl.domain.parallel import default_workers, fork_map
+
+        checks = fork_map(lambda sc: scenario_model(spec, design.local, integral, sc, delays), scen,
+                          default_workers())
     req = requirements(spec, nominal, integral)
     D = state_scaling(nominal, result.F)
     lo = max(opts.theta_search_min, min(theta_ol, result.theta_max) if np.isfinite(theta_ol) else 0.0)
