@@ -1,0 +1,113 @@
+"""BlockSDP's batched operators against their definitions, and its optimum against cvxpy + Clarabel.
+
+Expected values: the LMIBlock definition ``S = C + sum (P X Q' + Q X P') +
+sum (P M Q' + Q M' P') - t I`` evaluated block by block with plain numpy;
+the adjoint and the Schur complement ``H[a, b] = sum_blocks <V A(e_a) V,
+A(e_b)>`` built basis vector by basis vector; the optimum of the same
+problem written in cvxpy and solved by Clarabel (an independent solver).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
+
+#: Agreement of the batched operators with the per-block definition: the same sums in another
+#: order, so rounding of values of order one.
+OPERATOR_TOL = 1e-10
+
+#: The two solvers' optima agree to their tolerances (ours: gap 1e-7 relative; Clarabel's defaults).
+OPTIMUM_REL_TOL = 1e-5
+
+
+def _random_blocks(rng, n: int, m: int) -> list[LMIBlock]:
+    """Blocks of three sizes with 1-3 X terms (two of them sharing a Q, which BlockSDP merges), with and
+    without M terms, one without margin."""
+    blocks = []
+    for k, tx, tm in [(4, 1, 0), (4, 3, 1), (4, 2, 1), (6, 2, 2), (6, 3, 0), (3, 1, 1)]:
+        Q = rng.standard_normal((k, n))
+        xt = [(rng.standard_normal((k, n)), Q if j < 2 else rng.standard_normal((k, n))) for j in range(tx)]
+        mt = [(rng.standard_normal((k, m)), rng.standard_normal((k, n))) for _ in range(tm)]
+        C = rng.standard_normal((k, k))
+        blocks.append(LMIBlock(C + C.T + 2 * k * np.eye(k), tuple(xt), tuple(mt)))
+    blocks.append(LMIBlock(5.0 * np.eye(n), ((-0.5 * np.eye(n), np.eye(n)),), (), margin=False))
+    return blocks
+
+
+def _definition(b: LMIBlock, X, M, t, constant=True):
+    K = sum((P @ X @ Q.T for P, Q in b.x_terms), np.zeros_like(b.C))
+    K = K + sum((P @ M @ Q.T for P, Q in b.m_terms), np.zeros_like(b.C))
+    S = K + K.T - (t * np.eye(b.size) if b.margin else 0.0)
+    return (b.C + S) if constant else S
+
+
+@pytest.fixture(scope="module")
+def problem():
+    rng = np.random.default_rng(12)
+    n, m = 4, 2
+    return n, m, _random_blocks(rng, n, m), rng
+
+
+def _basis(sdp: BlockSDP, a: int) -> np.ndarray:
+    e = np.zeros(sdp.nv)
+    e[a] = 1.0
+    return e
+
+
+def test_slacks_are_the_definition(problem):
+    n, m, blocks, rng = problem
+    sdp = BlockSDP(n, m, blocks)
+    x = rng.standard_normal(sdp.nv)
+    X, M, t = sdp._unpack(x)
+    for S, b in zip(sdp.slacks(x), blocks):
+        np.testing.assert_allclose(S, _definition(b, X, M, t), rtol=0, atol=OPERATOR_TOL * 10)
+
+
+def test_adjoint_and_schur_are_the_definitions(problem):
+    n, m, blocks, rng = problem
+    sdp = BlockSDP(n, m, blocks)
+    Zs, Vs = [], []
+    for g in sdp.groups:
+        R = rng.standard_normal((g.G, g.k, g.k))
+        Zs.append(R + np.swapaxes(R, 1, 2))
+        W = rng.standard_normal((g.G, g.k, g.k))
+        Vs.append(W @ np.swapaxes(W, 1, 2))
+    Z_of, V_of = {}, {}
+    for g, Z, V in zip(sdp.groups, Zs, Vs):
+        for j, i in enumerate(g.index):
+            Z_of[i], V_of[i] = Z[j], V[j]
+    A = []  # A(e_a) per block, without the constant
+    for a in range(sdp.nv):
+        X, M, t = sdp._unpack(_basis(sdp, a))
+        A.append([_definition(b, X, M, t, constant=False) for b in blocks])
+    adj = np.array([sum(np.vdot(A[a][i], Z_of[i]) for i in range(len(blocks))) for a in range(sdp.nv)])
+    np.testing.assert_allclose(sdp._adjoint(Zs), adj, rtol=0, atol=OPERATOR_TOL * np.max(np.abs(adj)))
+    H = np.array([[sum(np.vdot(V_of[i] @ A[a][i] @ V_of[i], A[c][i]) for i in range(len(blocks)))
+                   for c in range(sdp.nv)] for a in range(sdp.nv)])
+    np.testing.assert_allclose(sdp._schur(Vs), H, rtol=0, atol=OPERATOR_TOL * np.max(np.abs(H)))
+
+
+def test_optimum_matches_cvxpy_clarabel(problem):
+    cp = pytest.importorskip("cvxpy")
+    n, m, blocks, _ = problem
+    ours = BlockSDP(n, m, blocks).solve()
+    assert ours.status == "optimal"
+    X = cp.Variable((n, n), symmetric=True)
+    M = cp.Variable((m, n))
+    t = cp.Variable()
+    cons = []
+    for b in blocks:
+        K = sum((P @ X @ Q.T for P, Q in b.x_terms), np.zeros((b.size, b.size)))
+        K = K + sum((P @ M @ Q.T for P, Q in b.m_terms), np.zeros((b.size, b.size)))
+        S = b.C + K + K.T - (t * np.eye(b.size) if b.margin else 0)
+        cons.append(0.5 * (S + S.T) >> 0)
+    prob = cp.Problem(cp.Maximize(t), cons)
+    prob.solve(solver="CLARABEL")
+    assert prob.status == "optimal"
+    assert ours.t == pytest.approx(float(t.value), rel=OPTIMUM_REL_TOL)
+    # and our point is feasible by the definition itself
+    for b in blocks:
+        S = _definition(b, ours.X, ours.M, ours.t if b.margin else 0.0)
+        assert np.linalg.eigvalsh(S)[0] > -1e-9 * max(1.0, np.abs(S).max())
