@@ -216,9 +216,15 @@ class MarginSDP(_XMVariables):
 
     # -- the linear map G and its adjoint -----------------------------------
     def _terms(self, d: int, lam: float):
-        """(P, Q) lists for X and for M with G_d(x) = K + K' + t I, K = sum P Y Q'."""
+        """(P, Q) lists for X and for M with G_d(x) = K + K' + t I, K = sum P Y Q'.
+
+        The two X terms with Q = E1, ``-lam/2 E1`` and ``-E2 A_d``, are one term
+        ``(-lam/2 E1 - E2 A_d, E1)`` (their rows do not overlap, so the sum is
+        exact): two terms instead of three make the X-X Schur assembly, whose
+        work grows with the square of the term count, about twice as cheap.
+        """
         E1, E2 = self._E1, self._E2
-        tx = [(-0.5 * lam * E1, E1), (-0.5 * E2, E2), (-self._E2A[d], E1)]
+        tx = [(-0.5 * lam * E1 - self._E2A[d], E1), (-0.5 * E2, E2)]
         tm = [(self._E2B[d], E1)]
         return tx, tm
 
