@@ -42,3 +42,20 @@ def test_an_error_in_the_function_propagates():
 def test_empty_and_single_item():
     assert fork_map(lambda x: x + 1, [], 4) == []
     assert fork_map(lambda x: x + 1, [1], 4) == [2]
+
+
+def _in_a_daemon(q):
+    q.put(fork_map(lambda x: 2 * x, [1, 2, 3], 2))
+
+
+def test_a_daemonic_process_runs_the_map_itself():
+    # a multiprocessing (or Dask) worker may not start children: the map runs there, serially
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_in_a_daemon, args=(q,), daemon=True)
+    p.start()
+    got = q.get(timeout=30)
+    p.join(timeout=30)
+    assert got == [2, 4, 6] and p.exitcode == 0

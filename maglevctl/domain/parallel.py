@@ -51,16 +51,21 @@ def fork_map(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
 
     edges = [len(items) * i // w for i in range(w + 1)]
     slices = list(zip(edges[:-1], edges[1:]))
-    if _TASK is not None:  # a map inside a map's worker: run it here
+    # a map inside a map's worker, or in a daemonic process (a multiprocessing or Dask worker, which
+    # may not have children): run it here
+    if _TASK is not None or multiprocessing.current_process().daemon:
         return [fn(x) for x in items]
     _TASK = (fn, items)
     try:
         try:
             pool = ProcessPoolExecutor(max_workers=w - 1, mp_context=multiprocessing.get_context("fork"))
-        except (OSError, ValueError, RuntimeError):
+        except (OSError, ValueError, RuntimeError):  # no fork on this platform
             return [fn(x) for x in items]
         with pool:
-            futures = [pool.submit(_run_slice, sl) for sl in slices[:-1]]
+            try:
+                futures = [pool.submit(_run_slice, sl) for sl in slices[:-1]]
+            except (OSError, RuntimeError, AssertionError):  # no process could be started
+                return [fn(x) for x in items]
             last = _run_slice(slices[-1])
             try:
                 parts = [f.result() for f in futures]
