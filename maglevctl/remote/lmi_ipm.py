@@ -152,8 +152,8 @@ def _factor_schur(H: np.ndarray):
 
 
 def _jordan_inv(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Solve ``diag(lam) o Y = r`` (Jordan product (LY + YL)/2) for Y."""
-    return 2.0 * r / (lam[:, None] + lam[None, :])
+    """Solve ``diag(lam) o Y = r`` (Jordan product (LY + YL)/2) for Y; lam (..., k), r (..., k, k)."""
+    return 2.0 * r / (lam[..., :, None] + lam[..., None, :])
 
 
 def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
@@ -823,7 +823,7 @@ class BlockSDP(_XMVariables):
             qs = []
             for g, lv, s_, z_ in zip(groups, ls, sha, zha):
                 r = g.eye(sigma * mu - lv * lv) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(2.0 * r / (lv[:, :, None] + lv[:, None, :]))  # _jordan_inv per block
+                qs.append(_jordan_inv(lv, r))
             dx, sh, zh = direction(qs)
             alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
             if alpha < 1e-12:

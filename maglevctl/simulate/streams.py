@@ -80,13 +80,8 @@ def _pool(seed: int, runs: U64) -> list[U64]:
 
 def _generate_state(pool: list[U64], n_words: int) -> list[U64]:
     """SeedSequence.generate_state(n_words, np.uint64), per run (little-endian pairs of uint32 words)."""
-    h = _Hash(_INIT_B, _MULT_B)
-    words = []
-    for i in range(2 * n_words):
-        v = pool[i % _POOL_SIZE] ^ np.uint64(h.value)
-        h.value = (h.value * h.mult) & _MASK32
-        v = (v * np.uint64(h.value)) & np.uint64(_MASK32)
-        words.append(v ^ (v >> np.uint64(_XSHIFT)))
+    h = _Hash(_INIT_B, _MULT_B)  # the same hash step as the mixing's, from its own constants
+    words = [h.mix(pool[i % _POOL_SIZE]) for i in range(2 * n_words)]
     return [words[2 * k] | (words[2 * k + 1] << np.uint64(32)) for k in range(n_words)]
 
 
