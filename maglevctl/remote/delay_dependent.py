@@ -34,18 +34,13 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import DesignError
+from maglevctl.remote.lmi import CHECK_REL_MARGIN, X_COND_FLOOR
 from maglevctl.remote.mean_square import CLARABEL_OPTIONS
 
 Array = np.ndarray
 
 
 __all__ = ["DelayDependentResult", "delay_dependent_certified_decay", "design_delay_dependent_gain"]
-
-#: Relative margin of the independent check (as lmi.CHECK_REL_MARGIN).
-DD_CHECK_REL_MARGIN = 1e-6
-
-#: Each X_i is accepted only above this relative eigenvalue floor (as lmi.X_COND_FLOOR).
-DD_X_COND_FLOOR = 1e-12
 
 #: Conic solver of the delay-dependent LMIs.
 DD_SOLVER = "CLARABEL"
@@ -80,7 +75,7 @@ def _factor(X: Array) -> Array | None:
         return None
     Xs = 0.5 * (X + X.T)
     ev = np.linalg.eigvalsh(Xs)
-    if ev[-1] <= 0 or ev[0] <= DD_X_COND_FLOOR * ev[-1]:
+    if ev[-1] <= 0 or ev[0] <= X_COND_FLOOR * ev[-1]:
         return None
     try:
         return np.linalg.cholesky(Xs).T
@@ -201,7 +196,7 @@ def design_delay_dependent_gain(
         except np.linalg.LinAlgError:
             return None
         Xd = {d: 0.5 * (X + X.T) for d, X in zip(ds, Xl)}
-        th = delay_dependent_certified_decay(sA, sB, Fs, Xd, T) + np.log(1.0 - DD_CHECK_REL_MARGIN) / T
+        th = delay_dependent_certified_decay(sA, sB, Fs, Xd, T) + np.log(1.0 - CHECK_REL_MARGIN) / T
         if not np.isfinite(th):
             return None
         return float(th), (Fs / D[None, :], {d: D[:, None] * X * D[None, :] for d, X in Xd.items()})

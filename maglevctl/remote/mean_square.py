@@ -36,6 +36,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import DesignError
+from maglevctl.remote.lmi import CHECK_REL_MARGIN, X_COND_FLOOR
 
 Array = np.ndarray
 
@@ -46,12 +47,6 @@ CLARABEL_OPTIONS: dict[str, float | int] = {
 }
 
 __all__ = ["MeanSquareResult", "mean_square_certified_decay", "design_mean_square_gain"]
-
-#: Relative margin of the independent check (as the gridded design's CHECK_REL_MARGIN).
-MS_CHECK_REL_MARGIN = 1e-6
-
-#: X is accepted only above this relative eigenvalue floor (as lmi.X_COND_FLOOR).
-MS_X_COND_FLOOR = 1e-12
 
 #: Conic solver for the mean-square LMI.
 MS_SOLVER = "CLARABEL"
@@ -98,7 +93,7 @@ def mean_square_certified_decay(A: Mapping[int, Array], B: Mapping[int, Array], 
         return float("-inf")
     Xs = 0.5 * (X + X.T)
     ev = np.linalg.eigvalsh(Xs)
-    if ev[-1] <= 0 or ev[0] <= MS_X_COND_FLOOR * ev[-1]:
+    if ev[-1] <= 0 or ev[0] <= X_COND_FLOOR * ev[-1]:
         return float("-inf")
     try:
         R = np.linalg.cholesky(Xs).T
@@ -226,7 +221,7 @@ def design_mean_square_gain(
             Fs = np.linalg.solve(Xs, Ms.T).T
         except np.linalg.LinAlgError:
             return None
-        th = mean_square_certified_decay(sA, sB, Fs, Xs, sp, T) + np.log(1.0 - MS_CHECK_REL_MARGIN) / T
+        th = mean_square_certified_decay(sA, sB, Fs, Xs, sp, T) + np.log(1.0 - CHECK_REL_MARGIN) / T
         if not np.isfinite(th):
             return None
         return float(th), (Fs / D[None, :], D[:, None] * Xs * D[None, :])
