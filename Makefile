@@ -7,9 +7,6 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= build
 
-# Small dense matrices: single-threaded BLAS is faster (see maglevctl/cli/main.py).
-export OPENBLAS_NUM_THREADS ?= 1
-
 .PHONY: demo test test-fast bench venv clean
 
 venv: $(STAMP)

@@ -298,22 +298,38 @@ def test_output_option_is_the_same_everywhere(command):
     assert "-o, --output" in text and "--json" in text and "--force" in text
 
 
+_INTERRUPT_DURING_IMPORT = """
+import os, sys, time
+
+class _Pause:
+    # Holds the import of the command modules until the test's Ctrl-C arrives: the interrupt lands
+    # while they are importing on every machine, however fast (a sleep in the test raced the import).
+    def find_spec(self, name, path=None, target=None):
+        if name == "maglevctl.cli.main":
+            os.write(1, b"importing\\n")
+            while True:
+                time.sleep(60)
+        return None
+
+sys.meta_path.insert(0, _Pause())
+sys.argv = ["maglevctl", "check", sys.argv[1]]
+from maglevctl.cli import entry
+entry.main()
+"""
+
+
 def test_interrupt_during_imports_exits_130_without_traceback():
     """Ctrl-C while the command's modules are still importing: one line, exit 130."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    for delay in (0.4, 0.2, 0.8):
-        proc = subprocess.Popen([sys.executable, "-m", "maglevctl", "check", str(RIG)], env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-        if proc.returncode == 0:
-            continue  # finished before the signal (a fast machine): try an earlier moment
-        assert proc.returncode == 130, (proc.returncode, err)
-        assert "Traceback" not in err
-        assert err.strip() == "Error: interrupted"
-        return
-    pytest.fail("the command always finished before the interrupt")
+    proc = subprocess.Popen([sys.executable, "-c", _INTERRUPT_DURING_IMPORT, str(RIG)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "importing\n"  # the event: the command modules are importing now
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err
+    assert err.strip() == "Error: interrupted"
+    assert out == ""
 
 
 _FLAGGED_INTERRUPT = """

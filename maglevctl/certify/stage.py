@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.certify.rebuild import SimulatedFamily
 from maglevctl.network.grid import design_grid
 from maglevctl.domain.checks import CheckResult
@@ -162,6 +163,7 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
     return entry, fam
 
 
+@small_dense_blas
 def verify_design(
     design: Design,
     design_sha256: str,

@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import os
 
-# The matrices here are small (tens of states): multithreaded OpenBLAS only
-# oversubscribes the cores (measured: one SB10AD call 0.5 s threaded, 3 ms
-# single-threaded on a loaded 2-core machine).  A user's setting wins.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# BLAS threads are the library's business (maglevctl.domain.threads), not an
+# environment variable set here: the Python API gets the same limit.
+import typer
 
-import typer  # noqa: E402
-
-from maglevctl import __version__  # noqa: E402
-from maglevctl.cli._common import STATE, OneLineGroup  # noqa: E402
+from maglevctl import __version__
+from maglevctl.cli._common import STATE, OneLineGroup
 
 app = typer.Typer(
     name="maglevctl",

@@ -59,6 +59,7 @@ import numpy as np
 from scipy import stats
 from scipy.signal import savgol_coeffs
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.errors import DesignError
 
 #: Savitzky-Golay window duration [s].  20 ms keeps the cubic derivative's
@@ -321,6 +322,7 @@ def _filter_gain_error(velocity: np.ndarray, sigma_z: float, window: int, polyor
     return float((true_power * (gain[band] - 1.0)).sum() / total) if total > 0 else 0.0
 
 
+@small_dense_blas
 def fit_motional_emf(
     time: np.ndarray,
     position: np.ndarray,

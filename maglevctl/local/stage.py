@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Design
 from maglevctl.domain.spec import LoadedSpec
 from maglevctl.local.design import (
@@ -33,6 +34,7 @@ class LocalStage:
         return {c.name: c.ss for c in self.design.local}
 
 
+@small_dense_blas
 def run_design_local(loaded: LoadedSpec) -> LocalStage:
     """design-local: controllers, local-only analysis, and the /local part of a design."""
     spec = loaded.spec

@@ -30,12 +30,17 @@ import numpy as np
 
 from maglevctl.domain.design import Array
 from maglevctl.domain.errors import InfeasibleError
+from maglevctl.domain.lattice import RateLattice
 from maglevctl.domain.parallel import default_workers, fork_map
 from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
 
 __all__ = ["Requirements", "DeployableGain", "check_design", "solve_deployable", "state_scaling",
            "brl_gamma", "block_matrices"]
+
+#: The deployable search's rates are multiples of deployable_tolerance / 16
+#: (a power of two: the bisection's mids of lattice rates stay on it).
+DEPLOYABLE_LATTICE_DIVISIONS = 16
 
 #: The performance output is solved in millimetres: the gaps' offsets under
 #: the rig's load are ~1e-3 m, so metres would put ~1e-6 entries in the BRL.
@@ -422,10 +427,13 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     t_start = time.perf_counter()
     workers = default_workers() if workers is None else workers
     theta_floor = theta_lo if theta_floor is None else min(theta_floor, theta_lo)
+    # Every probed rate is a lattice point (docs/method.md §4.2): the same rates on every machine.
+    L = RateLattice(tol / DEPLOYABLE_LATTICE_DIVISIONS)
+    theta_lo, theta_floor = L.floor(theta_lo), L.floor(theta_floor)
     D = state_scaling(nominal, None) if D is None else D
     models = [nominal]
     steps: list = []
-    hi = float(theta_hi)
+    hi = L.floor(float(theta_hi))
     best = None
     r = 0
     failures: list[str] = []
@@ -447,7 +455,7 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
         base = lo if lo is not None else theta_lo
         while True:
             while h - base > tol:
-                mid = 0.5 * (base + h)
+                mid = L.mid(base, h)
                 got = _try(models, D, mid, T, req, steps) if mid < failed else None
                 if got is not None:
                     base, lo, lo_sol = mid, mid, got
@@ -469,7 +477,7 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
                     "voltage_noise_margin, or set remote_design.deployable: false")
             h, base = base, theta_floor  # not even the local loop's rate: search down to the floor
         best = (lo, lo_sol)
-        hi = lo + tol  # a larger scenario set cannot allow more
+        hi = L.floor(lo + tol)  # a larger scenario set cannot allow more
         F, X = lo_sol
         check = scenario_check if scenario_check is not None else common_x_check(lo, T, req, D)
         verdicts = fork_map(lambda cm: check(cm, F, X), check_models, workers)

@@ -87,6 +87,7 @@ import numpy as np
 from scipy.linalg import matrix_balance, solve_triangular
 
 from maglevctl.domain.errors import DesignError, InfeasibleError
+from maglevctl.domain.lattice import RateLattice
 from maglevctl.domain.linalg import spectral_radius
 from maglevctl.domain.solvers import DEFAULT_MARGIN_SOLVER, resolve_solver, solver_names
 from maglevctl.remote.solvers import margin_backend
@@ -194,6 +195,10 @@ class CommonGainResult:
         Every solve, in order (the final re-solve last).
     scaling : ndarray, shape (n_psi,)
         Diagonal state scaling D used for the solves (powers of two).
+    split_fallback : str or None
+        Set when a symmetric split was asked but the whole LMI was solved
+        instead: why the split's answer could not be trusted
+        (:func:`maglevctl.remote.symmetry.design_common_gain_blocks`).
     """
 
     F: np.ndarray
@@ -209,6 +214,7 @@ class CommonGainResult:
     solve_time_s: float
     steps: tuple[SearchStep, ...]
     scaling: np.ndarray
+    split_fallback: str | None = None
 
 
 @dataclass(frozen=True)
@@ -455,20 +461,35 @@ def _next_guess(S: _Search, lo: float, hi: float, tol: float) -> float:
 
 def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
                   cap: float, start: float | None = None) -> tuple[float, float]:
-    """Bracket and shrink [verified lo, infeasible hi] to width tol.
+    """Bracket and shrink [verified lo, infeasible hi] to one step of the rate lattice of step tol.
 
-    Every solve (feasible or not) raises lo to the rate its answer certifies
-    by the numpy check; the upward expansion first jumps by ln(2)/T (halving
-    per period) or lo, whichever is larger, then doubles; then bisection.  ``start`` (e.g. the
-    open-loop rate) is tried first; if it fails, ``lo0`` is solved.
+    Every rate probed is a lattice point ``i * tol`` (:class:`RateLattice`),
+    so two machines whose rounding differs probe the same rates and return
+    the same bracket unless a feasibility decision sits at a lattice point.
+    Every solve (feasible or not) raises lo to the largest lattice rate its
+    answer certifies by the numpy check; the upward expansion first jumps by
+    ln(2)/T (halving per period) or lo, whichever is larger, then doubles;
+    then aimed bisection.  ``start`` (e.g. the open-loop rate, rounded down
+    to the lattice) is tried first; if it fails, ``lo0`` is solved.
     """
+    L = RateLattice(tol)
+    lo0 = L.floor(lo0)
+    cap = L.floor(cap)
+    if start is not None:
+        start = L.floor(start)
+        if start <= lo0:
+            start = None
     first = S.run(start if start is not None else lo0)
     if not first.verified and start is not None:
         first = S.run(lo0)
     if not first.verified:
         return float("nan"), float("nan")
-    lo = max(first.theta, S.best[0] if S.best else first.theta)
-    hi = hi0
+
+    def certified_floor(lo: float) -> float:
+        return max(lo, L.floor(S.best[0])) if S.best else lo
+
+    lo = certified_floor(first.theta)
+    hi = None if hi0 is None else L.ceil(hi0)
     if hi is not None and hi <= lo:
         return lo, hi
     # From a positive lo, double it; from ~0, jump by ln(2)/T (halving per period).
@@ -476,27 +497,30 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
     while hi is None:  # expand until a solve fails or the cap
         if lo >= cap:
             return lo, lo
-        trial = min(lo + step, cap)
+        trial = min(L.ceil(lo + step), cap)
         root = _root_estimate(S, lo, None)
         if root is not None and lo < root < trial:
             # the relative margin extrapolates to a root below the doubling
             # step: aim just past it (a failure there closes the bracket)
-            trial = min(root + SEARCH_AIM * tol, cap)
+            trial = min(L.ceil(root + SEARCH_AIM * tol), cap)
+        trial = max(trial, L.at(L.index_floor(lo) + 1))
         st = S.run(trial)
         if st.verified:
-            lo = max(trial, S.best[0])
+            lo = certified_floor(trial)
             step *= 2.0
         else:
             hi = trial
-            lo = max(lo, S.best[0])
-    while hi - lo > tol:
-        guess = _next_guess(S, lo, hi, tol)
+            lo = certified_floor(lo)
+    while True:
+        guess = L.between(lo, hi, _next_guess(S, lo, hi, tol))
+        if guess is None:  # lo and hi are neighbours on the lattice
+            break
         st = S.run(guess)
         if st.verified:
-            lo = max(guess, S.best[0])
+            lo = certified_floor(guess)
         else:
             hi = guess
-            lo = max(lo, S.best[0])
+            lo = certified_floor(lo)
     return lo, hi
 
 
@@ -609,8 +633,8 @@ def design_common_gain(
             "update at the largest delay), a smaller N, faster local controllers, or "
             "another solver; a lower theta_bounds lo if you gave one"
         )
-    # Largest verified rate: the best certificate seen (>= the bracket's lo).
-    theta_max = S.best[0]
+    # Largest verified rate: the best certificate seen (>= the bracket's lo), on the lattice.
+    theta_max = RateLattice(tol).floor(S.best[0])
     # The written gain is solved inside the search interval even when a solve certified more.
     theta_used = design_rate(theta_max, backoff, theta_design)
     if hi0 is not None and theta_design is None:
@@ -665,20 +689,20 @@ def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
         # The floor is known to be reached (by the common gain), so it needs no
         # solve: probe the cap, then bisect [floor, cap] with single solves,
         # each verified solve lifting lo to the rate it certifies.
-        lo, hi, best = float(theta_floor), float(cap), None
-        trial = hi
-        while True:
+        # Probes on the rate lattice (docs/method.md §4.2), as in the common search.
+        L = RateLattice(tol)
+        lo, hi, best = L.floor(theta_floor), L.floor(cap), None
+        trial: float | None = hi
+        while trial is not None:
             got = solve_at({0: A}, {0: B}, T, trial, solver)
             if got is not None:
                 best = got
-                lo = max(trial, min(got[2], hi))
+                lo = max(trial, L.floor(min(got[2], hi)))
                 if trial >= hi:
                     break
             else:
                 hi = trial
-            if hi - lo <= tol:
-                break
-            trial = 0.5 * (lo + hi)
+            trial = L.mid(lo, hi)
         if best is not None:
             return lo, best[0]
         return float("-inf"), None  # the caller reports the floor with the common gain

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maglevctl.domain.errors import DesignError, InfeasibleError
+from maglevctl.domain.lattice import RateLattice
 
 Array = np.ndarray
 
@@ -122,7 +123,7 @@ class RateSearch:
     Attributes
     ----------
     theta_max : float
-        Largest rate [1/s] an answer certified (by the caller's own check).
+        Largest lattice rate [1/s] an answer certified (by the caller's own check).
     best : object
         That answer (whatever ``attempt`` returned with it).
     n_solves : int
@@ -171,6 +172,9 @@ def search_rate(
             best = (float(got[0]), got[1])
         return True
 
+    # Every probe is a lattice rate i * tol (docs/method.md §4.2): the same rates on every machine.
+    L = RateLattice(tol)
+    start, cap = L.floor(start), L.floor(cap)
     hi = None
     if not run(start):
         # The start was not reached (a less accurate solver than the one that found it): bisect below
@@ -178,24 +182,23 @@ def search_rate(
         hi = start
         if best is None and (start <= 0 or not run(0.0)):
             raise InfeasibleError(f"no certified answer at theta = {start:.4g} 1/s nor at 0")
-    lo = max(0.0 if hi is not None else start, best[0])
+    lo = L.floor(max(0.0 if hi is not None else start, best[0]))
     step = max(lo, 10.0 * tol)
     while hi is None:
         if lo >= cap:
-            return RateSearch(min(best[0], cap), best[1], len(trace), tuple(trace))
-        trial = min(lo + step, cap)
+            return RateSearch(min(L.floor(best[0]), cap), best[1], len(trace), tuple(trace))
+        trial = min(L.ceil(lo + step), cap)
         if run(trial):
-            lo = max(trial, best[0])
+            lo = max(trial, L.floor(best[0]))
             step *= 2.0
         else:
             hi = trial
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
+    while (mid := L.mid(lo, hi)) is not None:
         if run(mid):
-            lo = max(mid, best[0])
+            lo = max(mid, L.floor(best[0]))
         else:
             hi = mid
-    return RateSearch(best[0], best[1], len(trace), tuple(trace))
+    return RateSearch(L.floor(best[0]), best[1], len(trace), tuple(trace))
 
 
 def probabilities_of(delays: Mapping[int, float] | None, ds: list[int]) -> dict[int, float]:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Design
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.local.closed_loop import spectral_radius
@@ -45,6 +46,7 @@ class RemoteStage:
         return {d: (r.A_star[d], r.B_star[d]) for d in r.delays}
 
 
+@small_dense_blas
 def run_design_remote(
     spec: PlantSpec,
     design: Design,
@@ -296,6 +298,7 @@ def _physical_noise(spec: PlantSpec, loop) -> np.ndarray:
 TRADEOFF_TOP_FRACTION = 0.98
 
 
+@small_dense_blas
 def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str | None = None) -> list[dict]:
     """Gain and static load offset of the certified gain at ``points`` rates, for choosing theta_design.
 
@@ -360,6 +363,7 @@ def _grid_probabilities(spec: PlantSpec, delays: tuple[int, ...]) -> tuple[float
 TRADEOFF_GAMMA_RELAX = 20.0
 
 
+@small_dense_blas
 def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> list[dict]:
     """Pareto table of the deployable design: theta, gamma, ||F||, offset, amplitude headroom, robust share.
 

@@ -33,7 +33,7 @@ scratch like any other design.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,6 +47,11 @@ SYMMETRY_REL_TOL = 1e-10
 #: Eigenvalues of (G + G')/2 are cos(2 pi k / n); clusters closer than this
 #: are one frequency (for n <= 1000 the gaps are >= 1e-5).
 CLUSTER_TOL = 1e-7
+
+#: Gram-Schmidt on an orthogonal projector's columns accepts a column whose
+#: remainder exceeds this: a column in the span already has a remainder at
+#: rounding level (~1e-15), a new direction one of order 1/sqrt(n) or more.
+CANONICAL_RESIDUAL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -131,15 +136,84 @@ def lifted_rotation(n: int, Cq: Array, nc: int, integrators: Array | None = None
     return block_diag(*blocks), P
 
 
+def _canonical_basis(V: Array) -> Array:
+    """An orthonormal basis of span(V) that does not depend on which basis V is.
+
+    ``eigh`` returns an arbitrary orthonormal basis of a repeated eigenvalue's
+    eigenspace, and which one depends on the LAPACK/BLAS kernel.  The
+    projector ``V V'`` is the same for every basis (to rounding); Gram-Schmidt
+    on its columns in their natural order gives the same basis on every
+    machine (for a cyclic permutation: the cos / sin Fourier vectors).
+    """
+    k = V.shape[1]
+    Pi = V @ V.T
+    basis: list[Array] = []
+    for j in range(Pi.shape[1]):
+        v = Pi[:, j].copy()
+        for _ in range(2):  # twice is enough (Kahan-Parlett)
+            for b in basis:
+                v -= (b @ v) * b
+        nv = float(np.linalg.norm(v))
+        # a column whose remainder is this small lies (to rounding) in what is
+        # already spanned; the projector's columns have norm <= 1
+        if nv > CANONICAL_RESIDUAL:
+            basis.append(v / nv)
+            if len(basis) == k:
+                break
+    if len(basis) != k:  # cannot happen for an orthogonal projector; keep the eigensolver's basis
+        return V
+    return np.column_stack(basis)
+
+
 def _clusters(S: Array) -> list[tuple[float, Array]]:
+    """Eigenvalue clusters of the symmetric S, each with a canonical orthonormal eigenbasis."""
     w, V = np.linalg.eigh(S)
     out: list[tuple[float, Array]] = []
     start = 0
     for i in range(1, len(w) + 1):
         if i == len(w) or w[i] - w[i - 1] > CLUSTER_TOL:
-            out.append((float(np.mean(w[start:i])), V[:, start:i]))
+            out.append((float(np.mean(w[start:i])), _canonical_basis(V[:, start:i])))
             start = i
     return out
+
+
+def _components(G: Array) -> list[Array]:
+    """Index sets of the connected components of G's sparsity graph, in order of their first index.
+
+    The turn G is block diagonal by physical group (the currents, each
+    position and each velocity of the body, each controller state, the
+    references): a basis vector built inside one component mixes no units, so
+    the diagonal balancing of the LMI solve (docs/method.md §4.2) still
+    applies to every block.  An eigenbasis of the whole G may mix, say, an
+    angle with an angular rate inside a repeated eigenvalue's eigenspace, and
+    such a block is ill-conditioned beyond what balancing can repair.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    count, labels = connected_components((np.abs(G) + np.abs(G.T)) > 0, directed=False)
+    comps = [np.flatnonzero(labels == c) for c in range(count)]
+    return sorted(comps, key=lambda idx: int(idx[0]))
+
+
+def _frequency_bases(G: Array) -> list[tuple[float, Array]]:
+    """Per eigenvalue cluster of (G + G')/2: a basis of its eigenspace made of vectors that each
+    live in one component of G (:func:`_components`), canonical within each (:func:`_canonical_basis`)."""
+    m = G.shape[0]
+    found: list[tuple[float, Array]] = []
+    for idx in _components(G):
+        sub = G[np.ix_(idx, idx)]
+        for c, V in _clusters(0.5 * (sub + sub.T)):
+            full = np.zeros((m, V.shape[1]))
+            full[idx, :] = V
+            found.append((c, full))
+    found.sort(key=lambda cv: cv[0])
+    out: list[tuple[float, list[Array]]] = []
+    for c, V in found:
+        if out and abs(c - out[-1][0]) <= CLUSTER_TOL:
+            out[-1][1].append(V)
+        else:
+            out.append((c, [V]))
+    return [(c, np.hstack(Vs)) for c, Vs in out]
 
 
 def cyclic_blocks(A: Mapping[int, Array], B: Mapping[int, Array], G: Array, P: Array) -> SymmetryBlocks | None:
@@ -152,7 +226,7 @@ def cyclic_blocks(A: Mapping[int, Array], B: Mapping[int, Array], G: Array, P: A
         if np.max(np.abs(G @ B[d] - B[d] @ P)) > SYMMETRY_REL_TOL * scale:
             return None
     n = P.shape[0]
-    states = _clusters(0.5 * (G + G.T))
+    states = _frequency_bases(G)
     inputs = {round(c, 6): U for c, U in _clusters(0.5 * (P + P.T))}
     freqs, Ts, Us = [], [], []
     for c, Tc in states:
@@ -242,6 +316,17 @@ def design_common_gain_blocks(
     parts = blocks.split(A_stars, B_stars)
     results = [design_common_gain(a, b, T, theta_bounds=theta_bounds, tol=tol, solver=solver, on_step=on_step,
                                   resolve=False) for a, b in parts]
+
+    def whole(reason: str) -> CommonGainResult:
+        # The split is exact in exact arithmetic (the whole problem's optimum is a symmetric pair), so it
+        # can only lose to the whole LMI numerically; where it may have, the whole LMI decides.
+        full = design_common_gain(A_stars, B_stars, T, theta_bounds=theta_bounds, tol=tol, solver=solver,
+                                  on_step=on_step, backoff=backoff, theta_design=theta_design)
+        return replace(full, split_fallback=reason)
+
+    suspect = _suspect_block(parts, results, T, tol)
+    if suspect is not None:
+        return whole(suspect)
     theta_max = min(r.theta_max for r in results)
     theta_used = design_rate(theta_max, backoff, theta_design)
     Fs, Xs, steps = [], [], [s for r in results for s in r.steps]
@@ -263,9 +348,8 @@ def design_common_gain_blocks(
     X = blocks.join_state([Xc / float(np.linalg.eigvalsh(0.5 * (Xc + Xc.T))[-1]) for Xc in Xs])
     theta_cert = certified_decay(A_stars, B_stars, F, X, T)
     if not theta_cert >= theta_used * (1 - 1e-6):
-        raise DesignError(
-            f"the gain assembled from the {len(parts)} symmetry blocks certifies only {theta_cert:.4g} 1/s on the "
-            f"full lifted model (asked {theta_used:.4g}); set remote_design.symmetry: false")
+        return whole(f"the gain assembled from the {len(parts)} blocks certifies only {theta_cert:.4g} 1/s on the "
+                     f"full lifted model (asked {theta_used:.4g})")
     ds = sorted(A_stars)
     return CommonGainResult(
         F=F, X=X, theta_max=float(theta_max), theta_used=float(theta_used), theta_certified=float(theta_cert),
@@ -274,6 +358,30 @@ def design_common_gain_blocks(
         n_solves=len(steps), solve_time_s=time.perf_counter() - t0, steps=tuple(steps),
         scaling=np.ones(F.shape[1]),
     )
+
+
+#: A block search whose solver reported one of these statuses may have stopped short of the block's
+#: optimum (the check rejects what it cannot verify, so it never certifies too much, only too little).
+UNRELIABLE_STATUSES = frozenset({"inaccurate", "optimal_inaccurate", "unknown"})
+
+
+def _suspect_block(parts, results, T: float, tol: float) -> str | None:
+    """Why a block's answer may be below what the whole LMI certifies, or None.
+
+    Two signs: a solve the solver itself calls inaccurate, and a block
+    optimum below the block's open-loop rate (F = 0 reaches every rate below
+    it on a lifted pair, docs/method.md §4.2, so a search that ends lower has
+    failed numerically)."""
+    from maglevctl.remote.lmi import open_loop_decay
+
+    for k, ((A, _), r) in enumerate(zip(parts, results)):
+        bad = sorted({s.status for s in r.steps} & UNRELIABLE_STATUSES)
+        if bad:
+            return f"block {k}'s solver reported '{bad[0]}'"
+        ol = open_loop_decay(A, T).bound
+        if np.isfinite(ol) and r.theta_max < ol - tol:
+            return (f"block {k} certifies {r.theta_max:.4g} 1/s, below its open-loop rate {ol:.4g} 1/s")
+    return None
 
 
 def best_decay_per_delay_blocks(

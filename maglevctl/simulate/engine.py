@@ -52,6 +52,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import KalmanGains, LocalController, RemoteController
 from maglevctl.plant.nonlinear import (
     FALL_GAP_FRACTION,
@@ -709,6 +710,7 @@ def merge(seed: int, runs: int, parts: Sequence[BatchResult]) -> MonteCarloResul
     return MonteCarloResult(seed=seed, runs=runs, traces=traces, **cat)
 
 
+@small_dense_blas
 def monte_carlo(
     exp: Experiment,
     runs: int,

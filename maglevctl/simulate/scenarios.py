@@ -23,6 +23,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Array, Design, KalmanGains, LocalController, RemoteController
 from maglevctl.simulate.engine import BatchResult, Experiment, StaticPrediction, rk4_substeps, run_batch, static_prediction
 from maglevctl.simulate.engine import DelaySampler
@@ -197,6 +198,7 @@ def covers_paper_experiment(name: str, spec: PlantSpec, duration: float) -> bool
     return load is not None and duration >= load.time + PAPER_SPAN_AFTER_LOAD_S - 1e-9
 
 
+@small_dense_blas
 def run_scenario(
     scenario: Scenario,
     spec: PlantSpec,
