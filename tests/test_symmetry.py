@@ -85,6 +85,43 @@ def test_split_design_matches_the_full_lmi(four, integral):
         assert np.max(np.abs(np.linalg.eigvals(A[d] - B[d] @ split.F))) < np.exp(-split.theta_used * T)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [5, 6, 8])
+def test_split_never_certifies_less_than_the_whole_lmi(n):
+    """Issue 25: on 4 maglevs the split gave 21.7 (default kernels), 17.8 (Sandybridge) against the whole
+    LMI's 26.59; .ci/run repeats this file under an emulated AVX2 kernel."""
+    spec, design, loop, fam = _generated(n, deployable=False)
+    A, B = fam.pairs(False)
+    blocks = symmetry_blocks(spec, design, loop, fam, False)
+    assert blocks is not None
+    tol = 0.1
+    full = design_common_gain(A, B, T, tol=tol, resolve=False)
+    split = design_common_gain_blocks(blocks, A, B, T, tol=tol)
+    assert split.theta_max >= full.theta_max - tol
+    assert certified_decay(A, B, split.F, split.X, T) >= split.theta_used * (1 - 1e-6)
+
+
+def test_block_bases_are_canonical_and_mix_no_physical_groups(four):
+    """Each basis vector of a block lives in one component of the turn G (one physical group), and the
+    basis is the same whichever orthonormal eigenbasis the eigensolver returns (a rotated input)."""
+    from maglevctl.remote.symmetry import _canonical_basis, _components, lifted_rotation
+
+    spec, design, loop, fam = four
+    blocks = symmetry_blocks(spec, design, loop, fam, False)
+    n = spec.n_actuators
+    nc = design.local[0].A.shape[0]
+    G, _ = lifted_rotation(n, loop.C0[:, [n, n + 2, n + 4]], nc)
+    comps = _components(G)
+    for t in blocks.T:
+        for v in t.T:
+            support = set(np.flatnonzero(np.abs(v) > 1e-12))
+            assert any(support <= set(c) for c in comps)
+    rng = np.random.default_rng(3)
+    V = blocks.T[1][:, :4]
+    Q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    np.testing.assert_allclose(_canonical_basis(V @ Q), _canonical_basis(V), atol=1e-12)
+
+
 def test_jittered_platform_has_no_symmetry():
     spec, design, loop, fam = _generated(4, jitter=0.02)
     assert symmetry_blocks(spec, design, loop, fam, False) is None
