@@ -42,6 +42,12 @@ __all__ = ["Requirements", "DeployableGain", "check_design", "solve_deployable",
 #: (a power of two: the bisection's mids of lattice rates stay on it).
 DEPLOYABLE_LATTICE_DIVISIONS = 16
 
+#: Weight of the references' Gramian in :func:`state_scaling`, relative to the
+#: load's (both normalised to their largest entry): enough to give every mode
+#: the references move a scale of its own, small enough that the load-driven
+#: magnitudes still set the scale wherever the load moves a state.
+REFERENCE_SCALING_SHARE = 1e-2
+
 #: The performance output is solved in millimetres: the gaps' offsets under
 #: the rig's load are ~1e-3 m, so metres would put ~1e-6 entries in the BRL.
 Z_SCALE = 1e3
@@ -110,19 +116,33 @@ class DeployableGain:
 
 
 def state_scaling(model: ScenarioModel, F0: Array | None) -> Array:
-    """Diagonal state scaling (powers of two): the load-driven state magnitudes.
+    """Diagonal state scaling (powers of two): the state magnitudes that the load and the references drive.
 
-    ``sqrt(diag W)`` of the Gramian of (A(d) - B(d) F0, E_w) at the most
-    central delay, floored at 1e-4 of its largest entry.  Powers of two make
-    the change of coordinates exact in floating point.
+    ``sqrt(diag W)`` with W the Gramian of (A(d) - B(d) F0, E_w) at the most
+    central delay, plus REFERENCE_SCALING_SHARE of the references' Gramian
+    (of (A(d) - B(d) F0, B(d)), scaled to the load's largest entry), floored
+    at 1e-4 of its largest entry.  Powers of two make the change of
+    coordinates exact in floating point.
+
+    The references' share matters where the load leaves modes unexcited: a
+    load at the centre of a regular polygon moves only the heave, so the
+    tilts and the antisymmetric currents had the floor as their scale, 1e4
+    below their real size, and the hexagon's margin solve ended infeasible
+    even at theta = 0 (t* = -0.19 on the nominal plant alone, where F = 0
+    meets every requirement but the strict attenuation bound).  With the
+    references' share it is feasible (t* = +0.09) and 5x faster.
     """
     from scipy.linalg import solve_discrete_lyapunov
 
     ds = sorted(model.A)
     d = ds[len(ds) // 2]
     Acl = model.A[d] if F0 is None else model.A[d] - model.B[d] @ F0
-    W = solve_discrete_lyapunov(Acl, model.E_w @ model.E_w.T)
-    sd = np.sqrt(np.maximum(np.diag(W), 0.0))
+    W_load = np.maximum(np.diag(solve_discrete_lyapunov(Acl, model.E_w @ model.E_w.T)), 0.0)
+    W_ref = np.maximum(np.diag(solve_discrete_lyapunov(Acl, model.B[d] @ model.B[d].T)), 0.0)
+    W = W_load.copy()
+    if W_ref.max() > 0:
+        W += REFERENCE_SCALING_SHARE * max(float(W_load.max()), 1e-300) / float(W_ref.max()) * W_ref
+    sd = np.sqrt(W)
     sd = np.maximum(sd, 1e-4 * max(float(sd.max()), 1e-300))
     return 2.0 ** np.round(np.log2(sd))
 
