@@ -144,40 +144,33 @@ def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,
 
 
 def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "c",
-            out: str | Path = "generated", force: bool = False) -> CodegenResult:
+            out: str | Path = "generated", uncertified: bool = False) -> CodegenResult:
     """``codegen``: C headers or LabVIEW files for a verified design, written under ``out``.
 
-    The certificate must be the one :func:`verify` returned for this very
-    design (same array hash) and must have passed, unless ``force``.
+    The gate is the CLI's (:mod:`maglevctl.export.gate`): the certificate
+    must be the one :func:`verify` returned for this very design (same array
+    hashes), hold every check of verify's default gate as required and
+    passed, and the design must carry what that gate checks; then every
+    check of the gate is re-run on the design.  ``uncertified=True`` writes
+    the files anyway, each header marked ``UNCERTIFIED: <reason>``.
 
     Raises
     ------
     maglevctl.GateError
-        The certificate failed or belongs to another design.
+        The design does not pass the gate (and not ``uncertified``).
     """
     import hashlib
 
-    from maglevctl.export.render import gate_result, render, write_output_files
+    from maglevctl.export.gate import check_verification
+    from maglevctl.export.render import render, write_output_files
     from maglevctl.io.certificate import dumps_certificate
 
     design = _design_of(remote)
-    sha = design_sha256(design)
-    cert_sha = cert.certificate["hashes"]["design_sha256"]
-    problem = None
-    if cert_sha != sha:
-        problem = f"certificate is for design {cert_sha[:12]}..., not this one ({sha[:12]}...)"
-    elif not cert.passed:
-        problem = f"verification failed ({', '.join(cert.failed)})"
-    else:  # the gate trusts no certificate: the required checks are re-run on the design exported
-        from maglevctl.export.render import _recheck
-
-        problem = _recheck(design, sha)
-    if problem is not None and not force:
-        raise GateError(f"{problem}; codegen needs a passing certificate (or force=True)")
+    sha, arrays = _design_digests(design)
     # The same note as the CLI's gate for the same certificate bytes, so the
     # files are identical whichever way they were made.
     file_sha = hashlib.sha256(dumps_certificate(cert.certificate).encode()).hexdigest()
-    gate = gate_result(problem is None, None, file_sha)
-    result = render(design, target, sha, gate, force=force)
+    gate = check_verification(design, sha, arrays, cert.certificate, file_sha, uncertified=uncertified)
+    result = render(design, target, sha, gate, uncertified=uncertified)
     write_output_files(Path(out), result.files)
     return result

@@ -76,7 +76,7 @@ def test_codegen_refuses_a_certificate_of_another_design(api_run, tmp_path):
     _spec, _local, remote, cert, *_ = api_run
     r = remote.design.remote
     other = dataclasses.replace(remote.design, remote=dataclasses.replace(r, F=r.F * 1.001))
-    with pytest.raises(mc.GateError, match="not this one"):
+    with pytest.raises(mc.GateError, match="not this design"):
         mc.codegen(other, cert, target="c", out=tmp_path / "x")
     assert not (tmp_path / "x").exists()
 

@@ -286,8 +286,8 @@ def test_gate_refuses_without_a_certificate(design_file, tmp_path):
     result = _invoke(str(lonely), "--target", "c", "-o", str(out))
     assert result.exit_code == 1
     assert result.output.strip() == (f"Error: no certificate given and none found beside {lonely} "
-                                     "(design.certificate.json); codegen needs a passing "
-                                     "certificate (or --force)")
+                                     "(design.certificate.json); codegen needs a design that passes "
+                                     "the deployed gate (or --uncertified to write files marked UNCERTIFIED)")
     assert not out.exists()
 
 
@@ -335,17 +335,22 @@ def test_gate_passes_with_certificate_beside_the_design_and_output_is_reproducib
     assert "maglevctl 0.1.0" in header
 
 
-def test_force_generates_without_certificate_and_says_so(design_file, tmp_path):
+def test_uncertified_generates_without_certificate_and_says_so(design_file, tmp_path):
     path, _ = design_file
     iso = tmp_path / "iso"
     iso.mkdir()
     lonely = iso / "design.h5"
     lonely.write_bytes(path.read_bytes())
+    # --force only replaces files: it does not open the gate
     result = _invoke(str(lonely), "--target", "c", "-o", str(tmp_path / "out"), "--force")
+    assert result.exit_code == 1 and not (tmp_path / "out").exists()
+    result = _invoke(str(lonely), "--target", "c", "-o", str(tmp_path / "out"), "--uncertified")
     assert result.exit_code == 0, result.output
-    assert "WARNING: no passing certificate" in result.output
+    assert "WARNING: UNCERTIFIED: no certificate given and none found beside the design" in result.output
     header = (tmp_path / "out" / "triple_maglev_local.h").read_text()
-    assert "NOT CERTIFIED: generated with --force" in header
+    assert ("UNCERTIFIED: no certificate given and none found beside the design (design.certificate.json); "
+            "generated with --uncertified, do not deploy") in header
+    assert str(iso) not in header
 
 
 def test_bad_target_and_missing_design_exit_2(design_file, tmp_path):
@@ -487,7 +492,7 @@ def test_float_safety_numbers_match_an_independent_rebuild_from_the_spec():
 
 
 def test_rounding_that_breaks_stability_is_refused(tmp_path):
-    """A controller pole at 1 - 1e-9 rounds to exactly 1 in float32: codegen refuses unless forced."""
+    """A controller pole at 1 - 1e-9 rounds to exactly 1 in float32: codegen refuses unless --uncertified."""
     from maglevctl.export.render import GateResult, render
     from maglevctl.domain.errors import GateError
 
@@ -497,7 +502,10 @@ def test_rounding_that_breaks_stability_is_refused(tmp_path):
     gate = GateResult(True, None, None, "certified: test")
     with pytest.raises(GateError, match="float32 rounding .* breaks stability: actuator maglev1"):
         render(d, "c", "ab" * 32, gate)
-    res = render(d, "c", "ab" * 32, gate, force=True)
+    res = render(d, "c", "ab" * 32, gate, uncertified=True)
+    assert "UNCERTIFIED: float32 rounding of the coefficients breaks stability" in \
+        res.files["triple_maglev_local.h"].decode()
     report = json.loads(res.files["float_safety.json"])
+    assert report["certified"] is False and report["gate"].startswith("UNCERTIFIED: float32 rounding")
     assert report["float_safety"]["stable"] is False
     assert report["float_safety"]["local"][0]["crossed_unit_circle"] is True

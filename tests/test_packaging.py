@@ -56,7 +56,7 @@ def test_installed_wheel_renders_from_its_own_templates(tmp_path, paper_design):
         "from maglevctl.io.design_h5 import read_design\n"
         f"assert template_dir() == Path({str(site)!r}).resolve() / 'maglevctl' / 'templates', template_dir()\n"
         f"d = read_design({str(paper_design)!r})\n"
-        "res = render(d, 'c', '0' * 64, GateResult(False, None, None, 'NOT CERTIFIED: test'), force=True)\n"
+        "res = render(d, 'c', '0' * 64, GateResult(False, None, None, 'UNCERTIFIED: test'), uncertified=True)\n"
         "assert any(n.endswith('_local.h') for n in res.files)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": ""},

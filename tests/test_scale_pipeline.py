@@ -1,7 +1,7 @@
 """Every stage on generated plants of 4 and 6 maglevs, through the CLI.
 
-new-plant -> check -> design-local -> design-remote -> verify -> codegen ->
-simulate, without and (n = 4) with remote integral action.  The expected
+new-plant -> check -> design-local -> design-remote -> verify -> codegen
+(--uncertified: these are decay-rate designs, which codegen's deployed gate refuses) -> simulate, without and (n = 4) with remote integral action.  The expected
 facts come from elsewhere than the code under test: verify's exact rational
 Lyapunov check (exit 0 only if it holds) and an independent numpy
 re-computation of the closed-loop spectral radius per delay from the stored
@@ -70,8 +70,15 @@ def test_full_pipeline_verifies(tmp_path, n, N, remote_options):
     T = N * 0.005
     assert rho < np.exp(-remote["theta_used"] * T) * (1 + 1e-9)
 
-    _ok(["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"), "--certificate", str(cert)])
-    assert any(p.suffix == ".h" for p in (tmp_path / "c").iterdir())
+    # codegen's gate is verify's default (deployed) gate: a state-feedback certificate does not open it,
+    # and --uncertified writes the headers marked as such.
+    refused = CliRunner().invoke(app, ["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"),
+                                       "--certificate", str(cert)])
+    assert refused.exit_code == 1 and "the deployed gate" in refused.stderr, refused.output
+    _ok(["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"), "--certificate", str(cert),
+         "--uncertified"])
+    headers = [p for p in (tmp_path / "c").iterdir() if p.suffix == ".h"]
+    assert headers and all("UNCERTIFIED: " in p.read_text() for p in headers)
     scenario = "hierarchical-integral" if integral else "hierarchical"
     out = _ok(["simulate", str(plant), str(design), "--scenario", scenario, "--duration", "2",
                "-o", str(tmp_path / "traces.h5")])

@@ -58,21 +58,6 @@ DEFAULT_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_sq
 STATE_FEEDBACK_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square")
 
 
-def gate_for(design: Design | None) -> tuple[str, ...]:
-    """The checks codegen's gate requires of a design.
-
-    A deployable design (one that carries attenuation and amplitude
-    certificates) must pass :data:`DEFAULT_REQUIRED`; a decay-rate design,
-    written because the spec asked for it (``remote_design.theta_design`` or
-    ``deployable: false``), claims no more than its state-feedback certificate,
-    so :data:`STATE_FEEDBACK_REQUIRED` gates it (``verify`` still runs and
-    reports every other check, and by default fails it).
-    """
-    if design is not None and design.remote is not None and design.remote.gamma is None:
-        return STATE_FEEDBACK_REQUIRED
-    return DEFAULT_REQUIRED
-
-
 @dataclass(frozen=True)
 class Verification:
     """verify's outcome: the certificate (as certificate.json holds it) and its verdict."""

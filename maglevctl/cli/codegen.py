@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from maglevctl.cli._common import echo_json, run
+from maglevctl.cli._common import FORCE_HELP, echo_json, run
 
 
 def codegen(
@@ -18,10 +18,11 @@ def codegen(
         None, "--certificate",
         help="Certificate for this design [default: <design stem>.certificate.json beside it].",
     ),
-    force: bool = typer.Option(
-        False, "--force",
-        help="Generate without a passing certificate, or despite float32 instability (marked NOT CERTIFIED), "
-             "and replace files in OUTPUT that maglevctl did not write.",
+    force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+    uncertified: bool = typer.Option(
+        False, "--uncertified",
+        help="Write the files although the design fails the gate or float32 rounding breaks stability; "
+             "every file's header then says UNCERTIFIED and why. Never for deployment.",
     ),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
 ) -> None:
@@ -31,14 +32,17 @@ def codegen(
     sections, double and float, static inline step functions) and, with a
     remote design, <plant>_remote.h (lifted models, Kalman gains, observer
     step).  --target labview: <plant>.ini and tab-delimited .tsv matrices.
-    Both write float_safety.json.  Refuses (exit 1) without a passing
-    certificate for this exact design, when re-running the required checks
-    on the design fails (whatever the certificate says), or when float32
-    rounding of the coefficients breaks stability, unless --force.
+    Both write float_safety.json.  The gate is verify's default gate (the
+    design as deployed): refuses (exit 1) without a passing certificate for
+    this exact design that holds every check of the gate, a design that does
+    not carry what the gate checks (a decay-rate design), when re-running the
+    gate's checks on the design fails (whatever the certificate says), or
+    when float32 rounding of the coefficients breaks stability, unless
+    --uncertified.  --force only replaces files maglevctl did not write.
     """
 
     def body() -> None:
-        summary = codegen_command(design, target, output, certificate, force=force)
+        summary = codegen_command(design, target, output, certificate, force=force, uncertified=uncertified)
         if json_out:
             echo_json(summary)
         else:
@@ -48,19 +52,23 @@ def codegen(
 
 
 def codegen_command(design: Path, target: str, output: Path, certificate: Path | None = None,
-                    force: bool = False) -> dict[str, Any]:
-    """Everything ``codegen`` does but printing; returns the JSON summary."""
+                    force: bool = False, uncertified: bool = False) -> dict[str, Any]:
+    """Everything ``codegen`` does but printing; returns the JSON summary.
+
+    ``force`` replaces files maglevctl did not write; ``uncertified`` writes despite a failed gate.
+    """
     from maglevctl.export.render import TARGETS, generate
     from maglevctl.domain.errors import InputFileError
 
     if target not in TARGETS:
         raise InputFileError(f"--target: unknown target {target!r}; expected one of {', '.join(TARGETS)}")
-    result = generate(design, target, output, certificate=certificate, force=force)
+    result = generate(design, target, output, certificate=certificate, force=force, uncertified=uncertified)
     return {
         "output": str(output),
         "target": target,
         "files": list(result.files),
         "certified": result.gate.certified,
+        "gate": result.gate.note,
         "certificate": None if result.gate.certificate_path is None else str(result.gate.certificate_path),
         "design_sha256": result.design_sha256,
         "prefix": result.prefix,
@@ -71,7 +79,7 @@ def codegen_command(design: Path, target: str, output: Path, certificate: Path |
 def print_codegen(s: dict[str, Any]) -> None:
     """The human-readable codegen summary (the same for ``codegen`` and ``pipeline``)."""
     if not s["certified"]:
-        typer.echo("WARNING: no passing certificate for this design; output marked NOT CERTIFIED (--force)", err=True)
+        typer.echo(f"WARNING: {s['gate']}", err=True)
     fs = s["float_safety"]
     typer.echo(f"float32 rounding of the coefficients ({'stable' if fs['stable'] else 'BREAKS STABILITY'}):")
     for r in fs["local"]:

@@ -29,7 +29,6 @@ strings, escaped by :func:`escape_text` to printable ASCII without ``*/``,
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 from collections.abc import Iterable, Sequence
@@ -44,6 +43,8 @@ from maglevctl import __version__
 from maglevctl.domain.design import Array, Design, LocalController
 from maglevctl.certify.float_safety import FloatSafetyReport, analyse_float_safety
 from maglevctl.domain.errors import DesignError, GateError, InputFileError
+# The gate is its own module, shared by the CLI and the API; its names stay importable from here.
+from maglevctl.export.gate import CERTIFICATE_NAMES, GateResult, check_gate, find_certificate, gate_result  # noqa: F401
 
 __all__ = [
     "MAX_ID_LENGTH",
@@ -82,10 +83,6 @@ _Bool _Complex _Imaginary _Alignas _Alignof _Atomic _Generic _Noreturn _Static_a
 bool complex imaginary true false NULL EOF assert errno
 """.split())
 
-#: Certificate file name looked for beside the design when none is given:
-#: ``<stem>.certificate.json``, what ``verify`` writes by default (one per
-#: design, so two designs in a folder never share a certificate).
-CERTIFICATE_NAMES = ("{stem}.certificate.json",)
 
 def template_dir() -> Path:
     """The Jinja2 templates: the repository's top-level ``templates/`` (the only copy).
@@ -231,135 +228,6 @@ def controller_tf_ascending(ctrl: LocalController) -> tuple[Array, Array]:
         return np.array([float(ctrl.D[0, 0])]), np.array([1.0])
     num, den = ss2tf(ctrl.A, ctrl.B, ctrl.C, ctrl.D)
     return np.ascontiguousarray(np.asarray(num[0], dtype=float)[::-1]), np.ascontiguousarray(np.asarray(den, dtype=float)[::-1])
-
-
-# --------------------------------------------------------------------------- gate
-
-
-@dataclass(frozen=True)
-class GateResult:
-    """Outcome of the certificate gate.
-
-    Attributes
-    ----------
-    certified : bool
-        A passing certificate for this design's arrays was found.
-    certificate_path : Path or None
-    certificate_sha256 : str or None
-        sha256 of the certificate file's bytes (recorded in the output).
-    note : str
-        One line for the generated files' headers.
-    """
-
-    certified: bool
-    certificate_path: Path | None
-    certificate_sha256: str | None
-    note: str
-
-
-def find_certificate(design_path: Path, certificate: Path | None = None) -> Path | None:
-    """The certificate to check: ``certificate`` if given, else the first of :data:`CERTIFICATE_NAMES` beside the design."""
-    if certificate is not None:
-        return Path(certificate)
-    for pattern in CERTIFICATE_NAMES:
-        candidate = design_path.parent / pattern.format(stem=design_path.stem)
-        if candidate.is_file():
-            return candidate
-    return None
-
-
-def _cert_field(cert: dict[str, Any], *keys: str) -> Any:
-    node: Any = cert
-    for key in keys:
-        if not isinstance(node, dict) or key not in node:
-            return None
-        node = node[key]
-    return node
-
-
-def check_gate(design_path: Path, design_sha256: str, certificate: Path | None, force: bool,
-               design: Design | None = None, array_sha256: dict[str, str] | None = None) -> GateResult:
-    """Find and check the certificate for a design, then re-run the required checks (the gate trusts no file).
-
-    The certificate must name exactly this design's array hash
-    (``hashes.design_sha256``, :func:`maglevctl.io.design_h5.design_arrays_sha256`)
-    and its per-array table (``hashes.arrays``), hold every check of
-    :func:`maglevctl.certify.stage.gate_for` the design as required and passed,
-    and have ``verdict.passed`` true (a verdict that contradicts its checks
-    is refused by :func:`maglevctl.io.certificate.read_certificate`).  Then,
-    when ``design`` is given, :func:`maglevctl.certify.stage.verify_design`
-    re-runs those checks on it: a failure refuses the design whatever the
-    certificate says.
-
-    Raises
-    ------
-    GateError
-        No certificate, another design's certificate, a certificate missing
-        required checks or array hashes, a failing verdict, or a failing
-        re-run, unless ``force``.
-    InputFileError
-        A certificate that exists but is not a valid (or is a contradictory) certificate file.
-    """
-    from maglevctl.certify.stage import gate_for
-    from maglevctl.io.certificate import read_certificate
-
-    required = gate_for(design)
-    path = find_certificate(design_path, certificate)
-    problem: str | None = None
-    cert_sha = None
-    if path is None:
-        names = " or ".join(p.format(stem=design_path.stem) for p in CERTIFICATE_NAMES)
-        problem = f"no certificate given and none found beside {design_path} ({names})"
-    else:
-        cert = read_certificate(path)
-        cert_sha = hashlib.sha256(path.read_bytes()).hexdigest()
-        certified_hash = _cert_field(cert, "hashes", "design_sha256")
-        entries = {e["name"]: e for e in cert["checks"]}
-        lacking = [n for n in required if not (n in entries and entries[n]["required"])]
-        arrays = _cert_field(cert, "hashes", "arrays") or {}
-        if certified_hash != design_sha256:
-            problem = (f"{path} certifies design {str(certified_hash)[:12]}..., not this design "
-                       f"({design_sha256[:12]}...); re-run 'maglevctl verify'")
-        elif _cert_field(cert, "verdict", "passed") is not True:
-            failed = _cert_field(cert, "verdict", "failed_required") or []
-            problem = f"{path}: verification failed ({', '.join(map(str, failed)) or 'verdict not passed'})"
-        elif lacking:
-            problem = (f"{path}: does not hold the required check(s) {', '.join(lacking)} (verify was run with a "
-                       "narrower --require)")
-        elif not arrays:
-            problem = f"{path}: hashes.arrays is empty, so it does not say which arrays it certified; re-run verify"
-        elif array_sha256 is not None and arrays != array_sha256:
-            bad = sorted(k for k in set(arrays) | set(array_sha256) if arrays.get(k) != array_sha256.get(k))
-            problem = f"{path}: hashes.arrays disagrees with the design's arrays ({', '.join(bad[:3])}...)"
-    if problem is None and design is not None:
-        problem = _recheck(design, design_sha256)
-    if problem is not None and not force:
-        raise GateError(f"{problem}; codegen needs a passing certificate (or --force)")
-    return gate_result(problem is None, path, cert_sha)
-
-
-def gate_result(certified: bool, path: Path | None, cert_sha: str | None) -> GateResult:
-    """The gate's outcome and the one-line note the generated files carry (CLI and API alike).
-
-    The note names no path, so forced output is as reproducible as certified output.
-    """
-    if certified:
-        return GateResult(True, path, cert_sha, f"certified: certificate sha256 {cert_sha}, verdict passed")
-    return GateResult(False, path, cert_sha, "NOT CERTIFIED: generated with --force without a passing "
-                      "certificate for this design")
-
-
-def _recheck(design: Design, design_sha256: str) -> str | None:
-    """Re-run the default required checks on the design about to be exported; the problem, or None."""
-    from maglevctl.certify.stage import gate_for, verify_design
-
-    if design.remote is None or design.kalman is None:
-        return "the design has no remote level (run design-remote), so verify cannot certify it"
-    result = verify_design(design, design_sha256, None, gate_for(design))
-    if not result.passed:
-        return (f"re-running the required checks on this design failed ({', '.join(result.failed)}), whatever the "
-                "certificate says")
-    return None
 
 
 # --------------------------------------------------------------------------- rendering
@@ -585,7 +453,8 @@ class CodegenResult:
     actuator_ids: list[str]
 
 
-def render(design: Design, target: str, design_sha256: str, gate: GateResult, force: bool = False) -> CodegenResult:
+def render(design: Design, target: str, design_sha256: str, gate: GateResult,
+           uncertified: bool = False) -> CodegenResult:
     """Render every output file of ``target`` for ``design`` in memory.
 
     Parameters
@@ -596,8 +465,9 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult, fo
         Hash of the design arrays (recorded in every file).
     gate : GateResult
         From :func:`check_gate` (its note goes into the headers).
-    force : bool
-        Render even when float32 rounding breaks stability.
+    uncertified : bool
+        Render even when float32 rounding breaks stability (the files are
+        then marked ``UNCERTIFIED`` with that reason).
 
     Raises
     ------
@@ -605,7 +475,7 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult, fo
         No local controllers, a remote design without Kalman gains, an
         unknown target, or a non-finite coefficient.
     GateError
-        float32 rounding breaks stability and not ``force``.
+        float32 rounding breaks stability and not ``uncertified``.
     """
     if target not in TARGETS:
         raise DesignError(f"unknown codegen target {target!r}; expected one of {', '.join(TARGETS)}")
@@ -620,9 +490,12 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult, fo
     ids = unique_identifiers([c.name for c in design.local])
     sos = {c.name: controller_sos(c) for c in design.local}
     safety = analyse_float_safety(design.local, sos, design.local_closed_loop, design.remote)
-    if not safety.stable and not force:
-        raise GateError("float32 rounding of the coefficients breaks stability: " + "; ".join(safety.problems)
-                        + " (use --force to generate anyway)")
+    if not safety.stable:
+        problem = "float32 rounding of the coefficients breaks stability: " + "; ".join(safety.problems)
+        if not uncertified:
+            raise GateError(f"{problem} (use --uncertified to write files marked UNCERTIFIED)")
+        if gate.certified:
+            gate = gate_result(design, problem, gate.certificate_path, gate.certificate_sha256)
     ctx = _Context(design, design_sha256, gate, prefix, ids, sos)
     files: dict[str, bytes] = {}
     if target == "c":
@@ -635,6 +508,8 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult, fo
     report = {"design_sha256": design_sha256, "maglevctl_version": __version__, "float_safety": safety.as_dict(),
               "actuator_ids": dict(zip(ids, [escape_text(c.name) for c in design.local])),
               "certified": gate.certified,
+              # the header line of the other files: "certified: ..." or "UNCERTIFIED: <reason>"
+              "gate": gate.note,
               # The files of this run: the output policy (maglevctl.io.output) recognises
               # the .tsv matrices, which have no room for a marker line, by this list.
               "files": sorted(files)}
@@ -674,6 +549,7 @@ def write_output_files(directory: Path, files: dict[str, bytes]) -> list[Path]:
 
 def generate(
     design_path: Path, target: str, out_dir: Path, certificate: Path | None = None, force: bool = False,
+    uncertified: bool = False,
 ) -> CodegenResult:
     """Gate, analyse, render and write: what ``maglevctl codegen`` does.
 
@@ -687,8 +563,10 @@ def generate(
     certificate : Path or None
         certificate.json; without it, :data:`CERTIFICATE_NAMES` beside the design are tried.
     force : bool
-        Generate without a passing certificate and despite float32 instability
-        (the files then say NOT CERTIFIED / report the problems).
+        Replace files in ``out_dir`` that maglevctl did not write (the output policy); nothing else.
+    uncertified : bool
+        Generate although the design fails the gate or float32 rounding breaks
+        stability; every file's header then says ``UNCERTIFIED: <reason>``.
 
     Returns
     -------
@@ -701,8 +579,8 @@ def generate(
     guard_directory(out_dir, "codegen output directory")
     design = read_design(design_path)
     sha, arrays = design_array_digests(design_path)
-    gate = check_gate(design_path, sha, certificate, force, design=design, array_sha256=arrays)
-    result = render(design, target, sha, gate, force=force)
+    gate = check_gate(design_path, design, sha, arrays, certificate, uncertified=uncertified)
+    result = render(design, target, sha, gate, uncertified=uncertified)
     guard_outputs([Path(out_dir) / name for name in result.files], force=force, what="generated file")
     write_output_files(out_dir, result.files)
     return result

@@ -4,7 +4,7 @@
 #   make qemu DESIGN=/abs/path/design.h5                           (here)
 #
 # Steps: maglevctl codegen (needs a passing certificate beside the design, or
-# CODEGEN_FLAGS=--force) -> check.py prepare (a recorded closed-loop run) ->
+# CODEGEN_FLAGS=--uncertified) -> check.py prepare (a recorded closed-loop run) ->
 # arm-none-eabi-gcc (one object per controller) -> qemu-system-arm
 # (mps2-an386, semihosting) -> check.py compare (exit 1 on any mismatch) ->
 # check.py report (flash, RAM, floating-point operations: BUILD/resources.md).
