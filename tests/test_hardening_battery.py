@@ -200,7 +200,7 @@ def test_codegen_reruns_the_checks_whatever_the_certificate_says(work):
     cert["hashes"]["design_sha256"] = total
     write_certificate(work / "design.certificate.json", with_array_hashes(cert, each))
     line = _refused(work, ["codegen", work / "design.h5", "--target", "c", "-o", work / "gen"], code=1)
-    assert "re-running the required checks on this design failed" in line
+    assert "re-running the deployed gate (model_match, spectral_radius, " in line and "on this design failed" in line
 
 
 # --------------------------------------------------------------------------- bounded resources
