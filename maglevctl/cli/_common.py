@@ -6,6 +6,13 @@ becomes ``Error: <message>`` on stderr with its exit code, an interrupt
 becomes exit 130, and no traceback is shown unless ``--debug`` was given.
 :class:`OneLineGroup` does the same for usage errors (a missing argument, an
 unknown option): one line, exit 2.
+
+Under ``--json`` an error is one JSON object on stderr instead of the
+``Error:`` line (stdout keeps only the command's own document, if any):
+``{"error": {"code": <exit code>, "field": <field or null>, "message": ...},
+"maglevctl_version": ..., "schema": ...}``, with the same exit codes.
+Every JSON document a command prints (:func:`echo_json`) or ``pipeline``
+writes carries ``maglevctl_version`` and ``schema`` (:func:`stamped`).
 """
 
 from __future__ import annotations
@@ -21,18 +28,55 @@ from typer.core import TyperGroup
 
 T = TypeVar("T")
 
-#: Global options set by the app callback (``maglevctl --debug <command>``).
-STATE: dict[str, bool] = {"debug": False, "reported": False}
+#: Global options set by the app callback (``maglevctl --debug <command>``) and,
+#: for ``json``, by :class:`OneLineGroup` when the command line has ``--json``.
+STATE: dict[str, bool] = {"debug": False, "reported": False, "json": False}
+
+#: Version of the JSON documents the commands print and pipeline writes (docs/outputs.md):
+#: 2 added ``maglevctl_version`` / ``schema`` to each, errors as objects under ``--json``, and
+#: complex numbers as ``[re, im]`` pairs everywhere.  Bumped when a document's shape changes.
+JSON_SCHEMA_VERSION = 2
 
 #: Exit code of an interrupted run (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
 
 
-def fail(message: str, code: int) -> NoReturn:
-    """Print one ``Error:`` line and exit with ``code``."""
-    typer.echo(f"Error: {' '.join(str(message).split())}", err=True)
+def stamped(payload: Any) -> Any:
+    """``payload`` (a JSON object) with ``maglevctl_version`` and ``schema`` added; other values as they are."""
+    from maglevctl import __version__
+
+    if not isinstance(payload, dict):
+        return payload
+    return {**payload, "maglevctl_version": __version__, "schema": JSON_SCHEMA_VERSION}
+
+
+def report_error(message: str, code: int, field: str | None = None) -> None:
+    """Print one error: the ``Error:`` line, or under ``--json`` the error object (both on stderr)."""
+    text = " ".join(str(message).split())
+    if STATE["json"]:
+        doc = stamped({"error": {"code": code, "field": field, "message": text}})
+        sys.stderr.write(json.dumps(doc, sort_keys=True) + "\n")
+    else:
+        typer.echo(f"Error: {text}", err=True)
+
+
+def fail(message: str, code: int, field: str | None = None) -> NoReturn:
+    """Print one error (:func:`report_error`) and exit with ``code``."""
+    report_error(message, code, field)
     STATE["reported"] = True
     raise typer.Exit(code)
+
+
+def error_field(exc: BaseException) -> str | None:
+    """The spec field or option an error names: a SpecError's dotted path, or the ``--option`` a message
+    starts with (``--target: unknown target ...``); None when it names neither."""
+    path = getattr(exc, "path", None)
+    if isinstance(path, str) and path:
+        return path
+    head = str(exc).split(":", 1)[0]
+    if head.startswith("--") and " " not in head:
+        return head
+    return None
 
 
 def run(body: Callable[[], T]) -> T:
@@ -53,7 +97,7 @@ def run(body: Callable[[], T]) -> T:
         fail("interrupted", EXIT_INTERRUPTED)
     except MaglevError as exc:
         _traceback_if_debug()
-        fail(str(exc), exc.exit_code)
+        fail(str(exc), exc.exit_code, error_field(exc))
     except OSError as exc:
         _traceback_if_debug()
         where = f"{exc.filename}: " if exc.filename else ""
@@ -78,6 +122,8 @@ class OneLineGroup(TyperGroup):
 
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
              complete_var: str | None = None, standalone_mode: bool = True, **extra: Any) -> Any:
+        argv = list(sys.argv[1:] if args is None else args)
+        STATE["json"] = "--json" in (argv[:argv.index("--")] if "--" in argv else argv)
         try:
             code = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
                                 standalone_mode=False, **extra)
@@ -92,23 +138,28 @@ class OneLineGroup(TyperGroup):
                 usage = ctx is not None and code == 2
                 where = f"{ctx.command_path}: " if usage else ""
                 hint = f" (see '{ctx.command_path} --help')" if usage else ""
-                typer.echo(f"Error: {where}{' '.join(exc.format_message().split())}{hint}", err=True)
+                param = getattr(exc, "param", None)
+                opts = [o for o in getattr(param, "opts", []) if o.startswith("--")] or getattr(param, "opts", [])
+                field = opts[0] if opts else getattr(param, "name", None)
+                report_error(f"{where}{' '.join(exc.format_message().split())}{hint}", code, field)
         except (typer.Abort, KeyboardInterrupt):
-            typer.echo("Error: interrupted", err=True)
+            report_error("interrupted", EXIT_INTERRUPTED)
             code = EXIT_INTERRUPTED
+            STATE["reported"] = True
         code = code if isinstance(code, int) else 0
         if code == EXIT_INTERRUPTED and not STATE["reported"]:
             # Typer turns an interrupt outside the command body into a silent exit 130.
-            typer.echo("Error: interrupted", err=True)
+            report_error("interrupted", EXIT_INTERRUPTED)
         STATE["reported"] = False
+        STATE["json"] = False
         if standalone_mode:
             sys.exit(code)
         return code
 
 
 def echo_json(payload: Any) -> None:
-    """Print a JSON document (sorted keys, stable for machines and diffs)."""
-    sys.stdout.write(json.dumps(payload, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    """Print a JSON document (sorted keys, stable for machines and diffs), stamped with version and schema."""
+    sys.stdout.write(json.dumps(stamped(payload), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 def guard_design_output(path: Path, force: bool = False) -> None:

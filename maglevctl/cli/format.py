@@ -29,13 +29,10 @@ def format_poles(values: Iterable[complex], digits: int = 4) -> str:
     return ", ".join(out) if out else "none"
 
 
-def complex_list(values: Iterable[complex]) -> list[Any]:
-    """JSON-friendly list: floats for real values, [re, im] pairs otherwise."""
-    out: list[Any] = []
-    for v in values:
-        v = complex(v)
-        out.append(v.real if v.imag == 0 else [v.real, v.imag])
-    return out
+def complex_list(values: Iterable[complex]) -> list[list[float]]:
+    """JSON form of complex numbers, the one used in every JSON document: an ``[re, im]`` pair each,
+    real values included (``[-26.5, 0.0]``), so a reader never tells a number from a pair."""
+    return [[complex(v).real, complex(v).imag] for v in values]
 
 
 #: A length below this [m] is rounding noise of a solve that should give zero

@@ -17,7 +17,7 @@ from typing import Any
 
 import typer
 
-from maglevctl.cli._common import FORCE_HELP, echo_json, run
+from maglevctl.cli._common import FORCE_HELP, echo_json, run, stamped
 
 #: The two remote variants: (tag, integral action, design file stem).
 VARIANTS = (("plain", False, "design"), ("integral", True, "design_integral"))
@@ -83,10 +83,8 @@ def write_stage_summary(path: Path, summary: dict[str, Any]) -> None:
     from maglevctl.io.atomic import atomic_write_text
 
     # Solve times vary between runs and the output path is the caller's: the file must be reproducible.
-    from maglevctl import __version__
-
-    payload = {k: v for k, v in summary.items() if k not in ("output", "solve_time_s")}
-    payload["maglevctl_version"] = __version__  # the output policy's marker (a rerun replaces it)
+    # maglevctl_version is also the output policy's marker (a rerun replaces the file).
+    payload = stamped({k: v for k, v in summary.items() if k not in ("output", "solve_time_s")})
     atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
@@ -140,7 +138,8 @@ def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool 
         say(f"== check {plant}")
         stages["check"] = check_command(plant, loaded=loaded)
         show(print_check, stages["check"])
-        atomic_write_text(out / "check.json", json.dumps(stages["check"], indent=2, sort_keys=True) + "\n")
+        atomic_write_text(out / "check.json", json.dumps(stamped(stages["check"]), indent=2, sort_keys=True,
+                                                         allow_nan=False) + "\n")
 
         say("== design-local")
         local_path = out / "design.h5"

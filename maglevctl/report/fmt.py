@@ -94,12 +94,15 @@ def text(v: Val | None, code: bool = False) -> Markup:
 
 
 def complex_num(v: Val, digits: int = DIGITS) -> Markup:
-    """A complex number stored as ``re`` or ``[re, im]`` (check.json, design_local.json).
+    """A complex number stored as an ``[re, im]`` pair (check.json, design_local.json; a bare ``re`` of
+    files written before JSON schema 2 is read too).
 
-    Shown as ``re ± |im| j``; callers pass the member of a conjugate pair
+    Shown as ``re ± |im| j``, or ``re`` when ``im`` is zero; callers pass the member of a conjugate pair
     with ``im > 0`` only.
     """
     if isinstance(v.value, list):
+        if v.value[1] == 0:
+            return num(v[0], digits)
         return Markup(f"{num(v[0], digits)} &plusmn; {num(v[1], digits, absolute=True)}j")
     return num(v, digits)
 
