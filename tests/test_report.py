@@ -228,6 +228,65 @@ def test_pipeline_report_shows_the_artefacts_numbers(rig_build):
     assert "@import" not in html_text and "url(http" not in html_text
 
 
+#: What no cell of the page may say: a JSON null or Python None shown as stored, a NaN, a negative zero
+#: (docs/outputs.md: "never -0"), each as a whole word of the visible text.
+UNREADABLE_CELL = re.compile(r"(?<![\w.-])(?:null|None|nan|NaN|-0(?:\.0*)?(?:e[+-]?0+)?)(?![\w.])")
+
+
+class _VisibleText(HTMLParser):
+    """The page's visible text, cell by cell: every td, th and dd's text (figures, styles excluded)."""
+
+    CELLS = ("td", "th", "dd")
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.cells: list[str] = []
+        self._open: list[list[str]] = []
+        self._skip = 0
+
+    def handle_starttag(self, tag, attrs):
+        if tag in ("svg", "style"):
+            self._skip += 1
+        elif tag in self.CELLS:
+            self._open.append([])
+
+    def handle_endtag(self, tag):
+        if tag in ("svg", "style"):
+            self._skip -= 1
+        elif tag in self.CELLS and self._open:
+            text = " ".join(self._open.pop())
+            self.cells.append(text)
+            if self._open:
+                self._open[-1].append(text)
+
+    def handle_data(self, data):
+        if not self._skip and self._open:
+            self._open[-1].append(data)
+
+
+def test_every_cell_is_a_number_a_word_or_not_applicable(rig_build):
+    """No cell of the rig's page shows null, None, nan or -0 (the integral design's trade-off offsets, the
+    open-loop rate, the spec's omitted delay probabilities: "not applicable", "0", "uniform")."""
+    parser = _VisibleText()
+    parser.feed((rig_build / "report.html").read_text())
+    assert len(parser.cells) > 200
+    bad = [c for c in parser.cells if UNREADABLE_CELL.search(" ".join(c.split()))]
+    assert not bad, bad[:10]
+    for probe in ("null", "None", "nan", "-0 1/s", "-0", "-0.000", "(-0, 3)"):
+        assert UNREADABLE_CELL.search(probe), probe  # the pattern itself catches each form
+    for fine in ("0", "-0.5", "1e-05", "not applicable", "uniform", "-0.25 mm", "abc-0"):
+        assert not UNREADABLE_CELL.search(fine), fine
+
+
+def test_check_cards_let_their_numbers_wrap():
+    """The certificate cards' numbers (model_match's relative differences) wrap inside the card instead of
+    scrolling behind a bar: the style sheet says so for the cards' tables (measured in a browser by
+    test_report_in_chromium's overflow check at phone width)."""
+    css = (ROOT / "templates" / "report.html.j2").read_text()
+    assert "article.check .tbl { overflow-x: visible; }" in css
+    assert re.search(r"article\.check th, article\.check td \{[^}]*overflow-wrap: anywhere", css)
+
+
 def test_report_command_reproduces_the_pipeline_page(rig_build, tmp_path):
     """`maglevctl report DIR -o F` gives the bytes pipeline wrote (same inputs, same page)."""
     out = tmp_path / "again.html"

@@ -22,16 +22,27 @@ from maglevctl.report.artefacts import Val
 DIGITS = 4
 
 
+#: What a cell says for a value that does not apply (stored as null: the integral design's static offset,
+#: a bound that does not exist): a word, never ``null``/``None``.
+NOT_APPLICABLE = "not applicable"
+
+#: What a cell says for a stored NaN (never ``nan``).
+NOT_DEFINED = "not defined"
+
+
 def _format(x: float, digits: int, style: str) -> str:
+    """``x`` with ``digits`` digits; a value that rounds to zero is ``0`` (never ``-0``, docs/outputs.md)."""
     if math.isnan(x):
-        return "NaN"
+        return NOT_DEFINED
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     if style == "f":
-        return f"{x:.{digits}f}"
-    if style == "e":
-        return f"{x:.{digits - 1}e}"
-    return f"{x:.{digits}g}"
+        text = f"{x:.{digits}f}"
+    elif style == "e":
+        text = f"{x:.{digits - 1}e}"
+    else:
+        text = f"{x:.{digits}g}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
 
 
 def _number(value: Any) -> float | None:
@@ -63,7 +74,7 @@ def num(v: Val | None, digits: int = DIGITS, scale: float = 1.0, style: str = "g
     x = _number(v.value)
     if x is None:
         if v.value is None:
-            return Markup(f'<span class="missing" data-src="{escape(v.src)}" data-null="1">null</span>')
+            return Markup(f'<span class="na" data-src="{escape(v.src)}" data-null="1">{NOT_APPLICABLE}</span>')
         return text(v)
     stored = v.value.item() if hasattr(v.value, "item") else v.value
     attrs = f'class="num" data-src="{escape(v.src)}" data-value="{escape(repr(stored))}"'

@@ -20,7 +20,7 @@ from markupsafe import Markup, escape
 from maglevctl import __version__
 from maglevctl.report import figures
 from maglevctl.report.artefacts import ArtefactDir, H5View, Val
-from maglevctl.report.fmt import flag, num, poles, text, value
+from maglevctl.report.fmt import NOT_APPLICABLE, flag, num, poles, text, value
 
 #: Units of the plant spec's fields (labels only; the numbers come from design.h5).
 UNITS: dict[str, str] = {
@@ -102,8 +102,13 @@ def plant_section(art: ArtefactDir) -> dict[str, Any] | None:
         net = spec.get("network")
         if net is not None:
             rows.append(("network delays", value(net["delays"]), "T0"))
-            if net.get("probabilities") is not None:
-                rows.append(("delay probabilities", value(net["probabilities"]), ""))
+            probs = net.get("probabilities")
+            if probs is not None and probs.value is None:  # the spec's default (docs: "uniform if omitted")
+                rows.append(("delay probabilities",
+                             Markup(f'<span class="str" data-src="{escape(probs.src)}" data-null="1">uniform</span>'),
+                             ""))
+            elif probs is not None:
+                rows.append(("delay probabilities", value(probs), ""))
         kal = spec.get("kalman")
         if kal is not None:
             rows += [("Kalman V (process noise, V·I)", num(kal["V"]), ""), ("Kalman W (measurement noise, W·I)",
@@ -355,9 +360,14 @@ def remote_section(art: ArtefactDir) -> dict[str, Any] | None:
             tr = summary["tradeoff"]
             if all("gamma_m" in r.value for r in tr.elements()):
                 # the deployable design's Pareto table (remote.stage.deployable_tradeoff)
-                rows_t = [[num(r["theta"]), num(r["gamma_m"], scale=1e3), num(r["gain_norm"]),
-                           num(r["static_load_offset_m"], scale=1e3), num(r["amplitude_margin"], scale=1e2),
-                           num(r["robust_share"], scale=1e2)] for r in tr.elements()]
+                # gamma_m null: no deployable gain at that rate (the solve failed or its gain failed the check)
+                none = [Markup(f'<span class="na" data-src="{escape(r["gamma_m"].src)}" data-null="1">no deployable '
+                               'gain at this rate</span>')] + [Markup(f'<span class="na">{NOT_APPLICABLE}</span>')] * 4
+                rows_t = [[num(r["theta"])] + (none if r["gamma_m"].value is None else
+                                               [num(r["gamma_m"], scale=1e3), num(r["gain_norm"]),
+                                                num(r["static_load_offset_m"], scale=1e3),
+                                                num(r["amplitude_margin"], scale=1e2),
+                                                num(r["robust_share"], scale=1e2)]) for r in tr.elements()]
                 blocks.append(table("Trade-off: deployable gains at other rates, attenuation relaxed "
                                     "(design_remote.json)",
                                     ["θ [1/s]", "γ [mm]", "‖F‖₂", "static offset [mm]", "headroom [%]",
