@@ -361,9 +361,12 @@ def remote_section(art: ArtefactDir) -> dict[str, Any] | None:
             if all("gamma_m" in r.value for r in tr.elements()):
                 # the deployable design's Pareto table (remote.stage.deployable_tradeoff)
                 # gamma_m null: no deployable gain at that rate (the solve failed or its gain failed the check)
-                none = [Markup(f'<span class="na" data-src="{escape(r["gamma_m"].src)}" data-null="1">no deployable '
-                               'gain at this rate</span>')] + [Markup(f'<span class="na">{NOT_APPLICABLE}</span>')] * 4
-                rows_t = [[num(r["theta"])] + (none if r["gamma_m"].value is None else
+                def none(r: Val) -> list[Markup]:
+                    return [Markup(f'<span class="na" data-src="{escape(r["gamma_m"].src)}" data-null="1">'
+                                   'no deployable gain at this rate</span>')] + \
+                        [Markup(f'<span class="na">{NOT_APPLICABLE}</span>')] * 4
+
+                rows_t = [[num(r["theta"])] + (none(r) if r["gamma_m"].value is None else
                                                [num(r["gamma_m"], scale=1e3), num(r["gain_norm"]),
                                                 num(r["static_load_offset_m"], scale=1e3),
                                                 num(r["amplitude_margin"], scale=1e2),
