@@ -100,8 +100,8 @@ def _as_float(v) -> float:
 def displayed_matches(text: str, true: float) -> bool:
     """``text`` is ``true`` rounded to the digits shown (half a unit of the last shown digit)."""
     t = text.strip()
-    if t in ("inf", "-inf", "NaN"):
-        return (math.isnan(true) and t == "NaN") or (math.isinf(true) and float(t) == true)
+    if t in ("inf", "-inf", "not defined"):  # a stored NaN reads "not defined" (never "nan")
+        return (math.isnan(true) and t == "not defined") or (math.isinf(true) and float(t) == true)
     mant, _, exp = t.lower().partition("e")
     decimals = len(mant.split(".")[1]) if "." in mant else 0
     place = 10.0 ** (-decimals + (int(exp) if exp else 0))
