@@ -78,12 +78,11 @@ PAPER_KALMAN = {"V": 0.0062, "W": 0.01}
 PAPER_COIN = {"mass": 0.0085, "position": [0.0, 0.0], "time": 1.0}
 #: Monte Carlo spreads of the reference spec (one standard deviation, fraction).
 PAPER_UNCERTAINTY = {"R": 0.05, "L": 0.05, "K1": 0.05, "K2": 0.05, "Q": 0.1, "mass": 0.02}
-#: Remote-design options of the reference spec.
-#: Generated plants keep the decay-rate design: the deployable search
-#: (docs/remote-design.md) is measured in seconds only at the rig's 21-24
-#: lifted states so far; set deployable: true in the written spec to run it.
+#: Remote-design options of the reference spec.  Generated plants get the
+#: deployable design, like the rig's (docs/remote-design.md): the default gate
+#: of verify requires its attenuation, amplitude and robustness certificates.
 PAPER_REMOTE = {"theta_search_min": 0.0, "theta_search_max": 200.0, "tolerance": 0.1, "backoff": 0.9, "integral": False,
-                "deployable": False}
+                "deployable": True}
 
 #: Vertex coordinates closer to zero than this fraction of R are written as
 #: exactly 0.0 (cos 90 deg is 6e-17 in floating point, not 0).
