@@ -1,6 +1,6 @@
 """Every stage on generated plants of 4 and 6 maglevs, through the CLI.
 
-new-plant -> check -> design-local -> design-remote -> verify -> codegen
+new-plant (edited to the decay-rate design) -> check -> design-local -> design-remote -> verify -> codegen
 (--uncertified: these are decay-rate designs, which codegen's deployed gate refuses) -> simulate, without and (n = 4) with remote integral action.  The expected
 facts come from elsewhere than the code under test: verify's exact rational
 Lyapunov check (exit 0 only if it holds) and an independent numpy
@@ -43,6 +43,9 @@ def _ok(args: list[str]) -> str:
 def test_full_pipeline_verifies(tmp_path, n, N, remote_options):
     plant, design, cert = tmp_path / "plant.yaml", tmp_path / "design.h5", tmp_path / "certificate.json"
     _ok(["new-plant", "--actuators", str(n), "--N", str(N), "-o", str(plant)])
+    # The scale of the decay-rate LMI is what this test measures: the deployable design (new-plant's
+    # default) goes through the default pipeline in tests/test_corpus.py.
+    plant.write_text(plant.read_text().replace("deployable: true", "deployable: false"))
     check = json.loads(_ok(["check", str(plant), "--json"]))
     assert check["controllable"] and check["n_states"] == n + 6
     # With n > 3 maglevs, the n - 3 current combinations in the null space of
