@@ -1,6 +1,6 @@
 """codegen's one gate (maglevctl/export/gate.py) and the split of --force / --uncertified.
 
-The square (``new-plant --actuators 4``) gets a decay-rate design: verify's
+The square (``new-plant --actuators 4``, edited to ``deployable: false``) gets a decay-rate design: verify's
 default gate fails it (attenuation, amplitude: it carries no such
 certificates; robust).  A certificate edited to say every check passed once
 got it through codegen, certified, because codegen re-ran only the
@@ -41,6 +41,8 @@ def square(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("square")
     plant, design = tmp / "square.yaml", tmp / "design.h5"
     assert _cli(["new-plant", "--actuators", "4", "-o", plant]).exit_code == 0
+    # new-plant's spec gets the deployable design by default; the decay-rate design is the one to forge
+    plant.write_text(plant.read_text().replace("deployable: true", "deployable: false"))
     assert _cli(["design-local", plant, "-o", design]).exit_code == 0
     assert _cli(["design-remote", plant, design]).exit_code == 0
     result = _cli(["verify", design])

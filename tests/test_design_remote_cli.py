@@ -31,6 +31,7 @@ def test_bare_form_designs_local_first(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["output"] == "design.h5" and (tmp_path / "design.h5").exists()
+    assert summary["gate_check"] == "passed"  # verify's default gate, run before writing
     assert summary["F_shape"] == [3, 21]
     assert all(r < 1 for r in summary["spectral_radius"].values())
     # The Pareto table of the deployable design: 3 rates evenly spaced from the written one to 0.98 theta_max,
@@ -87,3 +88,34 @@ def test_unknown_solver(tmp_path):
     result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), "--solver", "MOSEKX"])
     assert result.exit_code == 2
     assert result.stderr.strip() == "Error: --solver: unknown solver 'MOSEKX' (choose auto, IPM, CVXOPT, CLARABEL or SCS)"
+
+
+def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design, tmp_path, monkeypatch):
+    """design-remote runs verify's own default gate before writing; a failing check stops it (exit 1)."""
+    from maglevctl.certify import stage as certify_stage
+
+    real = certify_stage.verify_design
+    seen = []
+
+    def strict(design, sha, plant, required):
+        got = real(design, sha, plant, required)
+        seen.append(tuple(required))
+        # the same verdict with 'robust' failed: what verify would print for an unstable scenario plant
+        cert = json.loads(json.dumps(got.certificate))
+        for c in cert["checks"]:
+            if c["name"] == "robust":
+                c["passed"] = False
+                c["numbers"]["reason"] = "scenario K1[maglev1]+3sigma diverges"
+        return certify_stage.Verification(cert, False, ["robust"])
+
+    monkeypatch.setattr(certify_stage, "verify_design", strict)
+    out = tmp_path / "o.h5"
+    result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), str(paper_design),
+                                      "-o", str(out), "--no-per-delay"])
+    assert result.exit_code == 1, result.output
+    assert seen == [certify_stage.DEFAULT_REQUIRED]
+    assert result.stderr.strip().splitlines()[-1] == (  # after the solver's progress lines
+        "Error: the design fails verify's default gate (robust: scenario K1[maglev1]+3sigma diverges); nothing "
+        "written. Re-run with --no-gate-check to write it anyway (verify will refuse it), or change the spec "
+        "(docs/remote-design.md: what each requirement costs)")
+    assert not out.exists()

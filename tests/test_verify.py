@@ -68,18 +68,19 @@ def _tampered(src, tmp_path, dataset, index, factor):
 
 
 def test_tampered_F_fails(paper_design, tmp_path):
-    # Make the largest entry of F three times larger: numpy's eigenvalues say the
+    # Make the largest entry of F five times larger: numpy's eigenvalues say the
     # closed loop then decays slower than the certified rate at some delay, so no
-    # certificate can hold (a 30 % change is harmless for the 25 1/s design).
+    # certificate can hold (rho 0.82 against exp(-theta T) = 0.63 on the rig's
+    # default design; three times larger gave 0.6336 against 0.6344, too close).
     from maglevctl.io.design_h5 import read_design
 
     r = read_design(paper_design).remote
     idx = np.unravel_index(np.argmax(np.abs(r.F)), r.F.shape)
     F = r.F.copy()
-    F[idx] *= 3.0
+    F[idx] *= 5.0
     rho = max(np.max(np.abs(np.linalg.eigvals(r.A_star[d] - r.B_star[d] @ F))) for d in r.delays)
     assert rho > np.exp(-r.theta * r.T)
-    design = _tampered(paper_design, tmp_path, "remote/F", idx, 3.0)
+    design = _tampered(paper_design, tmp_path, "remote/F", idx, 5.0)
     result = _verify(design)
     assert result.exit_code == 1
     assert result.stderr.strip().startswith("Error: verification failed: ")

@@ -45,6 +45,11 @@ def design_remote(
         False, "--compare", help="Design every policy/objective and print one row each (certified rates, ||F||, "
                                  "offset, robust share, simulated settling time); writes nothing.",
     ),
+    gate_check: bool = typer.Option(
+        True, "--gate-check/--no-gate-check",
+        help="Before writing, run verify's default gate on the design (the same checks, scenarios, seeds and "
+             "tolerances); if it fails, name the failing checks, exit 1 and write nothing.",
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
 ) -> None:
@@ -71,7 +76,8 @@ def design_remote(
             return
         summary = design_remote_command(plant, design, output, integral=integral, solver=solver,
                                         per_delay=per_delay, tradeoff=tradeoff, progress=not json_out, force=force,
-                                        policy=policy, objective=objective, certificate=certificate)
+                                        policy=policy, objective=objective, certificate=certificate,
+                                        gate_check=gate_check)
         if json_out:
             echo_json(summary)
         else:
@@ -85,11 +91,14 @@ def design_remote_command(
     solver: str | None = None, per_delay: bool = True, tradeoff: int = 0, progress: bool = False,
     force: bool = False, loaded: Any = None, note_replaced: bool = True,
     policy: str | None = None, objective: str | None = None, certificate: str | None = None,
+    gate_check: bool = True,
 ) -> dict[str, Any]:
     """Everything ``design-remote`` does but printing; returns the JSON summary.
 
     ``note_replaced=False`` omits the stderr note when the output replaces an
     earlier design (``pipeline`` extends design-local's file in place on purpose).
+    ``gate_check``: run verify's default gate before writing (:func:`gate_preflight`);
+    ``pipeline`` runs verify itself right after, with its rollback, and skips it.
     """
     from maglevctl.domain.errors import InputFileError
     from maglevctl.domain.spec import load_spec_file
@@ -121,14 +130,50 @@ def design_remote_command(
         per_delay=per_delay, on_step=_progress if progress else None,
         policy=policy, objective=objective, certificate=certificate,
     )
+    # A decay-rate design (remote_design.deployable false, theta_design, another policy's objective) carries
+    # no attenuation or amplitude certificate, so verify's default gate refuses it by construction: the
+    # user asked for it, and the summary says so instead of refusing to write it.
+    deployable = stage.design.remote.gamma is not None
+    if gate_check and deployable:
+        gate_preflight(loaded, stage.design)
     write_design_output(out, stage.design, note_replaced=note_replaced)
     summary = remote_summary(loaded.spec, stage)
+    summary["gate_check"] = ("passed" if gate_check and deployable else "not run (--no-gate-check)" if deployable
+                             else "not run: a decay-rate design, which verify's default gate refuses (it needs the "
+                                  "deployable design's attenuation and amplitude certificates)")
     if tradeoff:
         from maglevctl.remote.stage import rate_tradeoff
 
         summary["tradeoff"] = rate_tradeoff(loaded.spec, stage, tradeoff, stage.design.remote.solver)
     summary["output"] = str(out)
     return summary
+
+
+#: The design hash a preflight certificate names: the design is not written yet, and the
+#: certificate is not kept (verify writes the one that counts).
+PREFLIGHT_DESIGN_SHA256 = "0" * 64
+
+
+def gate_preflight(loaded: Any, design: Any) -> None:
+    """Verify's default gate on the design about to be written; VerificationFailed (exit 1) naming what fails.
+
+    The same function as ``verify`` (:func:`maglevctl.certify.stage.verify_design`) with the same
+    required checks, scenarios, seeds and tolerances: a design that design-remote writes passes
+    verify's default gate, or design-remote says which check refuses it and writes nothing.
+    """
+    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+    from maglevctl.cli.verify import _headline
+    from maglevctl.domain.errors import VerificationFailed
+
+    pre = verify_design(design, PREFLIGHT_DESIGN_SHA256, loaded, DEFAULT_REQUIRED)
+    if pre.passed:
+        return
+    bad = [c for c in pre.certificate["checks"] if c["name"] in pre.failed]
+    detail = "; ".join(f"{c['name']}: {_headline(c)}" for c in bad)
+    raise VerificationFailed(
+        f"the design fails verify's default gate ({detail}); nothing written. Re-run with --no-gate-check to "
+        "write it anyway (verify will refuse it), or change the spec (docs/remote-design.md: what each "
+        "requirement costs)")
 
 
 def _compare(plant: Path, design: Path | None, integral: bool | None, solver: str | None, json_out: bool) -> None:
@@ -340,4 +385,6 @@ def print_remote_summary(s: dict[str, Any]) -> None:
             off = "-" if row["static_load_offset_m"] is None else fmt_mm(row["static_load_offset_m"])
             typer.echo(f"    {row['theta']:>11.2f}  {row['gain_norm']:>9.4g}  {row['max_spectral_radius']:>7.4f}  "
                        f"{off:>13}")
+    if "gate_check" in s:
+        typer.echo(f"  verify's default gate, checked before writing: {s['gate_check']}")
     typer.echo(f"wrote {s['output']}")

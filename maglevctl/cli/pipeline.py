@@ -155,7 +155,8 @@ def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool 
             try:
                 stages[f"design_remote_{tag}"] = design_remote_command(
                     plant, local_path, path, integral=with_integral, progress=False, force=True, loaded=loaded,
-                    note_replaced=False, tradeoff=PIPELINE_TRADEOFF_POINTS)
+                    note_replaced=False, tradeoff=PIPELINE_TRADEOFF_POINTS,
+                    gate_check=False)  # verify runs next, on the written file, with the rollback
             except DesignError as exc:
                 hint = " (pipeline --no-integral skips this stage)" if with_integral else ""
                 raise type(exc)(f"design-remote {'with' if with_integral else 'without'} integral action: "

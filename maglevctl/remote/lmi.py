@@ -681,6 +681,11 @@ def solve_at(
     return F, X, step.theta_certified, step
 
 
+#: The per-delay searches' lattice step is their tolerance over this (a power of two, so that the
+#: bisection's mids of lattice rates stay on it).
+PER_DELAY_LATTICE_DIVISIONS = 8
+
+
 def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
     """One delay's search (module level, so a process pool can run it): (theta_max, F) or (-inf, None)."""
     A, B, T, tol, solver, theta_cap, theta_floor = args
@@ -689,8 +694,9 @@ def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
         # The floor is known to be reached (by the common gain), so it needs no
         # solve: probe the cap, then bisect [floor, cap] with single solves,
         # each verified solve lifting lo to the rate it certifies.
-        # Probes on the rate lattice (docs/method.md §4.2), as in the common search.
-        L = RateLattice(tol)
+        # Probes on a rate lattice (docs/method.md §4.2) finer than tol, so that a certified rate
+        # floored to it loses little; the bisection still stops at a bracket of tol.
+        L = RateLattice(tol / PER_DELAY_LATTICE_DIVISIONS)
         lo, hi, best = L.floor(theta_floor), L.floor(cap), None
         trial: float | None = hi
         while trial is not None:
@@ -702,7 +708,7 @@ def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
                     break
             else:
                 hi = trial
-            trial = L.mid(lo, hi)
+            trial = L.mid(lo, hi) if hi - lo > tol else None
         if best is not None:
             return lo, best[0]
         return float("-inf"), None  # the caller reports the floor with the common gain
