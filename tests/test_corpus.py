@@ -1,0 +1,58 @@
+"""Platforms a user would bring, through the default route: spec -> design-remote -> verify -> codegen.
+
+The corpus is benchmarks/bench_corpus.py's (regular and jittered new-plant
+polygons, the rig with R, L, K1 +-25 % and the mass +-20 %, the rig at
+N = 3, 5, 6, the Profibus spec).  What each case must show comes from
+verify, not from the design code: design-remote runs verify's default gate
+before it writes (exit 0 only if every required check passes), verify run
+on the written file must pass it again (exit 0), and codegen must write
+certified headers.
+
+The suite runs the cases of ``IN_SUITE`` (the 10-minute budget of
+``make test``); ``MAGLEVCTL_CORPUS=full`` runs every case, and
+``benchmarks/bench_corpus.py`` runs the whole ``pipeline`` on each with
+its time (benchmarks/README.md has the measured table).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from maglevctl.cli.main import app
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from bench_corpus import CORPUS  # noqa: E402
+
+#: The cheapest cases that still cover a generated polygon and an edited rig.
+IN_SUITE = ("polygon3", "rig-R+25%")
+
+FULL = os.environ.get("MAGLEVCTL_CORPUS", "") == "full"
+
+
+def _cli(args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in CORPUS if n != "rig"])
+def test_the_default_route_passes_the_gate(name, tmp_path):
+    if not FULL and name not in IN_SUITE:
+        pytest.skip(f"{name}: in the full corpus only (MAGLEVCTL_CORPUS=full; benchmarks/bench_corpus.py)")
+    spec = CORPUS[name](tmp_path)
+    design = tmp_path / "design.h5"
+    made = _cli(["design-remote", spec, "-o", design, "--no-per-delay", "--json"])
+    assert made.exit_code == 0, made.output
+    assert json.loads(made.stdout)["gate_check"] == "passed"
+    checked = _cli(["verify", design, "--plant", spec, "-o", tmp_path / "certificate.json"])
+    assert checked.exit_code == 0, checked.output
+    code = _cli(["codegen", design, "--target", "c", "-o", tmp_path / "c", "--certificate",
+                 tmp_path / "certificate.json"])
+    assert code.exit_code == 0, code.output
+    headers = sorted(p.name for p in (tmp_path / "c").glob("*.h"))
+    assert headers and all("UNCERTIFIED" not in (tmp_path / "c" / h).read_text() for h in headers)
