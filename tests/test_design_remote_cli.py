@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import h5py
+import pytest
 from typer.testing import CliRunner
 
 from maglevctl.cli.main import app
@@ -118,4 +119,21 @@ def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design,
         "Error: the design fails verify's default gate (robust: scenario K1[maglev1]+3sigma diverges); nothing "
         "written. Re-run with --no-gate-check to write it anyway (verify will refuse it), or change the spec "
         "(docs/remote-design.md: what each requirement costs)")
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_an_unattainable_attenuation_bound_is_named_with_what_would_do(tmp_path):
+    """The rig asked for an offset of 0.4 x local-only: infeasible even at theta = 0; the message names the
+    binding requirement and the factor that works (each found by a solve whose answer is checked)."""
+    spec = tmp_path / "plant.yaml"
+    spec.write_text((PLANTS / "triple_maglev.yaml").read_text().replace(
+        "  integral: false\n", "  integral: false\n  attenuation_ratio: 0.4\n"))
+    out = tmp_path / "d.h5"
+    result = CliRunner().invoke(app, ["design-remote", str(spec), "-o", str(out), "--no-per-delay"])
+    assert result.exit_code == 2, result.output
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith("Error: no remote gain meets remote_design's requirements (attenuation gamma <= 0.401 mm")
+    assert ("the attenuation bound binds (without it a gain exists), 2 x it (0.802 mm (attenuation ratio 0.8)) "
+            "is attainable: relax remote_design.attenuation_ratio") in line
     assert not out.exists()

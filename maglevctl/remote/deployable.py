@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -407,6 +407,51 @@ def _try(models, D, theta, T, req, steps) -> tuple[Array, Array] | None:
 ScenarioCheck = Callable[[ScenarioModel, Array, Array], tuple[bool, float, str]]
 
 
+#: Factors by which binding_requirement relaxes the attenuation bound to say how far it is missed.
+ATTENUATION_RELAX_FACTORS = (1.25, 1.5, 2.0, 4.0)
+
+#: A requirement "removed" for the diagnosis: its bound times this.
+REMOVED = 1e6
+
+
+def binding_requirement(models: Sequence[ScenarioModel], D: Array, theta: float, T: float, req: Requirements,
+                        steps: list) -> str:
+    """Which requirement makes the design set infeasible at ``theta``, in physical units (one clause).
+
+    Re-solves with one requirement removed at a time (the attenuation bound; the reference and
+    voltage bounds), each answer checked like any other (:func:`_try`); if the attenuation bound
+    binds, the smallest of ATTENUATION_RELAX_FACTORS that makes it feasible says by how much.
+    Only run on the way to an InfeasibleError.
+    """
+    def feasible(r: Requirements) -> bool:
+        return _try(models, D, theta, T, r, steps) is not None
+
+    no_att = replace(req, gamma=req.gamma * REMOVED, gamma_ratio=None)
+    no_amp = replace(req, r_max=req.r_max * REMOVED, v_max=req.v_max * REMOVED)
+    att_ok, amp_ok = feasible(no_att), feasible(no_amp)
+    if not att_ok and not amp_ok:
+        if feasible(replace(no_att, r_max=no_amp.r_max, v_max=no_amp.v_max)):
+            return ("the attenuation and amplitude requirements together are unattainable (each alone is not): "
+                    "relax remote_design.attenuation_ratio or reference_limit / voltage_noise_margin")
+        return ("the decay under delay switching itself fails on these scenario plants with one common "
+                "Lyapunov function: the method, not a requirement, is what fails here")
+    if not amp_ok:
+        return (f"the attenuation bound binds (without it a gain exists)"
+                + _by_how_much(models, D, theta, T, req, steps) + ": relax remote_design.attenuation_ratio "
+                "(attenuation_ratio_integral with the remote integrator)")
+    return (f"the amplitude bounds |r| <= {np.max(req.r_max):.3g} V, |v| <= {np.min(req.v_max):.3g} V bind "
+            "(without them a gain exists): relax remote_design.reference_limit or voltage_noise_margin")
+
+
+def _by_how_much(models, D, theta, T, req: Requirements, steps: list) -> str:
+    for k in ATTENUATION_RELAX_FACTORS:
+        ratio = None if req.gamma_ratio is None else req.gamma_ratio * k
+        if _try(models, D, theta, T, replace(req, gamma=req.gamma * k, gamma_ratio=ratio), steps) is not None:
+            suggest = "" if ratio is None else f" (attenuation ratio {ratio:.3g})"
+            return f", {k:g} x it ({req.gamma * k * 1e3:.3g} mm{suggest}) is attainable"
+    return f", and not even {ATTENUATION_RELAX_FACTORS[-1]:g} x it is attainable"
+
+
 def common_x_check(theta: float, T: float, req: Requirements, D: Array) -> ScenarioCheck:
     """The strictest scenario check: every design block holds on the plant with the design's own X."""
 
@@ -493,8 +538,8 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
                 raise InfeasibleError(
                     f"no remote gain meets remote_design's requirements (attenuation gamma <= {req.gamma * 1e3:.3g} mm, "
                     f"|r| <= {np.max(req.r_max):.3g} V, |v| <= {np.min(req.v_max):.3g} V) even at theta = {theta_floor:g} 1/s "
-                    f"on the scenarios {names}: relax remote_design.attenuation_ratio, reference_limit or "
-                    "voltage_noise_margin, or set remote_design.deployable: false")
+                    f"on the scenarios {names}: {binding_requirement(models, D, theta_floor, T, req, steps)}; "
+                    "or set remote_design.deployable: false for the decay-rate design")
             h, base = base, theta_floor  # not even the local loop's rate: search down to the floor
         best = (lo, lo_sol)
         hi = L.floor(lo + tol)  # a larger scenario set cannot allow more
