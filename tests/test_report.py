@@ -317,6 +317,29 @@ def test_reproduction_doc_is_up_to_date(rig_build):
     assert str(rig_build) not in text
 
 
+def test_reproduction_of_a_build_without_the_papers_comparison(rig_build, tmp_path):
+    """A plant other than the rig's has traces without ``agrees_with_paper`` (simulate compares only the
+    paper's experiments): the reproduction page still builds (it crashed with AttributeError on None)."""
+    import shutil
+
+    import h5py
+
+    from maglevctl.report.artefacts import ArtefactDir
+    from maglevctl.report.reproduction import reproduction_markdown
+
+    build = tmp_path / "build"
+    shutil.copytree(rig_build, build)
+    stripped = 0
+    for traces in (build / "traces").glob("*.h5"):
+        with h5py.File(traces, "r+") as f:
+            if "agrees_with_paper" in f.attrs:
+                del f.attrs["agrees_with_paper"]
+                stripped += 1
+    assert stripped
+    text = reproduction_markdown(ArtefactDir(build))
+    assert "Experiment 4" in text
+
+
 def test_report_bad_input_is_one_line(tmp_path):
     runner = CliRunner()
     got = runner.invoke(app, ["report", str(tmp_path / "nowhere")])

@@ -235,7 +235,9 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
             reasons.append(Markup(
                 f"the consistent model's local-only loop is stable: ρ(A0) = {num(lo['local_only']['spectral_radius'])} "
                 "&lt; 1 at T0 (design_local.json); the rig's coupling differs from the model (row “equation (14)”)"))
-    if subject and (not same_up or not h.attr("", "agrees_with_paper").value):
+    # A plant other than the paper's rig has no comparison with the published outcome (the attribute is absent).
+    agrees = h.attr("", "agrees_with_paper")
+    if subject and (not same_up or (agrees is not None and not agrees.value)):
         notes = h.attr_json("", "notes")
         for n in (notes.elements() if notes is not None else []):
             if not n.value.startswith(f"{v}:"):  # the simulator's explanations, not its restated outcome
