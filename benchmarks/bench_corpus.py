@@ -110,7 +110,7 @@ def run_one(name: str) -> dict:
         t0 = time.perf_counter()
         done = subprocess.run([*EXE, "pipeline", str(spec), "-o", str(out)], capture_output=True, text=True)
         wall = time.perf_counter() - t0
-        headers = sorted(p.name for p in out.glob("codegen/*/*.h")) if out.exists() else []
+        headers = sorted(p.name for p in out.glob("codegen/**/*.h")) if out.exists() else []
         err = done.stderr.strip().splitlines()
         return {"name": name, "exit": done.returncode, "wall_s": round(wall, 1),
                 "verify_fail": done.stdout.count(" FAIL "), "headers": len(headers),
