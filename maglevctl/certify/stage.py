@@ -50,8 +50,14 @@ MODEL_MATCH_FLOOR = 1e-4
 #: Longest switching products enumerated for the JSR lower bound.
 JSR_MAX_LENGTH = 6
 
-#: Checks that gate the verdict unless --require says otherwise: the design
-#: as deployed (output feedback, the spec's uncertainty, load and limits).
+#: Checks that gate the verdict unless --require says otherwise.  What they
+#: prove (docs/verify.md): model_match, spectral_radius, lyapunov_exact and
+#: mean_square the nominal state-feedback loop (lyapunov_exact in exact
+#: arithmetic); attenuation and amplitude exact certificates of the nominal
+#: state-feedback loop; observer the nominal output-feedback loop (runtime
+#: predictor, switching delays: stability only); robust a *sample* of the
+#: uncertainty set (seeded draws and one-at-a-time face points), state
+#: feedback, in floating point.  Not a proof over the whole uncertainty box.
 DEFAULT_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square",
                     "robust", "attenuation", "amplitude", "observer")
 

@@ -1,7 +1,8 @@
 """codegen's gate: the one decision whether a design is exported as certified (CLI and API alike).
 
-The gate is verify's default gate, the design as deployed
-(:data:`maglevctl.certify.stage.DEFAULT_REQUIRED`, with the checks the
+The gate is verify's default gate
+(:data:`maglevctl.certify.stage.DEFAULT_REQUIRED`, which says what each of its checks proves:
+nominal state-feedback certificates, the nominal observer loop, a sampled robustness test; with the checks the
 design's delay policy, objective and certificate need in place of the
 worst-case common-P ones, :func:`maglevctl.certify.policies.required_for`),
 for every kind of design.  Nothing a file says is believed:
@@ -48,7 +49,7 @@ __all__ = [
     "check_verification",
 ]
 
-#: How messages and headers name the gate (verify's default gate: the design as deployed).
+#: How messages and headers name the gate (verify's default gate, DEFAULT_REQUIRED).
 GATE_NAME = "the deployed gate"
 
 #: Certificate file name looked for beside the design when none is given:
