@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 
-# Before numpy is imported: single-threaded BLAS (see maglevctl/cli/main.py).
+# Before numpy is imported: single-threaded BLAS for the tests that call numerical functions below the
+# stage entry points (the stages limit it themselves: maglevctl/domain/threads.py, tests/test_threads.py).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from pathlib import Path  # noqa: E402
