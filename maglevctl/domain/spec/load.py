@@ -110,9 +110,7 @@ def _load_yaml(text: str, source: str) -> Any:
     this is as cheap as the text), its expanded size is counted with one
     visit per distinct node, and only then is it constructed.
     """
-    import yaml
-
-    loader = yaml.SafeLoader(text)
+    loader = _strict_loader(text, source)
     try:
         node = loader.get_single_node()
         if node is None:
@@ -124,6 +122,42 @@ def _load_yaml(text: str, source: str) -> Any:
         return loader.construct_document(node)
     finally:
         loader.dispose()
+
+
+def _strict_loader(text: str, source: str) -> Any:
+    """A SafeLoader that refuses a mapping with the same key twice (naming the key and both lines).
+
+    PyYAML keeps the last of two equal keys silently, so ``mass:`` written
+    twice would design with the second value.  Keys brought in by a merge
+    (``<<: *base``) may be overridden, as YAML allows; only keys written in
+    the mapping itself must be distinct.
+    """
+    import yaml
+
+    class _StrictLoader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            if isinstance(node, yaml.MappingNode):
+                seen: dict[Any, Any] = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge" or not isinstance(key_node, yaml.ScalarNode):
+                        continue
+                    key = self.construct_object(key_node, deep=False)
+                    try:
+                        first = seen.setdefault(key, key_node.start_mark)
+                    except TypeError:  # an unhashable key: construct_mapping reports it
+                        continue
+                    if first is not key_node.start_mark:
+                        raise SpecError(f"{source}: duplicate key {key_node.value!r} at lines {_where(first)} and "
+                                        f"{_where(key_node.start_mark)} (YAML would keep only the second value); "
+                                        "write it once")
+            return super().construct_mapping(node, deep=deep)
+
+    return _StrictLoader(text)
+
+
+def _where(mark: Any) -> str:
+    """A YAML mark as ``line`` (1-based)."""
+    return str(mark.line + 1)
 
 
 def _expanded_size(root: Any, source: str) -> int:

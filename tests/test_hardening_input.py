@@ -1,0 +1,96 @@
+"""Hardening II: the command line's input handling (issue "Hardening II", items 1-10).
+
+Each case runs the command line and asserts the exit code, that stderr is
+exactly one ``Error:`` line without a traceback, and that no file under the
+test folder changed or appeared.  Expected messages are written out here,
+not taken from the code under test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import stat
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from maglevctl.cli.main import app
+
+ROOT = Path(__file__).resolve().parent.parent
+RIG = ROOT / "plants" / "triple_maglev.yaml"
+SINGLE = ROOT / "plants" / "single_maglev.yaml"
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _tree(root: Path) -> dict[str, str]:
+    """sha256 of every regular file under ``root`` (relative path -> hex)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and not p.is_symlink():
+            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def _cli(args: list, env: dict[str, str] | None = None):
+    return CliRunner().invoke(app, [str(a) for a in args], env=env)
+
+
+def _one_error_line(result) -> str:
+    text = result.stderr
+    assert "Traceback" not in text and "Traceback" not in result.stdout, text
+    lines = [line for line in text.splitlines() if line.strip()]
+    assert len(lines) == 1, text
+    assert lines[0].startswith("Error: "), text
+    assert "internal error" not in lines[0], text
+    return lines[0]
+
+
+def _refused(root: Path, args: list, code: int = 2, env: dict[str, str] | None = None) -> str:
+    """Run a command that must fail: its exit code, one error line, nothing changed or new under ``root``."""
+    before = _tree(root)
+    result = _cli(args, env)
+    assert result.exit_code == code, (result.exit_code, result.stdout, result.stderr)
+    line = _one_error_line(result)
+    assert _tree(root) == before
+    return line
+
+
+def _ok(args: list, env: dict[str, str] | None = None):
+    result = _cli(args, env)
+    assert result.exit_code == 0, (result.stdout, result.stderr)
+    return result
+
+
+# --------------------------------------------------------------------------- 1. duplicate keys
+
+
+def test_duplicate_mapping_key_is_refused_naming_key_and_lines(tmp_path):
+    lines = RIG.read_text().splitlines()
+    mass_line = next(i for i, line in enumerate(lines) if line.strip().startswith("mass:"))
+    indent = lines[mass_line][: len(lines[mass_line]) - len(lines[mass_line].lstrip())]
+    lines.insert(mass_line + 1, f"{indent}mass: 9.0")
+    (tmp_path / "p.yaml").write_text("\n".join(lines) + "\n")
+    line = _refused(tmp_path, ["check", tmp_path / "p.yaml"])
+    assert line == (f"Error: {tmp_path / 'p.yaml'}: duplicate key 'mass' at lines {mass_line + 1} and "
+                    f"{mass_line + 2} (YAML would keep only the second value); write it once")
+
+
+def test_duplicate_key_in_a_flow_mapping_and_a_list_item(tmp_path):
+    text = RIG.read_text().replace("  - name: maglev1\n", "  - name: maglev1\n    name: maglev9\n", 1)
+    (tmp_path / "p.yaml").write_text(text)
+    line = _refused(tmp_path, ["design-local", tmp_path / "p.yaml", "-o", tmp_path / "d.h5"])
+    assert "duplicate key 'name' at lines" in line
+    (tmp_path / "q.yaml").write_text(RIG.read_text() + "x_extra: {a: 1, a: 2}\n")
+    line = _refused(tmp_path, ["check", tmp_path / "q.yaml"])
+    assert "duplicate key 'a'" in line
+
+
+def test_merge_keys_may_still_be_overridden(tmp_path):
+    from maglevctl.domain.spec.load import _load_yaml
+
+    assert _load_yaml("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  x: 3\n", "t") == {
+        "base": {"x": 1, "y": 2}, "other": {"x": 3, "y": 2}}
