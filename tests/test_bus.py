@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from maglevctl.domain.errors import SpecError
-from maglevctl.domain.spec import load_spec, validate_spec
+from maglevctl.domain.spec import PlantSpec, load_spec, validate_spec
 from maglevctl.domain.spec.model import PROFIBUS_BAUD_RATES, Profibus, profibus_defaults
 from maglevctl.network.delays import delay_model, ticks_after
 from maglevctl.network.events import bus_simulator
@@ -299,11 +299,14 @@ def test_measured_delays_win_over_the_model():
 def test_model_delays_beyond_N_are_refused_naming_the_smallest_N():
     data = _spec_data()
     data["network"]["profibus"]["master"] = {"cycle": 0.012, "spread": 0.002}
-    spec = validate_spec(data)
+    spec = PlantSpec.model_validate(data)  # the model alone: validate_spec checks the bus model too
     N_min = delay_model(spec.network.profibus, spec.sampling.T0).N_min
     assert N_min > 4
     with pytest.raises(SpecError, match=rf"^network.profibus: .* sampling.N must be at least {N_min}$"):
         design_grid(spec)
+    # ... and loading the spec refuses it already, so `check` does (Hardening II).
+    with pytest.raises(SpecError, match=rf"^network.profibus: .* sampling.N must be at least {N_min}$"):
+        validate_spec(data)
 
 
 @pytest.mark.parametrize("mutate,message", [

@@ -94,3 +94,71 @@ def test_merge_keys_may_still_be_overridden(tmp_path):
 
     assert _load_yaml("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  x: 3\n", "t") == {
         "base": {"x": 1, "y": 2}, "other": {"x": 3, "y": 2}}
+
+
+# --------------------------------------------------------------------------- 2. physical preconditions on loading
+
+
+def _rig_with(old: str, new: str, tmp_path: Path, name: str = "p.yaml") -> Path:
+    text = RIG.read_text()
+    assert old in text
+    (tmp_path / name).write_text(text.replace(old, new, 1))
+    return tmp_path / name
+
+
+PRECONDITIONS = [
+    # (replace in the rig's spec, by, the one error line's field and cause)
+    ("K1: -0.56 ", "K1: 0.56 ", "actuators[0].K1: must be < 0 (more current pulls the platform up; got 0.56)"),
+    ("K1: -0.70", "K1: 0.0", "actuators[1].K1: must be < 0 (more current pulls the platform up; got 0)"),
+    ("K2: 98.0 ", "K2: -98.0 ", "actuators[0].K2: must be > 0 (the pull weakens as the gap opens; got -98)"),
+    ("K2: 98.0 ", "K2: 0.0 ", "actuators[0].K2: must be > 0 (the pull weakens as the gap opens; got 0)"),
+    # All three maglevs on one side of the centre of mass: the far one would have to push down.
+    ("position: [0.0, 0.117]", "position: [0.0, -0.3]", "actuators[0].position: the centre of mass lies outside "
+     "the actuators' support polygon"),
+    ("  R: 0.05", "  R: 0.34", "uncertainty.R: must be < 1/3 (got 0.34)"),
+]
+
+
+@pytest.mark.parametrize("old,new,message", PRECONDITIONS)
+@pytest.mark.parametrize("command", ["check", "design-local", "design-remote", "bus"])
+def test_physical_preconditions_are_refused_on_loading(tmp_path, old, new, message, command):
+    plant = _rig_with(old, new, tmp_path)
+    args = {"check": ["check", plant], "bus": ["bus", plant],
+            "design-local": ["design-local", plant, "-o", tmp_path / "d.h5"],
+            "design-remote": ["design-remote", plant, "-o", tmp_path / "d.h5"]}[command]
+    line = _refused(tmp_path, args)
+    assert line.startswith(f"Error: {message}"), line
+
+
+def test_the_spread_bound_is_the_clip_of_the_draws():
+    """A spread of 1/3 with draws clipped at 3 sigma would reach a factor 0."""
+    from maglevctl.domain.spec.model import MAX_SPREAD
+    from maglevctl.plant.uncertainty import FACTOR_CLIP_SIGMAS
+
+    assert 1.0 - FACTOR_CLIP_SIGMAS * MAX_SPREAD == pytest.approx(0.0)
+
+
+def test_profibus_model_beyond_N_is_refused_by_check(tmp_path):
+    text = (ROOT / "plants" / "triple_maglev_profibus.yaml").read_text()
+    assert "  N: 4 " in text
+    (tmp_path / "p.yaml").write_text(text.replace("  N: 4 ", "  N: 2 ", 1))
+    line = _refused(tmp_path, ["check", tmp_path / "p.yaml"])
+    assert line.startswith("Error: network.profibus: the bus model's delays reach 3 T0") and \
+        line.endswith("sampling.N must be at least 4")
+
+
+def test_a_huge_master_cycle_is_refused_at_once(tmp_path):
+    text = (ROOT / "plants" / "triple_maglev_profibus.yaml").read_text()
+    assert "      cycle: 0.0046" in text
+    (tmp_path / "p.yaml").write_text(text.replace("      cycle: 0.0046", "      cycle: 1.0e6", 1))
+    line = _refused(tmp_path, ["check", tmp_path / "p.yaml"])
+    assert line.startswith("Error: network.profibus.master.cycle: 1e+06 s (cycle + spread) exceeds the remote "
+                           "period N T0 = 0.02 s")
+
+
+def test_delay_dependent_certificate_needs_the_gridded_worst_case(tmp_path):
+    plant = _rig_with("  backoff: 0.9\n", "  backoff: 0.9\n  certificate: delay-dependent\n  objective: mean-square\n",
+                      tmp_path)
+    line = _refused(tmp_path, ["check", plant])
+    assert line.startswith("Error: remote_design.certificate: the delay-dependent certificate is for the gridded "
+                           "worst-case design")

@@ -48,6 +48,8 @@ def test_virtual_work_force_map_is_sensor_map_transpose(points):
     J = sensor_map(np.array(points))
     if np.linalg.matrix_rank(J, tol=1e-6) < 3:
         return  # collinear: the spec rejects it (tested elsewhere)
+    if np.linalg.pinv(J.T)[:, 0].min() <= 0:
+        return  # centre of mass outside the support polygon: the spec rejects it (test_hardening_input)
     spec = validate_spec(_spec_dict(points))
     m = geometric_platform(spec)
     n = len(points)

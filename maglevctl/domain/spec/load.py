@@ -208,7 +208,33 @@ def validate_spec(data: dict[str, Any], base_dir: Path | None = None) -> PlantSp
         raise _spec_error(exc) from None
     if spec.platform.linear_model is not None:
         spec = _resolve_linear_model(spec, base_dir)
+    _check_bus_model(spec)
     return spec
+
+
+#: A master cycle (plus spread) above this many remote periods N T0 cannot
+#: give delays within 1..N-1 (the delay from FREEZE includes the whole
+#: master cycle); the closed-form model would count bus cycles up to it.
+_CYCLE_PERIODS_BEYOND = 1.0
+
+
+def _check_bus_model(spec: PlantSpec) -> None:
+    """A spec without measured delays designs with its Profibus model's delays: they must fit 1..N-1.
+
+    The same check as the design stages (maglevctl.network.grid.design_grid),
+    made on loading so that ``check`` refuses such a spec too.
+    """
+    net = spec.network
+    if net.delays is not None or net.profibus is None:
+        return
+    from maglevctl.network.grid import design_grid
+
+    master = net.profibus.master
+    period = spec.sampling.N * spec.sampling.T0
+    if master.cycle + master.spread > (1.0 + _CYCLE_PERIODS_BEYOND) * period:
+        raise SpecError(f"{master.cycle + master.spread:g} s (cycle + spread) exceeds the remote period N T0 = "
+                        f"{period:g} s: every delay would lie beyond 1..N-1", path="network.profibus.master.cycle")
+    design_grid(spec)
 
 
 def _format_loc(loc: tuple[Any, ...]) -> str:

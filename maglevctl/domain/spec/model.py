@@ -79,8 +79,10 @@ class Actuator(_Frozen):
     )
     R: PositiveFloat = Field(description="Coil resistance [ohm].")
     L: PositiveFloat = Field(description="Coil inductance [H].")
-    K1: float = Field(description="Force per coil current at the operating point [N/A] (negative on the paper's rig).")
-    K2: float = Field(description="Force per gap displacement [N/m] (> 0: destabilising stiffness).")
+    K1: float = Field(description="Force per coil current at the operating point [N/A]; < 0 (more current pulls "
+                                  "the platform up), as the nonlinear force law needs.")
+    K2: float = Field(description="Force per gap displacement [N/m]; > 0 (destabilising stiffness: the pull weakens "
+                                  "as the gap opens), as the nonlinear force law needs.")
     K3: float = Field(description="Sensor gain [V/m].")
     Q: float = Field(ge=0, description="Motional-EMF constant [V s/m].")
     voltage_limit: PositiveFloat = Field(10.0, description="Actuator saturation |v| <= limit [V].")
@@ -94,11 +96,27 @@ class Actuator(_Frozen):
             raise ValueError("must not contain '/' or NUL, nor be blank, '.' or '..'")
         return value
 
-    @field_validator("K1", "K3")
+    @field_validator("K3")
     @classmethod
     def _nonzero(cls, value: float) -> float:
         if value == 0:
             raise ValueError("must be non-zero")
+        return value
+
+    @field_validator("K1")
+    @classmethod
+    def _pulls_up(cls, value: float) -> float:
+        # The force law of maglevctl.plant.nonlinear (simulate) needs it; checked here so that
+        # check and every design stage refuse the spec too, not only simulate.
+        if not value < 0:
+            raise ValueError(f"must be < 0 (more current pulls the platform up; got {value:g})")
+        return value
+
+    @field_validator("K2")
+    @classmethod
+    def _weakens_with_gap(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be > 0 (the pull weakens as the gap opens; got {value:g})")
         return value
 
 
@@ -505,15 +523,38 @@ class Load(_Frozen):
     time: float = Field(1.0, ge=0, description="When it is placed [s].")
 
 
-class Uncertainty(_Frozen):
-    """Relative parameter spreads for Monte Carlo (one standard deviation, fraction)."""
+#: Parameter draws are ``1 + sigma xi`` with ``xi`` clipped to this many
+#: standard deviations (maglevctl.plant.uncertainty.FACTOR_CLIP_SIGMAS, which
+#: a test keeps equal): a spread must stay below its inverse, 1/3, or a drawn
+#: R, L, K1, K2 or mass could reach zero or change sign.
+UNCERTAINTY_CLIP_SIGMAS = 3.0
 
-    R: float = Field(0.0, ge=0, lt=1)
-    L: float = Field(0.0, ge=0, lt=1)
-    K1: float = Field(0.0, ge=0, lt=1)
-    K2: float = Field(0.0, ge=0, lt=1)
-    Q: float = Field(0.0, ge=0, lt=1)
-    mass: float = Field(0.0, ge=0, lt=1)
+#: The largest relative spread: every clipped factor stays above zero.
+MAX_SPREAD = 1.0 / UNCERTAINTY_CLIP_SIGMAS
+
+Spread = Annotated[float, Field(ge=0)]
+
+
+class Uncertainty(_Frozen):
+    """Relative parameter spreads for Monte Carlo (one standard deviation, fraction, below 1/3:
+    draws are clipped at 3 standard deviations and must not change a parameter's sign)."""
+
+    R: Spread = 0.0
+    L: Spread = 0.0
+    K1: Spread = 0.0
+    K2: Spread = 0.0
+    Q: Spread = 0.0
+    mass: Spread = 0.0
+
+    @model_validator(mode="after")
+    def _keeps_sign(self) -> Uncertainty:
+        for name in ("R", "L", "K1", "K2", "Q", "mass"):
+            value = getattr(self, name)
+            if not value < MAX_SPREAD:
+                raise _FieldError(name, f"must be < 1/{UNCERTAINTY_CLIP_SIGMAS:g} (got {value:g}): draws reach "
+                                        f"{UNCERTAINTY_CLIP_SIGMAS:g} standard deviations, which would make the "
+                                        "parameter zero or change its sign")
+        return self
 
 
 class Disturbances(_Frozen):
@@ -552,12 +593,24 @@ class PlantSpec(_Frozen):
                 raise _FieldError(
                     "actuators", "positions are collinear: z, alpha and beta are not all actuated"
                 )
+            share = _weight_shares(self.actuators)
+            if share is not None and min(share) <= 0:
+                i = min(range(len(share)), key=share.__getitem__)
+                raise _FieldError(
+                    f"actuators[{i}].position",
+                    f"the centre of mass lies outside the actuators' support polygon ({self.actuators[i].name} "
+                    f"would carry {share[i]:.3g} of the weight; the nonlinear force law needs every share > 0)")
         elif len(self.actuators) != 1:
             raise _FieldError("actuators", f"a single maglev has exactly 1 actuator (got {len(self.actuators)})")
         N = self.sampling.N
         for i, d in enumerate(self.network.delays or ()):
             if not 1 <= d <= N - 1:
                 raise _FieldError(f"network.delays[{i}]", f"delay {d} outside 1..N-1 = 1..{N - 1}")
+        rd = self.remote_design
+        if rd.certificate == "delay-dependent" and (self.network.policy != "gridded" or rd.objective != "worst-case"):
+            raise _FieldError("remote_design.certificate",
+                              "the delay-dependent certificate is for the gridded worst-case design (network.policy "
+                              f"is '{self.network.policy}', remote_design.objective '{rd.objective}')")
         return self
 
     @property
@@ -577,6 +630,20 @@ class _FieldError(ValueError):
         self.path = path
         self.message = message
         super().__init__(f"{path}: {message}")
+
+
+def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
+    """Share of the platform's weight each actuator carries at the operating point (sums to 1).
+
+    The least-norm static forces P with J' P = (1, 0, 0), J_i = [1, y_i, -x_i]
+    (maglevctl.plant.nonlinear.operating_point); None for collinear positions.
+    """
+    import numpy as np
+
+    J = np.array([[1.0, a.position[1], -a.position[0]] for a in actuators])
+    if not np.all(np.isfinite(J)) or _collinear(actuators):
+        return None
+    return [float(x) for x in np.linalg.pinv(J.T)[:, 0]]
 
 
 def _collinear(actuators: list[Actuator]) -> bool:
