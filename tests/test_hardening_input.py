@@ -162,3 +162,14 @@ def test_delay_dependent_certificate_needs_the_gridded_worst_case(tmp_path):
     line = _refused(tmp_path, ["check", plant])
     assert line.startswith("Error: remote_design.certificate: the delay-dependent certificate is for the gridded "
                            "worst-case design")
+
+
+# --------------------------------------------------------------------------- 3. empty list items
+
+
+@pytest.mark.parametrize("option,value", [("--delays", "1,,2"), ("--delays", "1,2,"), ("--delays", ",1"),
+                                          ("--delays", ""), ("--probabilities", "0.5,,0.5")])
+def test_new_plant_refuses_an_empty_list_item(tmp_path, option, value):
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "p.yaml", option, value])
+    kind = "integers" if option == "--delays" else "numbers"
+    assert line == f"Error: {option}: empty item in {value!r} (expected comma-separated {kind})"

@@ -15,13 +15,24 @@ _DEFAULT_N = 4
 _DEFAULT_ARMATURE_FRACTION = 0.8
 
 
+def _items(text: str, option: str, kind: str) -> list[str]:
+    """The comma-separated items of an option's value; an empty item ('1,,2', '1,2,') is refused, not skipped."""
+    from maglevctl.domain.errors import SpecError
+
+    parts = [part.strip() for part in text.split(",")]
+    if any(not part for part in parts):
+        raise SpecError(f"empty item in {text!r} (expected comma-separated {kind})", path=option)
+    return parts
+
+
 def _int_list(text: str | None, option: str) -> tuple[int, ...] | None:
     from maglevctl.domain.errors import SpecError
 
     if text is None:
         return None
+    parts = _items(text, option, "integers")
     try:
-        return tuple(int(part) for part in text.split(",") if part.strip())
+        return tuple(int(part) for part in parts)
     except ValueError:
         raise SpecError(f"expected comma-separated integers (got {text!r})", path=option) from None
 
@@ -31,8 +42,9 @@ def _float_list(text: str | None, option: str) -> tuple[float, ...] | None:
 
     if text is None:
         return None
+    parts = _items(text, option, "numbers")
     try:
-        return tuple(float(part) for part in text.split(",") if part.strip())
+        return tuple(float(part) for part in parts)
     except ValueError:
         raise SpecError(f"expected comma-separated numbers (got {text!r})", path=option) from None
 
