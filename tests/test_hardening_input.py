@@ -65,6 +65,23 @@ def _ok(args: list, env: dict[str, str] | None = None):
     return result
 
 
+@pytest.fixture(scope="module")
+def local_design(tmp_path_factory):
+    """A 3-maglev polygon spec from new-plant and its local design (design-local, a few seconds)."""
+    folder = tmp_path_factory.mktemp("local")
+    _ok(["new-plant", "-n", "3", "-o", folder / "plant.yaml"])
+    _ok(["design-local", folder / "plant.yaml", "-o", folder / "design.h5"])
+    return folder
+
+
+@pytest.fixture()
+def work(tmp_path, local_design):
+    """A fresh folder with copies of the polygon spec and its local design."""
+    for name in ("plant.yaml", "design.h5"):
+        (tmp_path / name).write_bytes((local_design / name).read_bytes())
+    return tmp_path
+
+
 # --------------------------------------------------------------------------- 1. duplicate keys
 
 
@@ -173,3 +190,19 @@ def test_new_plant_refuses_an_empty_list_item(tmp_path, option, value):
     line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "p.yaml", option, value])
     kind = "integers" if option == "--delays" else "numbers"
     assert line == f"Error: {option}: empty item in {value!r} (expected comma-separated {kind})"
+
+
+# --------------------------------------------------------------------------- 4. --runs 0
+
+
+@pytest.mark.parametrize("runs", ["0", "-3"])
+def test_simulate_refuses_zero_or_negative_runs(work, runs):
+    line = _refused(work, ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only",
+                           "-o", work / "t.h5", "--duration", "0.2", "--runs", runs])
+    assert line == f"Error: --runs must be >= 1 (omit it for a single run without Monte Carlo), got {runs}"
+
+
+def test_simulate_without_runs_still_simulates_once(work):
+    _ok(["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only", "-o", work / "t.h5",
+         "--duration", "0.2"])
+    assert (work / "t.h5").is_file()

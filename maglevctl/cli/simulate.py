@@ -19,7 +19,9 @@ def simulate(
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
     duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s."),
     seed: int = typer.Option(0, "--seed", help="Seed of delays, noise and parameter draws (an integer >= 0)."),
-    runs: int = typer.Option(0, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads."),
+    runs: int | None = typer.Option(
+        None, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads (>= 1) "
+                             "[default: none, one simulated run]."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address for the Monte Carlo."),
     plant_model: str = typer.Option("nonlinear", "--plant", help="nonlinear (force law, RK4) or linear (the spec's "
                                                                  "linear model, ZOH)."),
@@ -42,7 +44,12 @@ def simulate(
     """
 
     def body() -> None:
-        summary = simulate_command(plant, design, scenario, output, duration, seed, runs, scheduler, plant_model,
+        from maglevctl.domain.errors import InputFileError
+
+        if runs is not None and runs < 1:
+            # 0 would be "no Monte Carlo", which is what omitting --runs means: a typo, or a script's empty count.
+            raise InputFileError(f"--runs must be >= 1 (omit it for a single run without Monte Carlo), got {runs}")
+        summary = simulate_command(plant, design, scenario, output, duration, seed, runs or 0, scheduler, plant_model,
                                    delay_trace, noise, plots, progress=not json_out, delays=delays, force=force)
         if json_out:
             echo_json(summary)
