@@ -206,3 +206,36 @@ def test_simulate_without_runs_still_simulates_once(work):
     _ok(["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only", "-o", work / "t.h5",
          "--duration", "0.2"])
     assert (work / "t.h5").is_file()
+
+
+# --------------------------------------------------------------------------- 5. integer limits as integers
+
+
+def test_runs_above_the_limit_print_as_integers(work):
+    base = ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only", "-o", work / "t.h5"]
+    line = _refused(work, [*base, "--runs", "1000001"])
+    assert line.startswith("Error: --runs 1000001 runs exceeds the limit of 1000000 runs; raise it with "
+                           "'maglevctl --max-runs VALUE <command>'")
+    line = _refused(work, ["--max-runs", "2500000", *base, "--runs", "3000000"])
+    assert line.startswith("Error: --runs 3000000 runs exceeds the limit of 2500000 runs;")
+
+
+def test_size_and_memory_limits_print_as_integers(tmp_path, work):
+    # A sparse file of 1 GiB + 1 kB: refused by its size before anything is read (and no disk is used).
+    big = tmp_path / "sparse" / "big.yaml"
+    big.parent.mkdir()
+    with open(big, "wb") as f:
+        f.truncate(1024**3 + 1024)
+    result = _cli(["check", big], env={"MAGLEVCTL_MAX_SPEC_KB": "1000000"})
+    assert result.exit_code == 2
+    assert "plant spec of 1.049e+06 kB exceeds the limit of 1000000 kB;" in _one_error_line(result)
+    base = ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only", "-o", work / "t.h5"]
+    line = _refused(work, ["--max-memory-mb", "1", *base, "--duration", "3000"])
+    assert "above the limit of 1 MB;" in line
+
+
+def test_number_helper():
+    from maglevctl.domain.text import number
+
+    assert [number(x) for x in (1e6, 1_000_000, 1024.0, 0.5, 2.5e-7, 3600.0)] == [
+        "1000000", "1000000", "1024", "0.5", "2.5e-07", "3600"]

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass
 
 from maglevctl.domain.errors import LimitError
+from maglevctl.domain.text import number
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ def check_file_size(path: os.PathLike[str] | str, limit: Limit, what: str) -> No
         return  # the reader reports a missing file in its own words
     cap = limit.value()
     if size > cap * scale:
-        raise LimitError(f"{path}: {what} of {size / scale:.4g} {limit.unit} exceeds the limit of {cap:g} "
+        raise LimitError(f"{path}: {what} of {size / scale:.4g} {limit.unit} exceeds the limit of {number(cap)} "
                          f"{limit.unit}; {_raise_hint(limit)}")
 
 
@@ -81,7 +82,8 @@ def check_value(value: float, limit: Limit, what: str) -> None:
     """Refuse a requested quantity (duration, runs) above ``limit``."""
     cap = limit.value()
     if value > cap:
-        raise LimitError(f"{what} {value:g} {limit.unit} exceeds the limit of {cap:g} {limit.unit}; "
+        shown_value = str(value) if isinstance(value, int) else f"{value:g}"  # a count as given, a time in %g
+        raise LimitError(f"{what} {shown_value} {limit.unit} exceeds the limit of {number(cap)} {limit.unit}; "
                          f"{_raise_hint(limit)}")
 
 
@@ -90,5 +92,5 @@ def check_memory(estimate_bytes: float, what: str) -> None:
     cap = MEMORY_MB.value()
     need = estimate_bytes / (1024.0 * 1024.0)
     if need > cap:
-        raise LimitError(f"{what} needs about {need:.4g} MB of memory, above the limit of {cap:g} MB; shorten "
+        raise LimitError(f"{what} needs about {need:.4g} MB of memory, above the limit of {number(cap)} MB; shorten "
                          f"it or {_raise_hint(MEMORY_MB)}")

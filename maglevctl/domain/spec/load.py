@@ -15,6 +15,7 @@ from typing import Any
 
 from maglevctl.domain.errors import SpecError
 from maglevctl.domain.spec.model import PlantSpec
+from maglevctl.domain.text import number
 
 #: A cross-field message of the form "field: problem" or "field[2]: problem".
 _PATH_PREFIX = re.compile(r"^([A-Za-z_][\w.]*(?:\[\d+\])*(?:\.[A-Za-z_]\w*(?:\[\d+\])*)*): (.*)$", re.S)
@@ -79,7 +80,7 @@ def parse_spec(text: str, base_dir: Path | None = None, source: str = "<spec>") 
 
     if len(text) > SPEC_KB.value() * 1024:
         raise SpecError(f"{source}: plant spec of {len(text) / 1024:.4g} kB exceeds the limit of "
-                        f"{SPEC_KB.value():g} kB; raise it with 'maglevctl {SPEC_KB.option} VALUE <command>' "
+                        f"{number(SPEC_KB.value())} kB; raise it with 'maglevctl {SPEC_KB.option} VALUE <command>' "
                         f"or {SPEC_KB.env}")
     try:
         data = _load_yaml(text, source)
@@ -251,7 +252,7 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
 
 
 def _num(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, (int, float)) else str(value)
+    return number(value) if isinstance(value, (int, float)) else str(value)
 
 
 _MESSAGES = {
