@@ -239,3 +239,61 @@ def test_number_helper():
 
     assert [number(x) for x in (1e6, 1_000_000, 1024.0, 0.5, 2.5e-7, 3600.0)] == [
         "1000000", "1000000", "1024", "0.5", "2.5e-07", "3600"]
+
+
+# --------------------------------------------------------------------------- 6. control characters escaped
+
+
+#: A plant name and an actuator name that would recolour the terminal, set its title and forge a line.
+EVIL_PLANT = 'name: "evil\\e[31m\\nError: forged"'
+EVIL_ACTUATOR = '  - name: "m1\\e]0;pwned\\a\\u202e"'
+
+
+def _evil_spec(tmp_path: Path) -> Path:
+    text = RIG.read_text()
+    assert "name: triple_maglev\n" in text and "  - name: maglev1\n" in text
+    text = text.replace("name: triple_maglev\n", EVIL_PLANT + "\n", 1).replace("  - name: maglev1\n",
+                                                                                EVIL_ACTUATOR + "\n", 1)
+    (tmp_path / "evil.yaml").write_text(text)
+    return tmp_path / "evil.yaml"
+
+
+def _no_raw_controls(text: str) -> None:
+    assert "\x1b" not in text and "\x07" not in text and "\u202e" not in text and "\r" not in text, repr(text)
+
+
+def test_check_escapes_control_characters_in_names(tmp_path):
+    result = _ok(["check", _evil_spec(tmp_path)])
+    _no_raw_controls(result.stdout)
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith("plant evil\\x1b[31m\\nError: forged: 3 actuator(s)")
+    assert not any(line.startswith("Error") for line in lines)
+    assert any(line.strip().startswith("m1\\x1b]0;pwned\\x07\\u202e ") for line in lines)
+
+
+def test_design_local_escapes_names_and_errors_escape_too(tmp_path):
+    plant = _evil_spec(tmp_path)
+    result = _ok(["design-local", plant, "-o", tmp_path / "d.h5"])
+    _no_raw_controls(result.stdout)
+    assert "local H-infinity design for evil\\x1b[31m\\nError: forged at T0" in result.stdout
+    assert "  m1\\x1b]0;pwned\\x07\\u202e: order" in result.stdout
+    # An error line that names the actuator: escaped as well, still one line.
+    dup = plant.read_text().replace("  - name: maglev2\n", EVIL_ACTUATOR + "\n", 1)
+    (tmp_path / "dup.yaml").write_text(dup)
+    line = _refused(tmp_path, ["check", tmp_path / "dup.yaml"])
+    _no_raw_controls(line)
+    assert line == "Error: actuators[1].name: duplicate actuator name 'm1\\x1b]0;pwned\\x07\\u202e'"
+
+
+def test_output_paths_are_escaped(tmp_path):
+    out = tmp_path / "new\nline\x1b.yaml"
+    result = _ok(["new-plant", "-n", "3", "-o", out])
+    _no_raw_controls(result.stdout)
+    assert result.stdout.strip() == f"wrote {tmp_path}/new\\nline\\x1b.yaml: 3 maglevs, N = 4, delays [1, 2, 3]"
+
+
+def test_shown_helper():
+    from maglevctl.domain.text import shown
+
+    assert shown("maglev-ü 1") == "maglev-ü 1"
+    assert shown("a\tb\r\n\x00\x7f\u200b\U000e0041") == "a\\tb\\r\\n\\x00\\x7f\\u200b\\U000e0041"

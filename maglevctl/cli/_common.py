@@ -29,8 +29,10 @@ EXIT_INTERRUPTED = 130
 
 
 def fail(message: str, code: int) -> NoReturn:
-    """Print one ``Error:`` line and exit with ``code``."""
-    typer.echo(f"Error: {' '.join(str(message).split())}", err=True)
+    """Print one ``Error:`` line (whitespace collapsed, non-printables escaped) and exit with ``code``."""
+    from maglevctl.domain.text import shown
+
+    typer.echo(f"Error: {' '.join(shown(part) for part in str(message).split())}", err=True)
     STATE["reported"] = True
     raise typer.Exit(code)
 
@@ -125,7 +127,9 @@ def write_design_output(path: Path, design: Any, note_replaced: bool = True) -> 
     existed = path.exists()
     write_design(path, design)
     if existed and note_replaced:
-        typer.echo(f"note: replaced the earlier {path}", err=True)
+        from maglevctl.domain.text import shown
+
+        typer.echo(f"note: replaced the earlier {shown(path)}", err=True)
 
 
 #: Help text of the ``--force`` option, the same on every command that writes.

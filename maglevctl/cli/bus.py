@@ -119,6 +119,9 @@ def _rate(baud: int) -> str:
 
 def print_bus(s: dict[str, Any]) -> None:
     """The text form of :func:`bus_summary`."""
+    from maglevctl.domain.text import shown_all
+
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     def ms(x: float) -> str:
         return f"{x * 1e3:.3f} ms"
 

@@ -68,7 +68,9 @@ def _c(values: list[Any]) -> list[complex]:
 def print_check(s: dict[str, Any]) -> None:
     """The human-readable check summary (the same for ``check`` and ``pipeline``)."""
     from maglevctl.cli.format import format_poles
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"plant {s['name']}: {s['n_actuators']} actuator(s), {s['n_states']} states, model {s['model']}")
     typer.echo(f"sampling: T0 = {s['T0'] * 1e3:g} ms, N = {s['N']}, T = {s['N'] * s['T0'] * 1e3:g} ms")
     typer.echo("single-maglev open-loop poles [1/s]:")

@@ -108,7 +108,9 @@ def _finite(value: float) -> float | str:
 
 def print_local_summary(s: dict[str, Any]) -> None:
     from maglevctl.cli.format import format_poles
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"local H-infinity design for {s['plant']} at T0 = {s['T0'] * 1e3:g} ms")
     for r in s["actuators"]:
         typer.echo(f"  {r['actuator']}: order {r['order']}, gamma_opt {r['gamma_opt']:.5g}, "

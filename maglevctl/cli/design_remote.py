@@ -245,7 +245,9 @@ def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
 def print_remote_summary(s: dict[str, Any]) -> None:
     """The human-readable design-remote summary (the same for ``design-remote`` and ``pipeline``)."""
     from maglevctl.cli.format import fmt, fmt_mm
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"remote design for {s['plant']}: N = {s['N']}, T = {s['T'] * 1e3:g} ms, delays {s['delays']}, "
                f"{'with' if s['integral'] else 'without'} integral action, F is {s['F_shape'][0]} x {s['F_shape'][1]}")
     policy, objective = s.get("policy", "gridded"), s.get("objective", "worst-case")

@@ -162,14 +162,17 @@ def identify(
         if json_out:
             echo_json(_payload(fit, data, actuator, act.K3, written))
         else:
-            for line in _text(fit, data, actuator):
-                typer.echo(line)
+            from maglevctl.domain.text import shown
+
+            # Names and paths come from the input: non-printables escaped.
+            for line in _text(fit, data, shown(actuator)):
+                typer.echo(shown(line))
             if plot is not None:
-                typer.echo(f"plot: {plot}")
+                typer.echo(f"plot: {shown(plot)}")
             if written is not None:
-                typer.echo(f"wrote {written['path']}: {actuator}.Q {written['old']} -> {written['new']} "
-                           f"(backup {written['backup']})")
+                typer.echo(shown(f"wrote {written['path']}: {actuator}.Q {written['old']} -> {written['new']} "
+                                 f"(backup {written['backup']})"))
         for w in fit.warnings:
-            typer.echo(f"Warning: {w}", err=True)
+            typer.echo(f"Warning: {' '.join(w.split())}", err=True)
 
     run(body)

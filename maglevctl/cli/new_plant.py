@@ -124,11 +124,13 @@ def new_plant(
         # Validate the exact text that is written (same path as every reader).
         parse_spec(text, source=str(output))
         atomic_write_text(output, text)
+        from maglevctl.domain.text import shown
+
         if json_out:
             echo_json({"output": str(output), "n_actuators": actuators, "N": rate_ratio,
                        "delays": data["network"]["delays"], "name": data["name"]})  # type: ignore[index]
         else:
-            typer.echo(f"wrote {output}: {actuators} maglevs, N = {rate_ratio}, "
+            typer.echo(f"wrote {shown(output)}: {actuators} maglevs, N = {rate_ratio}, "
                        f"delays {data['network']['delays']}")  # type: ignore[index]
 
     run(body)

@@ -304,7 +304,9 @@ def monte_carlo_summary(mc: Any, scheduler: str | None, plant_model: str) -> dic
 def print_summary(s: dict[str, Any]) -> None:
     """The human-readable simulate summary (the same for ``simulate`` and ``pipeline``)."""
     from maglevctl.cli.format import fmt_mm
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     def mm(x: float | None) -> str:
         return fmt_mm(x, 4, "f")
 

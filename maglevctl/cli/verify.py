@@ -105,6 +105,9 @@ def raise_if_failed(result: dict[str, Any]) -> None:
 
 def print_verify(result: dict[str, Any]) -> None:
     """The human-readable verify summary (the same for ``verify`` and ``pipeline``)."""
+    from maglevctl.domain.text import shown_all
+
+    result = shown_all(result)  # names and paths from the input, non-printables escaped
     for c in result["certificate"]["checks"]:
         flag = "PASS" if c["passed"] else "FAIL"
         gate = "required" if c["required"] else "info"

@@ -12,6 +12,8 @@ Two helpers every human-readable output shares:
 
 from __future__ import annotations
 
+from typing import Any
+
 #: Integer-valued floats up to this magnitude print as integers: beyond
 #: 2**53 a double no longer holds every integer, and 16 digits is as many
 #: as anyone reads.
@@ -56,3 +58,19 @@ def shown(text: object) -> str:
             code = ord(ch)
             out.append(f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}")
     return "".join(out)
+
+
+def shown_all(value: Any) -> Any:
+    """A JSON-like summary (dicts, lists, strings, numbers) with :func:`shown` applied to every string and key.
+
+    The human-readable printers start from the same summary the ``--json``
+    output prints; passing it through here first escapes every name and path
+    it holds, whatever line prints it.
+    """
+    if isinstance(value, str):
+        return shown(value)
+    if isinstance(value, dict):
+        return {shown(k) if isinstance(k, str) else k: shown_all(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(shown_all(v) for v in value)
+    return value

@@ -247,7 +247,7 @@ class Profibus(_Frozen):
         names = [s.name for s in self.slaves]
         for i, name in enumerate(names):
             if name in names[:i]:
-                raise _FieldError(f"slaves[{i}].name", f"duplicate slave name '{name}'")
+                raise _FieldError(f"slaves[{i}].name", f"duplicate slave name {name!r}")
         p = self.parameters
         if p["min_tsdr"] > p["max_tsdr"]:
             raise _FieldError("bus.min_tsdr", f"{p['min_tsdr']} exceeds max_tsdr {p['max_tsdr']}")
@@ -582,7 +582,7 @@ class PlantSpec(_Frozen):
         seen: set[str] = set()
         for i, name in enumerate(names):
             if name in seen:
-                raise _FieldError(f"actuators[{i}].name", f"duplicate actuator name '{name}'")
+                raise _FieldError(f"actuators[{i}].name", f"duplicate actuator name {name!r}")
             seen.add(name)
         if self.platform.kind == "rigid":
             if len(self.actuators) < 3:
