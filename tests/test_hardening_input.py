@@ -297,3 +297,32 @@ def test_shown_helper():
 
     assert shown("maglev-ü 1") == "maglev-ü 1"
     assert shown("a\tb\r\n\x00\x7f\u200b\U000e0041") == "a\\tb\\r\\n\\x00\\x7f\\u200b\\U000e0041"
+
+
+# --------------------------------------------------------------------------- 7. the user's path, never a temporary file
+
+
+@pytest.mark.parametrize("target", ["/proc/x.yaml", "/proc/self/no/such/x.yaml"])
+def test_an_unwritable_place_names_the_users_path(tmp_path, target):
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", target])
+    assert line == f"Error: {target}: cannot write it (No such file or directory)"
+
+
+def test_design_and_traces_in_proc_name_the_users_path(work):
+    line = _refused(work, ["design-local", work / "plant.yaml", "-o", "/proc/d.h5"])
+    assert line == "Error: /proc/d.h5: cannot write it (No such file or directory)"
+    line = _refused(work, ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only",
+                           "-o", "/proc/t.h5", "--duration", "0.1"])
+    assert line == "Error: /proc/t.h5: cannot write it (No such file or directory)"
+
+
+def test_a_full_disk_names_the_users_path(tmp_path, monkeypatch):
+    import errno
+
+    def full(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "p.yaml"])
+    assert line == f"Error: {tmp_path / 'p.yaml'}: cannot write it (No space left on device)"
+    assert list(tmp_path.iterdir()) == []  # no temporary file left behind

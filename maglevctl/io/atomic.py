@@ -32,6 +32,9 @@ def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Pa
         raise OutputError(f"{target}: a parent of it is a file, not a directory") from None
     except PermissionError:
         raise OutputError(f"{target}: permission denied") from None
+    except OSError as exc:
+        # /proc, a read-only or full file system: name the user's path, never the temporary file.
+        raise OutputError(f"{target}: cannot write it ({exc.strerror or exc})") from None
     os.close(fd)
     tmp = Path(tmp_name)
     # mkstemp creates 0600; artefacts get the mode an ordinary open() would
@@ -44,7 +47,13 @@ def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Pa
         mode = 0o666 & ~umask
     os.chmod(tmp, mode)
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as exc:
+            if not _about(exc, tmp):
+                raise
+            # Writing the temporary file failed (no space, quota, I/O error): name the target.
+            raise OutputError(f"{target}: cannot write it ({exc.strerror or _without(exc, tmp, target)})") from None
         try:
             os.replace(tmp, target)
         except OSError as exc:
@@ -54,6 +63,17 @@ def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Pa
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def _about(exc: OSError, tmp: Path) -> bool:
+    """True if ``exc`` is about the temporary file (its filename, or h5py's message naming it)."""
+    names = {str(exc.filename), str(exc.filename2)}
+    return str(tmp) in names or str(tmp) in str(exc)
+
+
+def _without(exc: OSError, tmp: Path, target: Path) -> str:
+    """``exc``'s message with the temporary file's name replaced by the target's."""
+    return str(exc).replace(str(tmp), str(target))
 
 
 def atomic_write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
