@@ -93,12 +93,13 @@ def test_simulate_and_identify_do_not_replace_the_plant_spec(work, tmp_path):
 
     gen = load_example("generate_q_log")
     gen.write_hdf5(work / "log.h5", gen.simulate_q_log(seed=1))
+    # The spec is an input of both: refused as one (Hardening II), with --force or not.
     line = _refused(work, ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "hierarchical",
                            "-o", work / "plant.yaml"])
-    assert "plant.yaml: exists and was not written by maglevctl" in line
+    assert "plant.yaml: is this command's plant spec (an input); refusing to write over it" in line
     line = _refused(work, ["identify", work / "log.h5", "--plant", work / "plant.yaml", "--actuator", "maglev1",
-                           "--plot", work / "plant.yaml"])
-    assert "plant.yaml: exists and was not written by maglevctl" in line
+                           "--plot", work / "plant.yaml", "--force"])
+    assert "plant.yaml: is this command's plant spec (an input); refusing to write over it" in line
 
 
 def test_codegen_does_not_replace_a_hand_written_header(work):

@@ -326,3 +326,102 @@ def test_a_full_disk_names_the_users_path(tmp_path, monkeypatch):
     line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "p.yaml"])
     assert line == f"Error: {tmp_path / 'p.yaml'}: cannot write it (No space left on device)"
     assert list(tmp_path.iterdir()) == []  # no temporary file left behind
+
+
+# --------------------------------------------------------------------------- 8. only new paths or regular files
+
+
+SPECIAL_REFUSAL = "maglevctl writes only new files or regular files (--force does not change that)"
+
+
+def test_force_never_replaces_a_fifo_or_a_device(tmp_path, work):
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", fifo, "--force"])
+    assert line == f"Error: {fifo}: is a FIFO; {SPECIAL_REFUSAL}"
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    # Only once the FIFO is refused (old code replaced it): /dev/null, the device every machine has.
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    try:
+        for args in (["new-plant", "-n", "3", "-o", "/dev/null", "--force"],
+                     ["design-local", work / "plant.yaml", "-o", "/dev/null", "--force"],
+                     ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only",
+                      "-o", "/dev/null", "--force", "--duration", "0.1"],
+                     ["verify", work / "design.h5", "-o", "/dev/null", "--force"]):
+            line = _refused(work, args)
+            assert line == f"Error: /dev/null: is a character device; {SPECIAL_REFUSAL}"
+    finally:
+        assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+def test_a_symlink_is_followed_to_a_regular_file_only(tmp_path):
+    _ok(["new-plant", "-n", "3", "-o", tmp_path / "real.yaml"])
+    (tmp_path / "link.yaml").symlink_to("real.yaml")
+    _ok(["new-plant", "-n", "4", "-o", tmp_path / "link.yaml", "--force"])
+    assert (tmp_path / "link.yaml").is_symlink() and "maglev4" in (tmp_path / "real.yaml").read_text()
+    (tmp_path / "dangling.yaml").symlink_to("nowhere.yaml")
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "dangling.yaml", "--force"])
+    assert line == f"Error: {tmp_path / 'dangling.yaml'}: is a symlink to nowhere.yaml, which does not exist; " \
+                   f"{SPECIAL_REFUSAL}"
+    os.mkfifo(tmp_path / "fifo")
+    (tmp_path / "to_fifo.yaml").symlink_to("fifo")
+    line = _refused(tmp_path, ["new-plant", "-n", "3", "-o", tmp_path / "to_fifo.yaml", "--force"])
+    assert line == f"Error: {tmp_path / 'to_fifo.yaml'}: is a symlink to {tmp_path / 'fifo'}, a FIFO; " \
+                   f"{SPECIAL_REFUSAL}"
+
+
+# --------------------------------------------------------------------------- 9. the kind counts; inputs are never outputs
+
+
+def _kept(path: Path, kind: str, what: str) -> str:
+    return (f"Error: {path}: is a maglevctl {kind}, not a {what}; kept, since one kind of artefact never silently "
+            "replaces another (use --force to replace it)")
+
+
+def test_an_artefact_of_another_kind_is_kept_without_force(work):
+    other = work / "other.h5"
+    other.write_bytes((work / "design.h5").read_bytes())
+    sim = ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only", "--duration", "0.1"]
+    line = _refused(work, [*sim, "-o", other])
+    assert line == _kept(other, "design file", "traces file")
+    _ok([*sim, "-o", work / "traces.h5"])
+    line = _refused(work, ["design-local", work / "plant.yaml", "-o", work / "traces.h5"])
+    assert line == _kept(work / "traces.h5", "traces file", "design file")
+    (work / "check.json").write_text(_ok(["check", work / "plant.yaml", "--json"]).stdout)
+    line = _refused(work, ["verify", work / "design.h5", "-o", work / "check.json"])
+    assert line == _kept(work / "check.json", "check summary (check.json)", "certificate")
+    _ok(["new-plant", "-n", "3", "-o", work / "spec2.yaml"])
+    line = _refused(work, ["design-local", work / "plant.yaml", "-o", work / "spec2.yaml"])
+    assert line == _kept(work / "spec2.yaml", "plant spec written by new-plant", "design file")
+    line = _refused(work, ["new-plant", "-n", "3", "-o", other])
+    assert line == _kept(other, "design file", "plant spec")
+    # The same kind is replaced as before; another kind with --force.
+    _ok([*sim, "-o", work / "traces.h5"])
+    _ok([*sim, "-o", other, "--force"])
+
+
+@pytest.mark.parametrize("force", [[], ["--force"]])
+def test_no_command_writes_over_its_own_input(work, force):
+    w = work
+    cases = [
+        (["verify", w / "design.h5", "--plant", w / "plant.yaml", "-o", w / "design.h5"], "design.h5", "design file"),
+        (["verify", w / "design.h5", "--plant", w / "plant.yaml", "-o", w / "plant.yaml"], "plant.yaml", "plant spec"),
+        (["simulate", w / "plant.yaml", w / "design.h5", "--scenario", "local-only", "-o", w / "design.h5"],
+         "design.h5", "design file"),
+        (["simulate", w / "plant.yaml", w / "design.h5", "--scenario", "local-only", "-o", w / "plant.yaml"],
+         "plant.yaml", "plant spec"),
+        (["design-local", w / "plant.yaml", "-o", w / "plant.yaml"], "plant.yaml", "plant spec"),
+        (["design-remote", w / "plant.yaml", w / "design.h5", "-o", w / "plant.yaml"], "plant.yaml", "plant spec"),
+        (["identify", w / "design.h5", "--plant", w / "plant.yaml", "--actuator", "maglev1", "--plot",
+          w / "design.h5"], "design.h5", "log"),
+    ]
+    for args, name, role in cases:
+        line = _refused(w, [*args, *force])
+        assert line == f"Error: {w / name}: is this command's {role} (an input); refusing to write over it, " \
+                       "even with --force", args
+    # Another spelling of the same file (a symlink, a relative path with ..) is the same file.
+    (w / "alias.h5").symlink_to("design.h5")
+    line = _refused(w, ["verify", w / "design.h5", "-o", w / "alias.h5", *force])
+    assert "is this command's design file (an input)" in line
+    line = _refused(w, ["verify", w / "design.h5", "-o", w / "sub" / ".." / "design.h5", *force])
+    assert "is this command's design file (an input)" in line

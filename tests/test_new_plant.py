@@ -170,7 +170,8 @@ def test_refuses_to_overwrite_without_force(tmp_path):
     out.write_text("mine\n")
     result = CliRunner().invoke(app, ["new-plant", "--actuators", "4", "-o", str(out)])
     assert result.exit_code == 2
-    assert result.stderr.strip() == f"Error: {out}: exists; refusing to overwrite it (use --force)"
+    assert result.stderr.strip() == (f"Error: {out}: exists and was not written by maglevctl; refusing to overwrite "
+                                     "it (use --force)")
     assert out.read_text() == "mine\n"
     result = CliRunner().invoke(app, ["new-plant", "--actuators", "4", "-o", str(out), "--force"])
     assert result.exit_code == 0

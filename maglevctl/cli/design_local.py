@@ -41,10 +41,12 @@ def design_local_command(plant: Path, output: Path, plots: Path | None = None, f
     Every output path is checked before anything is computed.
     """
     from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.output import guard_directory, guard_outputs
+    from maglevctl.io.output import guard_directory, guard_not_inputs, guard_outputs
     from maglevctl.local.stage import run_design_local
 
     loaded = loaded if loaded is not None else load_spec_file(plant)
+    plot_files = [] if plots is None else local_plot_paths(loaded.spec, plots)
+    guard_not_inputs([output, *plot_files], [("plant spec", plant)])
     guard_design_output(output, force=force)
     if plots is not None:
         guard_directory(plots, "--plots directory")

@@ -105,6 +105,10 @@ def design_remote_command(
                              f"or {names[-1]})")
     loaded = loaded if loaded is not None else load_spec_file(plant)
     out = output if output is not None else (design if design is not None else Path("design.h5"))
+    from maglevctl.io.output import guard_not_inputs
+
+    # The input design may be extended in place (the default: design-local's file gains /remote and /kalman).
+    guard_not_inputs([out], [("plant spec", plant)])
     guard_design_output(out, force=force)
     if design is not None:
         base = read_design(design)

@@ -126,8 +126,9 @@ def identify(
         from maglevctl.domain.spec import load_spec
 
         if plot is not None:
-            from maglevctl.io.output import guard_output
+            from maglevctl.io.output import guard_not_inputs, guard_output
 
+            guard_not_inputs([plot], [("log", log), ("plant spec", plant)])
             guard_output(plot, force=force, what="plot")
         spec = load_spec(plant)
         names = [a.name for a in spec.actuators]

@@ -89,13 +89,15 @@ def new_plant(
         from maglevctl import __version__
         from maglevctl.io.atomic import atomic_write_text
         from maglevctl.plant.generator import PolygonOptions, polygon_plant, render_plant_yaml
-        from maglevctl.domain.errors import InputFileError
+        from maglevctl.domain.errors import OutputError
         from maglevctl.domain.spec import parse_spec
+        from maglevctl.io.output import PLANT_SPEC, artefact_kind, guard_output
 
-        if output.is_dir():
-            raise InputFileError(f"{output}: is a directory")
-        if output.exists() and not force:
-            raise InputFileError(f"{output}: exists; refusing to overwrite it (use --force)")
+        if not force and artefact_kind(output) == PLANT_SPEC:
+            # Stricter than other outputs: a generated spec is edited by hand afterwards.
+            raise OutputError(f"{output}: exists (a plant spec written by new-plant, perhaps edited since); "
+                              "refusing to overwrite it (use --force)")
+        guard_output(output, force=force, what="plant spec")
         options = PolygonOptions(
             n=actuators, radius=radius, mass=mass, N=rate_ratio, delays=_int_list(delays, "--delays"),
             probabilities=_float_list(probabilities, "--probabilities"), jitter=jitter, seed=seed,

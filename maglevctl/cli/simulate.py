@@ -99,7 +99,7 @@ def simulate_command(
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.domain.embedded import spec_of_design
     from maglevctl.domain.limits import DURATION_S, RUNS, check_value
-    from maglevctl.io.output import guard_directory, guard_output
+    from maglevctl.io.output import guard_directory, guard_not_inputs, guard_output
 
     if plant_model not in ("nonlinear", "linear"):
         raise InputFileError(f"--plant must be 'nonlinear' or 'linear', got '{plant_model}'")
@@ -114,6 +114,10 @@ def simulate_command(
     check_value(runs, RUNS, "--runs")
     if scheduler is not None and runs == 0:
         raise InputFileError("--scheduler runs the Monte Carlo: give --runs K as well")
+    plot_files = [] if plots is None else [plots / f"{scenario}.png"] + (
+        [plots / f"{scenario}_monte_carlo.png"] if runs > 0 else [])
+    guard_not_inputs([output, *plot_files],
+                     [("plant spec", plant), ("design file", design_path), ("delay trace", delay_trace)])
     guard_output(output, force=force, what="traces file")
     if plots is not None:
         guard_directory(plots, "--plots directory")

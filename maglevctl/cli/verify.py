@@ -77,10 +77,11 @@ def verify_command(design: Path, output: Path | None, plant: Path | None, requir
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.io.certificate import with_array_hashes, write_certificate
     from maglevctl.io.design_h5 import design_array_digests, read_design
-    from maglevctl.io.output import guard_output
+    from maglevctl.io.output import guard_not_inputs, guard_output
 
     required = parse_required(require)
     out = output if output is not None else default_certificate_path(design)
+    guard_not_inputs([out], [("design file", design), ("plant spec", plant)])
     guard_output(out, force=force, what="certificate")
     d = read_design(design)
     if loaded is None and plant is not None:

@@ -22,9 +22,16 @@ def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Pa
     """
     from maglevctl.domain.errors import OutputError
 
+    from maglevctl.io.output import refuse_special
+
     target = Path(target)
     if target.is_dir():
         raise OutputError(f"{target}: is a directory, not a file path")
+    # Only new paths and regular files are written: never a device, a FIFO or a socket (whatever
+    # --force said), and a symlink to a regular file is followed, so the link stays a link.
+    refuse_special(target)
+    if target.is_symlink():
+        target = Path(os.path.realpath(target))
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or ".tmp", dir=target.parent)
