@@ -425,3 +425,87 @@ def test_no_command_writes_over_its_own_input(work, force):
     assert "is this command's design file (an input)" in line
     line = _refused(w, ["verify", w / "design.h5", "-o", w / "sub" / ".." / "design.h5", *force])
     assert "is this command's design file (an input)" in line
+
+
+# --------------------------------------------------------------------------- 10. corrupt HDF5 and CSV inputs
+
+
+#: One-line refusals a damaged design may get (each names the file); anything else is a failure.
+DESIGN_REFUSALS = ("corrupt design file: {p} (", "{p}: not an HDF5 file", "{p}: not a maglevctl design file",
+                   "{p}: incomplete design file", "{p}: design format")
+
+
+def _flipped(src: Path, dst: Path, offset: int) -> Path:
+    data = bytearray(src.read_bytes())
+    data[offset] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_a_flipped_header_byte_is_a_corrupt_design_file(work):
+    # Offset 0x30: the root object header (the old code: "internal error: KeyError: 'Unable to synchronously
+    # open object (incorrect metadata checksum ...)'" or "bad object header version number").
+    for offset in (0x30, 0x100):
+        bad = _flipped(work / "design.h5", work / f"flip{offset}.h5", offset)
+        for args in (["verify", bad, "-o", work / "c.json"],
+                     ["simulate", work / "plant.yaml", bad, "--scenario", "local-only", "-o", work / "t.h5"],
+                     ["design-remote", work / "plant.yaml", bad, "-o", work / "out.h5"]):
+            line = _refused(work, args)
+            assert line.startswith(f"Error: corrupt design file: {bad} ("), line
+
+
+def test_flipped_bytes_anywhere_are_one_line(work):
+    """A sample of offsets through the file: a clean read, or one of the one-line refusals; never a crash."""
+    size = (work / "design.h5").stat().st_size
+    offsets = sorted(set(range(0, 4096, 61)) | set(range(4096, size, size // 40)) | {17325 % size})
+    for offset in offsets:
+        bad = _flipped(work / "design.h5", work / "flip.h5", offset)
+        result = _cli(["verify", bad, "-o", work / "c.json"])
+        line = _one_error_line(result)
+        assert result.exit_code == 2 and not (work / "c.json").exists(), (offset, line)
+        assert any(line.startswith("Error: " + r.format(p=bad)) for r in DESIGN_REFUSALS) or \
+            "no /remote" in line or "remote level" in line or "embedded plant spec" in line, (offset, line)
+
+
+def test_a_crash_of_the_hdf5_library_is_a_corrupt_file(work, monkeypatch):
+    """The child that reads the file first dies of a signal (as on a real header flip): refused, one line."""
+    import maglevctl.io.hdf5 as hdf5
+
+    def crash(path):
+        os.kill(os.getpid(), 11)
+
+    monkeypatch.setattr(hdf5, "_walk", crash)
+    line = _refused(work, ["verify", work / "design.h5", "-o", work / "c.json"])
+    assert line == f"Error: corrupt design file: {work / 'design.h5'} (the HDF5 library crashed reading it, signal 11)"
+
+
+@pytest.fixture(scope="module")
+def q_log(tmp_path_factory):
+    from tests.conftest import load_example
+
+    folder = tmp_path_factory.mktemp("log")
+    gen = load_example("generate_q_log")
+    log = gen.simulate_q_log(seed=1)
+    gen.write_hdf5(folder / "log.h5", log)
+    gen.write_csv(folder / "log.csv", log)
+    return folder
+
+
+def test_corrupt_identify_logs_are_one_line(tmp_path, q_log):
+    src = q_log / "log.h5"
+    size = src.stat().st_size
+    ident = ["--plant", RIG, "--actuator", "maglev1"]
+    for offset in sorted(set(range(0, 2048, 97)) | {0x30, 0x60, 0x100, size // 2}):
+        bad = _flipped(src, tmp_path / "log.h5", offset)
+        result = _cli(["identify", bad, *ident])
+        if result.exit_code == 0:
+            continue  # a flipped data byte: still a readable log
+        line = _one_error_line(result)
+        assert result.exit_code == 2 and line.startswith(f"Error: {bad}: ") or \
+            line.startswith(f"Error: corrupt log file: {bad} ("), (offset, line)
+    for name, data in (("nul.csv", b"time,position_V,voltage\n0,0.1,0\x00\n"), ("bin.csv", bytes(range(256)) * 8),
+                       ("empty.csv", b""), ("bin.h5", b"\x89HDF\r\n\x1a\n" + b"\xff" * 600)):
+        (tmp_path / name).write_bytes(data)
+        line = _refused(tmp_path, ["identify", tmp_path / name, *ident])
+        assert line.startswith(f"Error: {tmp_path / name}: ") or \
+            line.startswith(f"Error: corrupt log file: {tmp_path / name} ("), line

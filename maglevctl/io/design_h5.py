@@ -144,14 +144,29 @@ def read_design(path: str | Path) -> Design:
     """Read a design.h5; :class:`InputFileError` if it is missing or not a maglevctl design."""
     import h5py
 
+    from maglevctl.io.hdf5 import probe, reading
+
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{path}: no such design file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError:
-        raise InputFileError(f"{path}: not an HDF5 file") from None
-    with f:
+    if path.is_dir():
+        raise InputFileError(f"{path}: is a directory, not a design file")
+    with open(path, "rb") as head:
+        if head.read(len(_HDF5_SIGNATURE)) != _HDF5_SIGNATURE:
+            raise InputFileError(f"{path}: not an HDF5 file (not a design file)")
+    probe(path, "design file")
+    with reading(path, "design file"):
+        return _read_design(path)
+
+
+#: The first bytes of every HDF5 file (a file without them is not HDF5 at all, rather than corrupt).
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _read_design(path: Path) -> Design:
+    import h5py
+
+    with h5py.File(path, "r") as f:
         if "format_version" not in f.attrs or "plant" not in f:
             raise InputFileError(f"{path}: not a maglevctl design file (no format_version)")
         if int(f.attrs["format_version"]) != FORMAT_VERSION:
@@ -174,6 +189,8 @@ def read_design(path: str | Path) -> Design:
                 local_closed_loop=closed,
             )
         except KeyError as exc:
+            if "doesn't exist" not in str(exc):
+                raise  # a damaged object header, not a missing one: corrupt (see read_design)
             raise InputFileError(f"{path}: incomplete design file ({exc.args[0]})") from None
 
 
@@ -257,9 +274,11 @@ def design_array_digests(path: str | Path) -> tuple[str, dict[str, str]]:
     """The whole-design digest of :func:`design_arrays_sha256` and the per-dataset digests, in one read."""
     import h5py
 
+    from maglevctl.io.hdf5 import reading
+
     digest = hashlib.sha256()
     each: dict[str, str] = {}
-    with h5py.File(path, "r") as f:
+    with reading(path, "design file"), h5py.File(path, "r") as f:
         names: list[str] = []
         f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
         for name in sorted(names):

@@ -97,11 +97,14 @@ def _check(path: Path, columns: dict[str, np.ndarray]) -> None:
 def _read_hdf5(path: Path, position_units: str | None) -> QLogData:
     import h5py
 
+    from maglevctl.io.hdf5 import cause, probe, reading
+
+    probe(path, "log file")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        raise _fail(path, f"not a readable HDF5 file ({exc})") from exc
-    with f:
+        raise _fail(path, f"not a readable HDF5 file ({cause(exc)})") from None
+    with reading(path, "log file"), f:
         columns: dict[str, np.ndarray] = {}
         for name in COLUMNS:
             if name not in f:
