@@ -185,7 +185,7 @@ def test_refuses_to_overwrite_without_force(tmp_path):
     (["--actuators", "4", "--radius", "0"], "Error: --radius: must be a positive length in metres (got 0)"),
     (["--actuators", "4", "--mass", "-1"], "Error: --mass: must be a positive mass in kg (got -1)"),
     (["--actuators", "4", "--jitter", "1"], "Error: --jitter: must be a fraction in [0, 1) (got 1)"),
-    (["--actuators", "4", "--N", "1"], "Error: --N: must be >= 2 (got 1)"),
+    (["--actuators", "4", "--N", "1"], "Error: --N: must be in 2..1000 (got 1)"),
     (["--actuators", "4", "--delays", "1,x"], "Error: --delays: expected comma-separated integers (got '1,x')"),
     (["--actuators", "4", "--N", "4", "--delays", "1,4"], "Error: network.delays[1]: delay 4 outside 1..N-1 = 1..3"),
     (["--actuators", "4", "--probabilities", "0.5,0.5"],

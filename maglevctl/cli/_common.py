@@ -45,10 +45,17 @@ def run(body: Callable[[], T]) -> T:
     an operating-system error (a file that cannot be read or written) and any
     unexpected error exit 2.  With ``--debug`` the traceback is shown as well.
     """
+    import warnings
+
     from maglevctl.domain.errors import MaglevError
 
     try:
-        return body()
+        with warnings.catch_warnings():
+            if not STATE["debug"]:
+                # numpy's overflow warnings are several lines each; the error that follows (or the
+                # spec's range checks) says it in one.  --debug shows them.
+                warnings.simplefilter("ignore", RuntimeWarning)
+            return body()
     except typer.Exit:
         raise
     except KeyboardInterrupt:
@@ -65,6 +72,10 @@ def run(body: Callable[[], T]) -> T:
         fail("out of memory (lower --duration or --runs, or raise the limits: see --help)", 2)
     except Exception as exc:  # noqa: BLE001 - a bug must still end in one line and exit 2, not 1
         _traceback_if_debug()
+        if type(exc).__name__ == "LinAlgError":
+            # numpy's linear algebra met infinities or a singular matrix: the spec's values, not a bug.
+            fail(f"numerical failure: {exc} (the spec's values may be too large or too small for double "
+                 "precision together; run 'maglevctl --debug ...' for the traceback)", 2)
         fail(f"internal error: {type(exc).__name__}: {exc} (run 'maglevctl --debug ...' for the traceback)", 2)
 
 

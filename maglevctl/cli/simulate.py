@@ -59,14 +59,30 @@ def simulate(
     run(body)
 
 
+#: The largest --seed: it is stored in the traces file as a 64-bit signed integer.
+MAX_SEED = 2**63 - 1
+
+#: The largest delay-trace file: one small integer per remote period, so even
+#: an hour at 1 kHz is a few hundred kB.
+MAX_DELAY_TRACE_BYTES = 64 * 1024 * 1024
+
+
 def read_delay_trace(path: Path) -> list[int]:
     """Delays from a text file: integers separated by whitespace or commas, '#' comments."""
     from maglevctl.domain.errors import InputFileError
 
+    from maglevctl.io.inputs import require_input_file
+
+    require_input_file(path, "delay trace file")
+    if path.stat().st_size > MAX_DELAY_TRACE_BYTES:
+        raise InputFileError(f"{path}: delay trace of {path.stat().st_size} bytes exceeds "
+                             f"{MAX_DELAY_TRACE_BYTES} bytes (one delay per remote period)")
     try:
         text = path.read_text(encoding="utf-8")
-    except (FileNotFoundError, IsADirectoryError):
+    except FileNotFoundError:
         raise InputFileError(f"{path}: no such delay trace file") from None
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{path}: not a UTF-8 text delay trace ({exc.reason} at byte {exc.start})") from None
     out = []
     for lineno, line in enumerate(text.splitlines(), 1):
         for tok in line.split("#", 1)[0].replace(",", " ").split():
@@ -107,6 +123,8 @@ def simulate_command(
         raise InputFileError(f"--runs must be >= 0, got {runs}")
     if seed < 0:
         raise InputFileError(f"--seed must be an integer >= 0, got {seed}")
+    if seed > MAX_SEED:
+        raise InputFileError(f"--seed must be at most {MAX_SEED} (2**63 - 1, stored in the traces file), got {seed}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputFileError(f"--duration must be > 0 [s], got {duration}")
     if duration is not None:

@@ -79,7 +79,10 @@ def verify_command(design: Path, output: Path | None, plant: Path | None, requir
     from maglevctl.io.design_h5 import design_array_digests, read_design
     from maglevctl.io.output import guard_not_inputs, guard_output
 
+    from maglevctl.io.inputs import require_input_file
+
     required = parse_required(require)
+    require_input_file(design, "design file")  # before naming its certificate after it
     out = output if output is not None else default_certificate_path(design)
     guard_not_inputs([out], [("design file", design), ("plant spec", plant)])
     guard_output(out, force=force, what="certificate")

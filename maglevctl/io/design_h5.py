@@ -149,8 +149,9 @@ def read_design(path: str | Path) -> Design:
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{path}: no such design file")
-    if path.is_dir():
-        raise InputFileError(f"{path}: is a directory, not a design file")
+    from maglevctl.io.inputs import require_input_file
+
+    require_input_file(path, "design file")
     with open(path, "rb") as head:
         if head.read(len(_HDF5_SIGNATURE)) != _HDF5_SIGNATURE:
             raise InputFileError(f"{path}: not an HDF5 file (not a design file)")

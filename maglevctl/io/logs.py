@@ -194,9 +194,14 @@ def read_q_log(path: str | os.PathLike[str], position_units: str | None = None) 
     """
     from maglevctl.domain.limits import LOG_MB, check_file_size
 
+    from maglevctl.io.inputs import input_problem
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists() and not p.is_symlink():
         raise _fail(p, "no such file")
+    problem = input_problem(p, "log")
+    if problem is not None:
+        raise InputFileError(problem)
     check_file_size(p, LOG_MB, "log")
     suffix = p.suffix.lower()
     if suffix in HDF5_SUFFIXES:

@@ -55,9 +55,15 @@ def load_spec_file(path: str | Path) -> LoadedSpec:
     """
     from maglevctl.domain.limits import SPEC_KB, check_file_size
 
+    from maglevctl.io.inputs import input_problem
+
     path = Path(path)
-    if path.is_file():
-        check_file_size(path, SPEC_KB, "plant spec")
+    if not path.exists() and not path.is_symlink():
+        raise SpecError(f"{path}: no such file")
+    problem = input_problem(path, "plant spec")
+    if problem is not None:  # a folder, a FIFO, /dev/zero: never opened (reading some never ends)
+        raise SpecError(problem)
+    check_file_size(path, SPEC_KB, "plant spec")
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
@@ -86,6 +92,8 @@ def parse_spec(text: str, base_dir: Path | None = None, source: str = "<spec>") 
         data = _load_yaml(text, source)
     except SpecError:
         raise
+    except RecursionError:
+        raise SpecError(f"{source}: YAML nested too deeply to read (a plant spec is a few levels deep)") from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -143,6 +151,11 @@ def _strict_loader(text: str, source: str) -> Any:
                     if key_node.tag == "tag:yaml.org,2002:merge" or not isinstance(key_node, yaml.ScalarNode):
                         continue
                     key = self.construct_object(key_node, deep=False)
+                    if not isinstance(key, str):
+                        # "1:", "~:", "on:" are keys YAML reads as a number, null or boolean.
+                        raise SpecError(f"{source}: key {key_node.value!r} at line {_where(key_node.start_mark)} "
+                                        f"is read as {_YAML_TYPES.get(type(key), type(key).__name__)}, not text; every "
+                                        "key of a spec is a field name")
                     try:
                         first = seen.setdefault(key, key_node.start_mark)
                     except TypeError:  # an unhashable key: construct_mapping reports it
@@ -154,6 +167,10 @@ def _strict_loader(text: str, source: str) -> Any:
             return super().construct_mapping(node, deep=deep)
 
     return _StrictLoader(text)
+
+
+#: How YAML's non-text scalars are named in messages.
+_YAML_TYPES = {int: "a number", float: "a number", bool: "a boolean (yes/no/on/off/true/false)", type(None): "null"}
 
 
 def _where(mark: Any) -> str:
@@ -210,7 +227,51 @@ def validate_spec(data: dict[str, Any], base_dir: Path | None = None) -> PlantSp
     if spec.platform.linear_model is not None:
         spec = _resolve_linear_model(spec, base_dir)
     _check_bus_model(spec)
+    _check_model_range(spec)
     return spec
+
+
+#: e^x overflows a double above x = 709.78: a mode whose lam T0 exceeds this
+#: has no ZOH discretisation e^{A T0} in floating point (a margin below it).
+_MAX_EXPONENT = 700.0
+
+
+def _check_model_range(spec: PlantSpec) -> None:
+    """The linear models every stage builds must be finite, and discretisable at T0.
+
+    Each value may be valid alone (``platform.mass: 1e-308``, ``sampling.T0:
+    1e300``) and still overflow the models built from them; refused here,
+    naming the model, instead of a linear-algebra error inside a design stage.
+    """
+    import numpy as np
+
+    from maglevctl.plant.model import local_design_mass, platform_matrices, single_maglev_matrices
+
+    T0 = spec.sampling.T0
+
+    def discretisable(A: Any, where: str) -> None:
+        lam = np.linalg.eigvals(A)
+        if not np.all(np.isfinite(lam)):
+            raise SpecError("its linear model has non-finite poles (the values are beyond double precision's "
+                            "range together)", path=where)
+        growth = float(np.max(lam.real)) * T0
+        if growth > _MAX_EXPONENT:
+            raise SpecError(f"its open-loop model grows by e^{growth:.3g} over one sampling period T0 = {T0:g} s, "
+                            "beyond double precision: no discrete model exists", path=where)
+
+    with np.errstate(all="ignore"):
+        mass = local_design_mass(spec)
+        for i, a in enumerate(spec.actuators):
+            mats = single_maglev_matrices(a.R, a.L, a.K1, a.K2, a.K3, a.Q, mass)
+            if not all(np.all(np.isfinite(M)) for M in mats):
+                raise SpecError("its single-maglev model overflows double precision (R, L, K1, K2, K3, Q and the "
+                                "design mass are out of range together)", path=f"actuators[{i}]")
+            discretisable(mats[0], f"actuators[{i}]")
+        m = platform_matrices(spec)
+        if not all(np.all(np.isfinite(M)) for M in (m.A, m.B, m.C)):
+            raise SpecError("its linear model overflows double precision (the mass, inertia, positions and "
+                            "actuator values are out of range together)", path="platform")
+        discretisable(m.A, "platform")
 
 
 #: A master cycle (plus spread) above this many remote periods N T0 cannot
@@ -264,6 +325,7 @@ _MESSAGES = {
     "extra_forbidden": lambda ctx: "unknown key",
     "missing": lambda ctx: "required field missing",
     "too_short": lambda ctx: f"must have at least {ctx.get('min_length')} item(s)",
+    "string_too_short": lambda ctx: "must not be empty",
 }
 
 
@@ -320,7 +382,17 @@ def _resolve_linear_model(spec: PlantSpec, base_dir: Path | None) -> PlantSpec:
         field = f"platform.linear_model.{key}"
         value = getattr(lm, key)
         if isinstance(value, str):
+            from maglevctl.domain.limits import SPEC_KB, check_file_size
+            from maglevctl.io.inputs import input_problem
+
             csv = (base_dir or Path(".")) / value
+            if not csv.exists() and not csv.is_symlink():
+                raise SpecError(f"file {csv} not found", path=field)
+            problem = input_problem(csv, "comma-separated matrix file")
+            if problem is not None:
+                raise SpecError(problem, path=field)
+            # A model's CSV is part of the spec: the spec's size limit bounds it too.
+            check_file_size(csv, SPEC_KB, "explicit model file")
             try:
                 matrix = np.loadtxt(csv, delimiter=",", ndmin=2)
             except FileNotFoundError:
@@ -331,6 +403,8 @@ def _resolve_linear_model(spec: PlantSpec, base_dir: Path | None) -> PlantSpec:
             rows = {len(r) for r in value}
             if len(rows) > 1:
                 raise SpecError("rows have different lengths", path=field)
+            if not value or not value[0]:
+                raise SpecError(f"empty matrix, expected {shape[0]}x{shape[1]}", path=field)
             matrix = np.array(value, dtype=float).reshape(len(value), -1)
         if matrix.shape != shape:
             raise SpecError(f"shape {matrix.shape[0]}x{matrix.shape[1]}, expected {shape[0]}x{shape[1]}", path=field)

@@ -120,11 +120,18 @@ class Actuator(_Frozen):
         return value
 
 
+#: The largest rate ratio N.  The lifting keeps N powers of the fast model
+#: and every delay 1..N-1 has its own lifted pair, so the work grows as N^2;
+#: the paper's rig has N = 4, and a remote level a thousand times slower
+#: than the local one is no longer a networked dual-rate design.
+MAX_RATE_RATIO = 1000
+
+
 class Sampling(_Frozen):
     """Fast local period T0 and the rate ratio N (remote period T = N T0)."""
 
     T0: PositiveFloat = Field(description="Local (fast) sampling period [s].")
-    N: int = Field(ge=2, description="Rate ratio: the remote period is T = N * T0.")
+    N: int = Field(ge=2, le=MAX_RATE_RATIO, description="Rate ratio: the remote period is T = N * T0 (2..1000).")
 
 
 #: The standard Profibus-DP baud rates [bit/s] (IEC 61158 / EN 50170).
