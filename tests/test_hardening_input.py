@@ -454,10 +454,16 @@ def test_a_flipped_header_byte_is_a_corrupt_design_file(work):
             assert line.startswith(f"Error: corrupt design file: {bad} ("), line
 
 
-def test_flipped_bytes_anywhere_are_one_line(work):
-    """A sample of offsets through the file: a clean read, or one of the one-line refusals; never a crash."""
+def test_flipped_bytes_anywhere_are_one_line(work, monkeypatch):
+    """A sample of offsets through the file: a clean read, or one of the one-line refusals; never a crash.
+
+    On this design, offset 17325 crashed the HDF5 library (SIGSEGV) and 5424 sent it into an endless loop.
+    """
+    import maglevctl.io.hdf5 as hdf5
+
+    monkeypatch.setattr(hdf5, "PROBE_BASE_S", 3.0)
     size = (work / "design.h5").stat().st_size
-    offsets = sorted(set(range(0, 4096, 61)) | set(range(4096, size, size // 40)) | {17325 % size})
+    offsets = sorted(set(range(0, 4096, 61)) | set(range(4096, size, size // 40)) | {17325 % size, 5424 % size})
     for offset in offsets:
         bad = _flipped(work / "design.h5", work / "flip.h5", offset)
         result = _cli(["verify", bad, "-o", work / "c.json"])
@@ -477,6 +483,20 @@ def test_a_crash_of_the_hdf5_library_is_a_corrupt_file(work, monkeypatch):
     monkeypatch.setattr(hdf5, "_walk", crash)
     line = _refused(work, ["verify", work / "design.h5", "-o", work / "c.json"])
     assert line == f"Error: corrupt design file: {work / 'design.h5'} (the HDF5 library crashed reading it, signal 11)"
+
+
+def test_an_hdf5_library_that_never_finishes_is_a_corrupt_file(work, monkeypatch):
+    import time
+
+    import maglevctl.io.hdf5 as hdf5
+
+    monkeypatch.setattr(hdf5, "_walk", lambda path: time.sleep(3600))
+    monkeypatch.setattr(hdf5, "PROBE_BASE_S", 0.5)
+    line = _refused(work, ["simulate", work / "plant.yaml", work / "design.h5", "--scenario", "local-only",
+                           "-o", work / "t.h5"])
+    # 0.5 s and 0.5 s per MB of a 20 kB file.
+    assert line == (f"Error: corrupt design file: {work / 'design.h5'} (the HDF5 library did not finish reading "
+                    "it within 0.51 s)")
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import time
 from collections.abc import Iterator
 
 from maglevctl.domain.errors import InputFileError, MaglevError
@@ -22,6 +24,16 @@ CORRUPT_ERRORS: tuple[type[BaseException], ...] = (
     OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError, AttributeError, UnicodeDecodeError,
     OverflowError,
 )
+
+#: How long the child may read a file: a damaged attribute can send the HDF5
+#: library into an endless loop (found by flipping one byte of a design).  A
+#: sound file reads at far more than 2 MB/s, so the allowance is generous.
+PROBE_BASE_S = 20.0
+PROBE_S_PER_MB = 0.5
+
+#: Polling of the child: first after 1 ms (a design reads in a few), then at most every 50 ms.
+_FIRST_POLL_S = 0.001
+_LAST_POLL_S = 0.05
 
 #: Longest cause quoted from h5py's message (its messages can run to several lines).
 _CAUSE_CHARS = 160
@@ -71,6 +83,9 @@ def probe(path: str | os.PathLike[str], what: str) -> None:
     on one flipped byte of an object header), which no exception handler in
     this process would see.  The child reads everything and exits; if a
     signal ends it, the file is refused as corrupt, one line and exit 2.
+    A child still reading after :data:`PROBE_BASE_S` plus
+    :data:`PROBE_S_PER_MB` per MB (the library looping on a damaged
+    attribute) is killed and the file refused the same way.
     Errors the child meets as exceptions are left to the caller's own read,
     which reports them in its words.  Without ``os.fork`` (Windows) this is a
     no-op.
@@ -91,11 +106,22 @@ def probe(path: str | os.PathLike[str], what: str) -> None:
             pass
         finally:
             os._exit(0)
+    size_mb = os.stat(path).st_size / (1024.0 * 1024.0)
+    deadline = time.monotonic() + PROBE_BASE_S + PROBE_S_PER_MB * size_mb
+    pause = _FIRST_POLL_S
     try:
-        _, status = os.waitpid(pid, 0)
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            if time.monotonic() > deadline:
+                raise InputFileError(f"corrupt {what}: {path} (the HDF5 library did not finish reading it within "
+                                     f"{PROBE_BASE_S + PROBE_S_PER_MB * size_mb:.3g} s)")
+            time.sleep(pause)
+            pause = min(2.0 * pause, _LAST_POLL_S)
     except BaseException:
         with contextlib.suppress(OSError):
-            os.kill(pid, 9)
+            os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)
         raise
     if os.WIFSIGNALED(status):
