@@ -529,3 +529,33 @@ def test_corrupt_identify_logs_are_one_line(tmp_path, q_log):
         line = _refused(tmp_path, ["identify", tmp_path / name, *ident])
         assert line.startswith(f"Error: {tmp_path / name}: ") or \
             line.startswith(f"Error: corrupt log file: {tmp_path / name} ("), line
+
+
+@pytest.mark.parametrize("change,cause", [
+    ("nan", "/local/maglev1/A holds NaN or infinity"),
+    ("text", "/local/maglev1/A is not a numeric dataset"),
+    ("shape", "/local/maglev1/B has shape (2, 2), expected (3, 1)"),
+])
+def test_a_design_with_foreign_arrays_is_corrupt(work, change, cause):
+    """A valid HDF5 file with maglevctl's marker whose arrays are not a controller's (old code: internal errors)."""
+    import h5py
+    import numpy as np
+
+    bad = work / "tampered.h5"
+    bad.write_bytes((work / "design.h5").read_bytes())
+    with h5py.File(bad, "r+") as f:
+        A = f["local/maglev1/A"]
+        if change == "nan":
+            A[0, 0] = np.nan
+        elif change == "text":
+            del f["local/maglev1/A"]
+            f["local/maglev1/A"] = "hello"
+        else:
+            k = A.shape[0]
+            assert k == 3  # the polygon's local controllers are of order 3 (the expected shape above)
+            del f["local/maglev1/B"]
+            f["local/maglev1/B"] = np.zeros((2, 2))
+    for args in (["simulate", work / "plant.yaml", bad, "--scenario", "local-only", "-o", work / "t.h5"],
+                 ["design-remote", work / "plant.yaml", bad, "-o", work / "out.h5"]):
+        line = _refused(work, args)
+        assert line == f"Error: corrupt design file: {bad} ({cause})"

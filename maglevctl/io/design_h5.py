@@ -176,7 +176,7 @@ def _read_design(path: Path) -> Design:
             local = _read_local(f["local"]) if "local" in f else ()
             closed = None
             if "local" in f and "closed_loop" in f["local"]:
-                closed = {k: f["local/closed_loop"][k][()] for k in ("A0", "B0", "C0")}
+                closed = {k: _arr(f["local/closed_loop"], k) for k in ("A0", "B0", "C0")}
             remote = _read_remote(f["remote"]) if "remote" in f else None
             kalman = _read_kalman(f["kalman"]) if "kalman" in f else None
             return Design(
@@ -195,13 +195,40 @@ def _read_design(path: Path) -> Design:
             raise InputFileError(f"{path}: incomplete design file ({exc.args[0]})") from None
 
 
+def _arr(g: Any, key: str) -> Any:
+    """Dataset ``key`` of group ``g``: numbers only, and finite; ValueError naming it otherwise (corrupt file)."""
+    import h5py
+
+    ds = g[key]
+    if not isinstance(ds, h5py.Dataset) or ds.dtype.kind not in "iufb":
+        raise ValueError(f"{g.name.rstrip('/')}/{key} is not a numeric dataset")
+    value = ds[()]
+    if ds.dtype.kind == "f" and not np.all(np.isfinite(value)):
+        raise ValueError(f"{g.name.rstrip('/')}/{key} holds NaN or infinity")
+    return value
+
+
+#: The shape of each local controller matrix for a controller of order k (SISO).
+_LOCAL_SHAPES = {"A": ("k", "k"), "B": ("k", 1), "C": (1, "k"), "D": (1, 1)}
+
+
+def _check_local_shapes(name: str, mats: dict[str, Any]) -> None:
+    k = np.shape(mats["A"])[0] if np.ndim(mats["A"]) == 2 else -1
+    for key, shape in _LOCAL_SHAPES.items():
+        want = tuple(k if d == "k" else d for d in shape)
+        if np.shape(mats[key]) != want:
+            raise ValueError(f"/local/{name}/{key} has shape {np.shape(mats[key])}, expected {want}")
+
+
 def _read_local(g: Any) -> tuple[LocalController, ...]:
     out = []
     for name in json.loads(g.attrs["actuators"]):
         sub = g[name]
         a = sub.attrs
+        mats = {key: _arr(sub, key) for key in _LOCAL_SHAPES}
+        _check_local_shapes(name, mats)
         out.append(LocalController(
-            name=name, A=sub["A"][()], B=sub["B"][()], C=sub["C"][()], D=sub["D"][()],
+            name=name, **mats,
             T0=float(a["T0"]), gamma_opt=float(a["gamma_opt"]), gamma=float(a["gamma"]),
             gamma_achieved=float(a["gamma_achieved"]), backoff=float(a["backoff"]), method=str(a["method"]),
             weights=json.loads(a["weights"]),
@@ -210,22 +237,22 @@ def _read_local(g: Any) -> tuple[LocalController, ...]:
 
 
 def _read_by_delay(g: Any) -> dict[int, np.ndarray]:
-    return {int(k): g[k][()] for k in sorted(g.keys(), key=int)}
+    return {int(k): _arr(g, k) for k in sorted(g.keys(), key=int)}
 
 
 def _read_remote(g: Any) -> RemoteController:
     a = g.attrs
     integral = bool(a["integral"])
     return RemoteController(
-        F=g["F"][()], X=g["X"][()], theta=float(g["theta"][()]), theta_max=float(a["theta_max"]),
-        backoff=float(a["backoff"]), lam=float(a["lam"]), N=int(g["N"][()]),
-        T0=float(a["T0"]), delays=tuple(int(d) for d in g["delays"][()]),
-        probabilities=tuple(float(p) for p in g["probabilities"][()]),
-        A_star=_read_by_delay(g["A_star"]), B_star=_read_by_delay(g["B_star"]), C_star=g["C_star"][()],
+        F=_arr(g, "F"), X=_arr(g, "X"), theta=float(_arr(g, "theta")), theta_max=float(a["theta_max"]),
+        backoff=float(a["backoff"]), lam=float(a["lam"]), N=int(_arr(g, "N")),
+        T0=float(a["T0"]), delays=tuple(int(d) for d in _arr(g, "delays")),
+        probabilities=tuple(float(p) for p in _arr(g, "probabilities")),
+        A_star=_read_by_delay(g["A_star"]), B_star=_read_by_delay(g["B_star"]), C_star=_arr(g, "C_star"),
         integral=integral,
         A_aug=_read_by_delay(g["A_aug"]) if integral else {},
         B_aug=_read_by_delay(g["B_aug"]) if integral else {},
-        C_int=g["C_int"][()] if integral and "C_int" in g else None,
+        C_int=_arr(g, "C_int") if integral and "C_int" in g else None,
         solver=str(a["solver"]), n_solves=int(a["n_solves"]), solve_time_s=0.0,
         theta_certified=float(a["theta_certified"]),
         theta_open_loop=float(a["theta_open_loop"]),
@@ -236,8 +263,8 @@ def _read_remote(g: Any) -> RemoteController:
         objective=str(a.get("objective", "worst-case")),
         certificate=str(a.get("certificate", "common")),
         X_delay=_read_by_delay(g["X_delay"]) if "X_delay" in g else {},
-        A_late=g["A_late"][()] if "A_late" in g else None,
-        B_late=g["B_late"][()] if "B_late" in g else None,
+        A_late=_arr(g, "A_late") if "A_late" in g else None,
+        B_late=_arr(g, "B_late") if "B_late" in g else None,
     )
 
 
@@ -246,15 +273,15 @@ def _read_deployable(g: Any) -> dict[str, Any]:
     if "gamma" not in g:
         return {}
     a = g.attrs
-    out: dict[str, Any] = {key: g[key][()] for key in ("E_w", "C_z", "D_zw", "r_max", "v_max", "scenarios")}
-    out.update(gamma=float(g["gamma"][()]), alpha=float(g["alpha"][()]),
+    out: dict[str, Any] = {key: _arr(g, key) for key in ("E_w", "C_z", "D_zw", "r_max", "v_max", "scenarios")}
+    out.update(gamma=float(_arr(g, "gamma")), alpha=float(_arr(g, "alpha")),
                w_names=tuple(json.loads(a["w_names"])), z_names=tuple(json.loads(a["z_names"])),
                scenario_names=tuple(json.loads(a["scenario_names"])), robust_rounds=int(a["robust_rounds"]))
     return out
 
 
 def _read_kalman(g: Any) -> KalmanGains:
-    return KalmanGains(V=g["V"][()], W=g["W"][()], C=g["C"][()], L=_read_by_delay(g["L"]), P=_read_by_delay(g["P"]))
+    return KalmanGains(V=_arr(g, "V"), W=_arr(g, "W"), C=_arr(g, "C"), L=_read_by_delay(g["L"]), P=_read_by_delay(g["P"]))
 
 
 def design_arrays_sha256(path: str | Path) -> str:
