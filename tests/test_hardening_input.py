@@ -65,6 +65,16 @@ def _ok(args: list, env: dict[str, str] | None = None):
     return result
 
 
+@pytest.fixture(autouse=True)
+def _limits_restored(monkeypatch):
+    """The global limit options (--max-runs ...) set the process's environment: undo it after each test."""
+    from maglevctl.domain.limits import ALL
+
+    for limit in ALL:  # setenv first: monkeypatch restores only what it saw (here: absent)
+        monkeypatch.setenv(limit.env, "1")
+        monkeypatch.delenv(limit.env)
+
+
 @pytest.fixture(scope="module")
 def local_design(tmp_path_factory):
     """A 3-maglev polygon spec from new-plant and its local design (design-local, a few seconds)."""

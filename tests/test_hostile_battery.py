@@ -265,7 +265,8 @@ def test_hostile_input(tmp_path, shared, monkeypatch, case_id, files, args, code
     from maglevctl.domain.limits import ALL
 
     for limit in ALL:  # the global options set these for the process; restored after the case
-        monkeypatch.delenv(limit.env, raising=False)
+        monkeypatch.setenv(limit.env, "1")  # (setenv first: monkeypatch restores only what it saw)
+        monkeypatch.delenv(limit.env)
     for name in SHARED:
         (tmp_path / name).write_bytes((shared / name).read_bytes())
     for name, content in files.items():
