@@ -41,10 +41,12 @@ def design_local_command(plant: Path, output: Path, plots: Path | None = None, f
     Every output path is checked before anything is computed.
     """
     from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.output import guard_directory, guard_outputs
+    from maglevctl.io.output import guard_directory, guard_not_inputs, guard_outputs
     from maglevctl.local.stage import run_design_local
 
     loaded = loaded if loaded is not None else load_spec_file(plant)
+    plot_files = [] if plots is None else local_plot_paths(loaded.spec, plots)
+    guard_not_inputs([output, *plot_files], [("plant spec", plant)])
     guard_design_output(output, force=force)
     if plots is not None:
         guard_directory(plots, "--plots directory")
@@ -108,7 +110,9 @@ def _finite(value: float) -> float | str:
 
 def print_local_summary(s: dict[str, Any]) -> None:
     from maglevctl.cli.format import format_poles
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"local H-infinity design for {s['plant']} at T0 = {s['T0'] * 1e3:g} ms")
     for r in s["actuators"]:
         typer.echo(f"  {r['actuator']}: order {r['order']}, gamma_opt {r['gamma_opt']:.5g}, "

@@ -15,13 +15,24 @@ _DEFAULT_N = 4
 _DEFAULT_ARMATURE_FRACTION = 0.8
 
 
+def _items(text: str, option: str, kind: str) -> list[str]:
+    """The comma-separated items of an option's value; an empty item ('1,,2', '1,2,') is refused, not skipped."""
+    from maglevctl.domain.errors import SpecError
+
+    parts = [part.strip() for part in text.split(",")]
+    if any(not part for part in parts):
+        raise SpecError(f"empty item in {text!r} (expected comma-separated {kind})", path=option)
+    return parts
+
+
 def _int_list(text: str | None, option: str) -> tuple[int, ...] | None:
     from maglevctl.domain.errors import SpecError
 
     if text is None:
         return None
+    parts = _items(text, option, "integers")
     try:
-        return tuple(int(part) for part in text.split(",") if part.strip())
+        return tuple(int(part) for part in parts)
     except ValueError:
         raise SpecError(f"expected comma-separated integers (got {text!r})", path=option) from None
 
@@ -31,8 +42,9 @@ def _float_list(text: str | None, option: str) -> tuple[float, ...] | None:
 
     if text is None:
         return None
+    parts = _items(text, option, "numbers")
     try:
-        return tuple(float(part) for part in text.split(",") if part.strip())
+        return tuple(float(part) for part in parts)
     except ValueError:
         raise SpecError(f"expected comma-separated numbers (got {text!r})", path=option) from None
 
@@ -77,13 +89,15 @@ def new_plant(
         from maglevctl import __version__
         from maglevctl.io.atomic import atomic_write_text
         from maglevctl.plant.generator import PolygonOptions, polygon_plant, render_plant_yaml
-        from maglevctl.domain.errors import InputFileError
+        from maglevctl.domain.errors import OutputError
         from maglevctl.domain.spec import parse_spec
+        from maglevctl.io.output import PLANT_SPEC, artefact_kind, guard_output
 
-        if output.is_dir():
-            raise InputFileError(f"{output}: is a directory")
-        if output.exists() and not force:
-            raise InputFileError(f"{output}: exists; refusing to overwrite it (use --force)")
+        if not force and artefact_kind(output) == PLANT_SPEC:
+            # Stricter than other outputs: a generated spec is edited by hand afterwards.
+            raise OutputError(f"{output}: exists (a plant spec written by new-plant, perhaps edited since); "
+                              "refusing to overwrite it (use --force)")
+        guard_output(output, force=force, what="plant spec")
         options = PolygonOptions(
             n=actuators, radius=radius, mass=mass, N=rate_ratio, delays=_int_list(delays, "--delays"),
             probabilities=_float_list(probabilities, "--probabilities"), jitter=jitter, seed=seed,
@@ -112,11 +126,13 @@ def new_plant(
         # Validate the exact text that is written (same path as every reader).
         parse_spec(text, source=str(output))
         atomic_write_text(output, text)
+        from maglevctl.domain.text import shown
+
         if json_out:
             echo_json({"output": str(output), "n_actuators": actuators, "N": rate_ratio,
                        "delays": data["network"]["delays"], "name": data["name"]})  # type: ignore[index]
         else:
-            typer.echo(f"wrote {output}: {actuators} maglevs, N = {rate_ratio}, "
+            typer.echo(f"wrote {shown(output)}: {actuators} maglevs, N = {rate_ratio}, "
                        f"delays {data['network']['delays']}")  # type: ignore[index]
 
     run(body)

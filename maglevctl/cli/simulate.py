@@ -19,7 +19,9 @@ def simulate(
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
     duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s."),
     seed: int = typer.Option(0, "--seed", help="Seed of delays, noise and parameter draws (an integer >= 0)."),
-    runs: int = typer.Option(0, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads."),
+    runs: int | None = typer.Option(
+        None, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads (>= 1) "
+                             "[default: none, one simulated run]."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address for the Monte Carlo."),
     plant_model: str = typer.Option("nonlinear", "--plant", help="nonlinear (force law, RK4) or linear (the spec's "
                                                                  "linear model, ZOH)."),
@@ -42,7 +44,12 @@ def simulate(
     """
 
     def body() -> None:
-        summary = simulate_command(plant, design, scenario, output, duration, seed, runs, scheduler, plant_model,
+        from maglevctl.domain.errors import InputFileError
+
+        if runs is not None and runs < 1:
+            # 0 would be "no Monte Carlo", which is what omitting --runs means: a typo, or a script's empty count.
+            raise InputFileError(f"--runs must be >= 1 (omit it for a single run without Monte Carlo), got {runs}")
+        summary = simulate_command(plant, design, scenario, output, duration, seed, runs or 0, scheduler, plant_model,
                                    delay_trace, noise, plots, progress=not json_out, delays=delays, force=force)
         if json_out:
             echo_json(summary)
@@ -52,14 +59,30 @@ def simulate(
     run(body)
 
 
+#: The largest --seed: it is stored in the traces file as a 64-bit signed integer.
+MAX_SEED = 2**63 - 1
+
+#: The largest delay-trace file: one small integer per remote period, so even
+#: an hour at 1 kHz is a few hundred kB.
+MAX_DELAY_TRACE_BYTES = 64 * 1024 * 1024
+
+
 def read_delay_trace(path: Path) -> list[int]:
     """Delays from a text file: integers separated by whitespace or commas, '#' comments."""
     from maglevctl.domain.errors import InputFileError
 
+    from maglevctl.io.inputs import require_input_file
+
+    require_input_file(path, "delay trace file")
+    if path.stat().st_size > MAX_DELAY_TRACE_BYTES:
+        raise InputFileError(f"{path}: delay trace of {path.stat().st_size} bytes exceeds "
+                             f"{MAX_DELAY_TRACE_BYTES} bytes (one delay per remote period)")
     try:
         text = path.read_text(encoding="utf-8")
-    except (FileNotFoundError, IsADirectoryError):
+    except FileNotFoundError:
         raise InputFileError(f"{path}: no such delay trace file") from None
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{path}: not a UTF-8 text delay trace ({exc.reason} at byte {exc.start})") from None
     out = []
     for lineno, line in enumerate(text.splitlines(), 1):
         for tok in line.split("#", 1)[0].replace(",", " ").split():
@@ -92,7 +115,7 @@ def simulate_command(
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.domain.embedded import spec_of_design
     from maglevctl.domain.limits import DURATION_S, RUNS, check_value
-    from maglevctl.io.output import guard_directory, guard_output
+    from maglevctl.io.output import guard_directory, guard_not_inputs, guard_output
 
     if plant_model not in ("nonlinear", "linear"):
         raise InputFileError(f"--plant must be 'nonlinear' or 'linear', got '{plant_model}'")
@@ -100,6 +123,8 @@ def simulate_command(
         raise InputFileError(f"--runs must be >= 0, got {runs}")
     if seed < 0:
         raise InputFileError(f"--seed must be an integer >= 0, got {seed}")
+    if seed > MAX_SEED:
+        raise InputFileError(f"--seed must be at most {MAX_SEED} (2**63 - 1, stored in the traces file), got {seed}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputFileError(f"--duration must be > 0 [s], got {duration}")
     if duration is not None:
@@ -107,6 +132,10 @@ def simulate_command(
     check_value(runs, RUNS, "--runs")
     if scheduler is not None and runs == 0:
         raise InputFileError("--scheduler runs the Monte Carlo: give --runs K as well")
+    plot_files = [] if plots is None else [plots / f"{scenario}.png"] + (
+        [plots / f"{scenario}_monte_carlo.png"] if runs > 0 else [])
+    guard_not_inputs([output, *plot_files],
+                     [("plant spec", plant), ("design file", design_path), ("delay trace", delay_trace)])
     guard_output(output, force=force, what="traces file")
     if plots is not None:
         guard_directory(plots, "--plots directory")
@@ -297,7 +326,9 @@ def monte_carlo_summary(mc: Any, scheduler: str | None, plant_model: str) -> dic
 def print_summary(s: dict[str, Any]) -> None:
     """The human-readable simulate summary (the same for ``simulate`` and ``pipeline``)."""
     from maglevctl.cli.format import fmt_mm
+    from maglevctl.domain.text import shown_all
 
+    s = shown_all(s)  # names and paths from the input, non-printables escaped
     def mm(x: float | None) -> str:
         return fmt_mm(x, 4, "f")
 

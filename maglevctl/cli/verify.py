@@ -77,10 +77,14 @@ def verify_command(design: Path, output: Path | None, plant: Path | None, requir
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.io.certificate import with_array_hashes, write_certificate
     from maglevctl.io.design_h5 import design_array_digests, read_design
-    from maglevctl.io.output import guard_output
+    from maglevctl.io.output import guard_not_inputs, guard_output
+
+    from maglevctl.io.inputs import require_input_file
 
     required = parse_required(require)
+    require_input_file(design, "design file")  # before naming its certificate after it
     out = output if output is not None else default_certificate_path(design)
+    guard_not_inputs([out], [("design file", design), ("plant spec", plant)])
     guard_output(out, force=force, what="certificate")
     d = read_design(design)
     if loaded is None and plant is not None:
@@ -105,6 +109,9 @@ def raise_if_failed(result: dict[str, Any]) -> None:
 
 def print_verify(result: dict[str, Any]) -> None:
     """The human-readable verify summary (the same for ``verify`` and ``pipeline``)."""
+    from maglevctl.domain.text import shown_all
+
+    result = shown_all(result)  # names and paths from the input, non-printables escaped
     for c in result["certificate"]["checks"]:
         flag = "PASS" if c["passed"] else "FAIL"
         gate = "required" if c["required"] else "info"

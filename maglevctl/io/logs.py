@@ -97,11 +97,14 @@ def _check(path: Path, columns: dict[str, np.ndarray]) -> None:
 def _read_hdf5(path: Path, position_units: str | None) -> QLogData:
     import h5py
 
+    from maglevctl.io.hdf5 import cause, probe, reading
+
+    probe(path, "log file")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        raise _fail(path, f"not a readable HDF5 file ({exc})") from exc
-    with f:
+        raise _fail(path, f"not a readable HDF5 file ({cause(exc)})") from None
+    with reading(path, "log file"), f:
         columns: dict[str, np.ndarray] = {}
         for name in COLUMNS:
             if name not in f:
@@ -191,9 +194,14 @@ def read_q_log(path: str | os.PathLike[str], position_units: str | None = None) 
     """
     from maglevctl.domain.limits import LOG_MB, check_file_size
 
+    from maglevctl.io.inputs import input_problem
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists() and not p.is_symlink():
         raise _fail(p, "no such file")
+    problem = input_problem(p, "log")
+    if problem is not None:
+        raise InputFileError(problem)
     check_file_size(p, LOG_MB, "log")
     suffix = p.suffix.lower()
     if suffix in HDF5_SUFFIXES:
