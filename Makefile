@@ -29,8 +29,13 @@ demo: $(STAMP)
 		-o $(OUT)/traces/single.h5 --plots $(OUT)/plots/single
 	$(BIN)/maglevctl pipeline plants/triple_maglev.yaml -o $(OUT)
 
+# Two workers, one test file each at a time (pytest-xdist --dist loadfile): a file's module and
+# session fixtures are built once per worker that runs it, and the suite fits its 10 minutes on
+# the 2-core machine.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
