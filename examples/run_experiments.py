@@ -4,7 +4,7 @@ Usage::
 
     python examples/run_experiments.py [OUTDIR] [--duration S]
 
-Writes design files, traces.h5 per scenario, PNG plots and experiments.json
+Writes design files (the single maglev's is single_design.h5), traces <scenario>.h5, PNG plots and experiments.json
 to OUTDIR (default ``experiments_out``).  The designs are the ones
 ``maglevctl design-local`` and ``maglevctl design-remote`` write (certified
 gridded-LMI remote gains, with and without the remote integrator, at the
@@ -34,14 +34,14 @@ def main(argv: list[str] | None = None) -> dict:
     out: Path = args.outdir
     out.mkdir(parents=True, exist_ok=True)
     single, triple = ROOT / "plants" / "single_maglev.yaml", ROOT / "plants" / "triple_maglev.yaml"
-    write_design(out / "single.h5", run_design_local(load_spec_file(single)).design)
+    write_design(out / "single_design.h5", run_design_local(load_spec_file(single)).design)
     loaded = load_spec_file(triple)
     local = run_design_local(loaded).design
     designs = {}
     for integral in (False, True):
         designs[integral] = out / f"triple_remote{'_integral' if integral else ''}.h5"
         write_design(designs[integral], run_design_remote(loaded.spec, local, integral=integral, per_delay=False).design)
-    runs = [("single", single, out / "single.h5"), ("local-only", triple, designs[False]),
+    runs = [("single", single, out / "single_design.h5"), ("local-only", triple, designs[False]),
             ("local-only-integral", triple, designs[False]), ("hierarchical", triple, designs[False]),
             ("hierarchical-integral", triple, designs[True])]
     report = {}
