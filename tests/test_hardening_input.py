@@ -569,3 +569,32 @@ def test_a_design_with_foreign_arrays_is_corrupt(work, change, cause):
                  ["design-remote", work / "plant.yaml", bad, "-o", work / "out.h5"]):
         line = _refused(work, args)
         assert line == f"Error: corrupt design file: {bad} ({cause})"
+
+
+def test_a_large_design_is_estimated_and_refused_above_the_limit_before_any_solve(tmp_path):
+    """Issue 26: N = 50 with delays 1..49 started solving without any estimate.  The estimate is the
+    measured cost of one solve (2.0 s CPU at 46 states, 3 delays; exponent 4.6) times the solve count;
+    here 21 states and 49 delays: 0.667 * 49 * (21/46)^4.6 * 138 = 1.2e2 s."""
+    import math
+
+    import yaml as _yaml
+
+    from maglevctl.domain.limits import design_time_estimate
+
+    spec = _yaml.safe_load((ROOT / "plants" / "triple_maglev.yaml").read_text())
+    spec["sampling"]["N"] = 50
+    spec["network"]["delays"] = list(range(1, 50))
+    spec["network"].pop("probabilities", None)
+    path = tmp_path / "n50.yaml"
+    path.write_text(_yaml.safe_dump(spec, sort_keys=False))
+    expected = (2.0 / 3.0) * 49 * (21 / 46) ** 4.6 * (12 + 6 + 120)
+    assert math.isclose(design_time_estimate(21, 49, True).seconds, expected, rel_tol=1e-12)
+    out = tmp_path / "d.h5"
+    result = CliRunner().invoke(app, ["--max-design-s", "10", "design-remote", str(path), "-o", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == (
+        f"Error: design-remote: 21 lifted states, 49 delay(s): about {expected:.2g} s of solves (an order of "
+        "magnitude, from the measured cost of one solve), above the limit of 10 s; fewer delays (network.policy: "
+        "buffered) or a smaller N shrink it, or raise it with 'maglevctl --max-design-s VALUE <command>' or "
+        "MAGLEVCTL_MAX_DESIGN_S")
+    assert not out.exists()

@@ -133,6 +133,7 @@ def design_remote_command(
         solver=None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper()),
         per_delay=per_delay, on_step=_progress if progress else None,
         policy=policy, objective=objective, certificate=certificate,
+        on_estimate=_estimate if progress else None,
     )
     # A decay-rate design (remote_design.deployable false, theta_design, another policy's objective) carries
     # no attenuation or amplitude certificate, so verify's default gate refuses it by construction: the
@@ -202,6 +203,10 @@ def _compare(plant: Path, design: Path | None, integral: bool | None, solver: st
         echo_json({"plant": loaded.spec.name, "rows": rows})
     else:
         print_comparison(loaded.spec.name, rows)
+
+
+def _estimate(estimate: Any) -> None:
+    typer.echo(f"design-remote: {estimate.describe()}", err=True)
 
 
 def _progress(step: Any) -> None:

@@ -45,6 +45,8 @@ def main(
     max_duration_s: float | None = typer.Option(
         None, "--max-duration-s", help="Longest simulate --duration [s] [default: 3600]."),
     max_runs: int | None = typer.Option(None, "--max-runs", help="Most simulate --runs [default: 1000000]."),
+    max_design_s: float | None = typer.Option(
+        None, "--max-design-s", help="Longest estimated design-remote [s] [default: 3600]."),
 ) -> None:
     """maglevctl: identify, design-local, design-remote, verify, codegen, simulate."""
     STATE["debug"] = debug
@@ -52,7 +54,7 @@ def main(
     # Dask worker or a subprocess sees the same ones.
     for env, value in (("MAGLEVCTL_MAX_SPEC_KB", max_spec_kb), ("MAGLEVCTL_MAX_LOG_MB", max_log_mb),
                        ("MAGLEVCTL_MAX_MEMORY_MB", max_memory_mb), ("MAGLEVCTL_MAX_DURATION_S", max_duration_s),
-                       ("MAGLEVCTL_MAX_RUNS", max_runs)):
+                       ("MAGLEVCTL_MAX_RUNS", max_runs), ("MAGLEVCTL_MAX_DESIGN_S", max_design_s)):
         if value is not None:
             os.environ[env] = repr(value)
 

@@ -58,7 +58,52 @@ DURATION_S = Limit("MAGLEVCTL_MAX_DURATION_S", 3600.0, "s", "--max-duration-s")
 #: Monte Carlo runs of one command.
 RUNS = Limit("MAGLEVCTL_MAX_RUNS", 1_000_000.0, "runs", "--max-runs")
 
-ALL: tuple[Limit, ...] = (SPEC_KB, LOG_MB, MEMORY_MB, DURATION_S, RUNS)
+#: Estimated time of one design-remote (:func:`design_time_estimate`): the rig's is seconds, a
+#: 12-maglev platform's minutes; an hour refuses only what would run far longer than anything here.
+DESIGN_S = Limit("MAGLEVCTL_MAX_DESIGN_S", 3600.0, "s", "--max-design-s")
+
+ALL: tuple[Limit, ...] = (SPEC_KB, LOG_MB, MEMORY_MB, DURATION_S, RUNS, DESIGN_S)
+
+#: One margin solve of the decay-rate LMI with 3 delays took 2.0 s CPU at 46 lifted states and
+#: 10.5 s at 66 (benchmarks/README.md, bench_ipm): t = c * delays * states^p with p = 4.6.
+SOLVE_EXPONENT = 4.6
+SOLVE_SECONDS_AT_46 = 2.0 / 3.0
+
+#: Solves of one design, in units of one common-LMI solve over every delay: about 12 for the
+#: decay-rate search, 6 per delay alone (at 1/|D| of the cost each), and the deployable search's
+#: ~10 solves over up to 4 scenario plants of ~3 blocks per delay.  The sum reproduces the rig's
+#: measured 7.7 s (21 states, 3 delays: estimated 7.6 s).
+SOLVES_DECAY = 12
+SOLVES_PER_DELAY_ALONE = 6
+SOLVES_DEPLOYABLE = 10 * 4 * 3
+
+
+@dataclass(frozen=True)
+class DesignEstimate:
+    """Size and time of one design-remote, estimated before any solve."""
+
+    states: int
+    delays: int
+    seconds: float
+
+    def describe(self) -> str:
+        return (f"{self.states} lifted states, {self.delays} delay(s): about {self.seconds:.2g} s of solves "
+                "(an order of magnitude, from the measured cost of one solve)")
+
+
+def design_time_estimate(states: int, delays: int, deployable: bool) -> DesignEstimate:
+    """Order-of-magnitude time of design-remote for ``states`` lifted states and ``delays`` delays."""
+    one = SOLVE_SECONDS_AT_46 * delays * (states / 46.0) ** SOLVE_EXPONENT
+    solves = SOLVES_DECAY + SOLVES_PER_DELAY_ALONE + (SOLVES_DEPLOYABLE if deployable else 0)
+    return DesignEstimate(states=states, delays=delays, seconds=one * solves)
+
+
+def check_design_estimate(estimate: DesignEstimate) -> None:
+    """Refuse a design whose estimated time exceeds :data:`DESIGN_S`."""
+    cap = DESIGN_S.value()
+    if estimate.seconds > cap:
+        raise LimitError(f"design-remote: {estimate.describe()}, above the limit of {number(cap)} s; fewer delays "
+                         f"(network.policy: buffered) or a smaller N shrink it, or {_raise_hint(DESIGN_S)}")
 
 
 def _raise_hint(limit: Limit) -> str:

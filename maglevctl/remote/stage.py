@@ -58,8 +58,13 @@ def run_design_remote(
     policy: str | None = None,
     objective: str | None = None,
     certificate: str | None = None,
+    on_estimate=None,
 ) -> RemoteStage:
     """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (docs/method.md §4).
+
+    Before any solve the problem's size and time are estimated
+    (:func:`maglevctl.domain.limits.design_time_estimate`): above ``MAGLEVCTL_MAX_DESIGN_S`` it is
+    refused (LimitError), else ``on_estimate(estimate)`` is called with it.
 
     ``policy``, ``objective``, ``certificate`` default to the spec's
     ``network.policy``, ``remote_design.objective`` and
@@ -75,6 +80,13 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
+    # Size and time before any solve: refused above the limit, else told to the caller.
+    from maglevctl.domain.limits import check_design_estimate, design_time_estimate
+
+    estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), opts.deployable)
+    check_design_estimate(estimate)
+    if on_estimate is not None:
+        on_estimate(estimate)
     from maglevctl.remote import policies
 
     pol = policies.resolve(spec, policy, objective, certificate)
