@@ -463,3 +463,19 @@ def test_report_renders_checks_fields_and_monte_carlo_it_does_not_know(rig_build
             "design.h5:/remote/future_limit[0]", "traces/hierarchical.h5:/monte_carlo@stays_up_share"} <= srcs
     assert 'data-verdict="FAIL"' in html_text
     assert 'aria-label="mc-hierarchical"' in html_text
+
+
+def test_a_corrupt_traces_file_is_one_line(rig_build, tmp_path):
+    """Issue 26: corrupt HDF5 inputs are one line, traces included (the report reads them)."""
+    import shutil
+
+    build = tmp_path / "build"
+    shutil.copytree(rig_build, build)
+    traces = build / "traces" / "hierarchical.h5"
+    data = bytearray(traces.read_bytes())
+    data[0x30] ^= 0xFF  # the root object header (as the design-file test flips)
+    traces.write_bytes(bytes(data))
+    got = CliRunner().invoke(app, ["report", str(build), "-o", str(tmp_path / "r.html")])
+    assert got.exit_code == 2, got.output
+    assert got.stderr.strip().startswith(f"Error: corrupt traces file: {traces} ("), got.stderr
+    assert not (tmp_path / "r.html").exists()

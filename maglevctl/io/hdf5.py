@@ -20,6 +20,9 @@ from collections.abc import Iterator
 from maglevctl.domain.errors import InputFileError, MaglevError
 
 #: What h5py (and reading its values) raises on a damaged or foreign file.
+#: The first bytes of every HDF5 file written without a user block (h5py's default).
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
 CORRUPT_ERRORS: tuple[type[BaseException], ...] = (
     OSError, KeyError, RuntimeError, ValueError, TypeError, IndexError, AttributeError, UnicodeDecodeError,
     OverflowError,
@@ -127,3 +130,11 @@ def probe(path: str | os.PathLike[str], what: str) -> None:
     if os.WIFSIGNALED(status):
         raise InputFileError(f"corrupt {what}: {path} (the HDF5 library crashed reading it, signal "
                              f"{os.WTERMSIG(status)})")
+
+
+def check_readable(path: str | os.PathLike[str], what: str) -> None:
+    """The whole file read once (:func:`probe` in a child, then in this process): a crash, a hang or an
+    h5py error anywhere in it is ``corrupt <what>: <path> (<cause>)`` before any reader touches it."""
+    probe(path, what)
+    with reading(path, what):
+        _walk(path)

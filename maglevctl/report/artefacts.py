@@ -158,11 +158,14 @@ class H5View:
 
         self.path = path
         self.rel = rel
-        try:
-            with h5py.File(path, "r"):
-                pass
-        except OSError:
-            raise InputFileError(f"{path}: not an HDF5 file") from None
+        from maglevctl.io.hdf5 import HDF5_SIGNATURE, check_readable
+
+        with open(path, "rb") as fh:
+            signed = fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
+        if not signed:
+            raise InputFileError(f"{path}: not an HDF5 file")
+        # A damaged traces or design file is one line before the page reads any of it.
+        check_readable(path, "traces file" if rel.startswith("traces") else "design file")
 
     def _file(self) -> Any:
         import h5py
