@@ -49,6 +49,7 @@ def _one_error_line(result) -> str:
     lines = [line for line in text.splitlines() if line.strip()]
     assert len(lines) == 1, text
     assert lines[0].startswith("Error: "), text
+    assert "internal error" not in lines[0], text
     return lines[0]
 
 

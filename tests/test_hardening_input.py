@@ -35,18 +35,7 @@ def _tree(root: Path) -> dict[str, str]:
     return out
 
 
-def _cli(args: list, env: dict[str, str] | None = None):
-    return CliRunner().invoke(app, [str(a) for a in args], env=env)
-
-
-def _one_error_line(result) -> str:
-    text = result.stderr
-    assert "Traceback" not in text and "Traceback" not in result.stdout, text
-    lines = [line for line in text.splitlines() if line.strip()]
-    assert len(lines) == 1, text
-    assert lines[0].startswith("Error: "), text
-    assert "internal error" not in lines[0], text
-    return lines[0]
+from tests.test_hardening_battery import _cli, _one_error_line  # noqa: E402  (one copy of the CLI helpers)
 
 
 def _refused(root: Path, args: list, code: int = 2, env: dict[str, str] | None = None) -> str:
