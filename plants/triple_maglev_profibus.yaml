@@ -91,13 +91,10 @@ remote_design:
   theta_search_max: 200.0
   tolerance: 0.1
   backoff: 0.9
-  # The written gain is designed at 25 1/s, just above the local loop's own
-  # rate (open loop 21.6 1/s), not at backoff times the largest certified rate (~42 1/s): the
-  # margin-optimal gain grows from ||F|| ~ 5e2 at 25 1/s to ~ 7e3 at 42 1/s,
-  # and with the sensor noise of kalman.W the 42 1/s gain saturates the
-  # amplifiers and the platform falls (docs/simulate.md). The remote
-  # level's value here is offset removal and coordination, not decay rate.
-  theta_design: 25.0
+  # The written gain is the deployable one, as on plants/triple_maglev.yaml
+  # (docs/remote-design.md): verify's default gate requires its attenuation,
+  # amplitude and robustness certificates, which a gain at a fixed
+  # theta_design does not carry.
   integral: false
 
 disturbances:

@@ -134,9 +134,8 @@ def test_pipeline_from_the_bus_model(tmp_path):
     remote = read_design(design).remote
     assert tuple(remote.delays) == model.delays
     assert tuple(remote.probabilities) == pytest.approx(model.probabilities, rel=1e-12)
-    # The spec asks for the decay-rate gain (theta_design): its gate is the state-feedback certificate.
-    r = _invoke("verify", str(design), "--plant", str(PROFIBUS_SPEC), "-o", str(tmp_path / "certificate.json"),
-                "--require", "model_match,spectral_radius,lyapunov_exact,mean_square")
+    # The deployable design (the spec's default): verify's default gate.
+    r = _invoke("verify", str(design), "--plant", str(PROFIBUS_SPEC), "-o", str(tmp_path / "certificate.json"))
     assert r.exit_code == 0, r.output
     r = _invoke("simulate", str(PROFIBUS_SPEC), str(design), "--scenario", "hierarchical", "--delays", "bus",
                 "--duration", "1.5", "-o", str(tmp_path / "traces.h5"), "--json")
