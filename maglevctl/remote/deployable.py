@@ -435,8 +435,12 @@ def binding_requirement(models: Sequence[ScenarioModel], D: Array, theta: float,
                     "relax remote_design.attenuation_ratio or reference_limit / voltage_noise_margin")
         return ("the decay under delay switching itself fails on these scenario plants with one common "
                 "Lyapunov function: the method, not a requirement, is what fails here")
+    if att_ok and amp_ok:
+        return ("the attenuation bound and the amplitude bounds each bind (without either a gain exists)"
+                + _by_how_much(models, D, theta, T, req, steps) + ": relax remote_design.attenuation_ratio, "
+                "or reference_limit / voltage_noise_margin")
     if not amp_ok:
-        return (f"the attenuation bound binds (without it a gain exists)"
+        return ("the attenuation bound binds (without it a gain exists)"
                 + _by_how_much(models, D, theta, T, req, steps) + ": relax remote_design.attenuation_ratio "
                 "(attenuation_ratio_integral with the remote integrator)")
     return (f"the amplitude bounds |r| <= {np.max(req.r_max):.3g} V, |v| <= {np.min(req.v_max):.3g} V bind "
