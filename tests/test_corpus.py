@@ -32,6 +32,10 @@ from bench_corpus import CORPUS  # noqa: E402
 #: The cheapest cases that still cover a generated polygon and an edited rig.
 IN_SUITE = ("polygon3", "rig-R+25%")
 
+#: Platforms on which a requirement is unattainable (docs/remote-design.md, "Platforms beyond the
+#: rig"): design-remote must refuse them with the binding requirement named, exit 2, nothing written.
+UNATTAINABLE = {"rig-N6": "the attenuation bound binds (without it a gain exists), 1.25 x it"}
+
 FULL = os.environ.get("MAGLEVCTL_CORPUS", "") == "full"
 
 
@@ -47,6 +51,11 @@ def test_the_default_route_passes_the_gate(name, tmp_path):
     spec = CORPUS[name](tmp_path)
     design = tmp_path / "design.h5"
     made = _cli(["design-remote", spec, "-o", design, "--no-per-delay", "--json"])
+    if name in UNATTAINABLE:
+        assert made.exit_code == 2, made.output
+        assert UNATTAINABLE[name] in json.loads(made.stderr.strip().splitlines()[-1])["error"]["message"]
+        assert not design.exists()
+        return
     assert made.exit_code == 0, made.output
     assert json.loads(made.stdout)["gate_check"] == "passed"
     checked = _cli(["verify", design, "--plant", spec, "-o", tmp_path / "certificate.json"])
