@@ -100,6 +100,8 @@ class ArtefactDir:
         if not self.root.is_dir():
             raise InputFileError(f"{self.root}: no such build directory")
         self._json: dict[str, Any] = {}
+        # One view per HDF5 artefact: a view reads its whole file once when made (the corrupt-file check).
+        self._h5: dict[str, H5View] = {}
 
     def exists(self, rel: str) -> bool:
         return (self.root / rel).is_file()
@@ -130,10 +132,12 @@ class ArtefactDir:
 
     def h5(self, rel: str) -> H5View | None:
         """An HDF5 artefact, or None when absent."""
-        path = self.root / rel
-        if not path.is_file():
-            return None
-        return H5View(path, rel)
+        if rel not in self._h5:
+            path = self.root / rel
+            if not path.is_file():
+                return None
+            self._h5[rel] = H5View(path, rel)
+        return self._h5[rel]
 
     def files(self, exclude: tuple[str, ...] = ()) -> list[tuple[str, int, str]]:
         """(relative path, size in bytes, sha256) of every file below the root, sorted.
