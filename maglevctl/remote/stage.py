@@ -80,13 +80,6 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    # Size and time before any solve: refused above the limit, else told to the caller.
-    from maglevctl.domain.limits import check_design_estimate, design_time_estimate
-
-    estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), opts.deployable)
-    check_design_estimate(estimate)
-    if on_estimate is not None:
-        on_estimate(estimate)
     from maglevctl.remote import policies
 
     pol = policies.resolve(spec, policy, objective, certificate)
@@ -102,6 +95,14 @@ def run_design_remote(
     # (docs/policies.md).
     deployable = opts.deployable and opts.theta_design is None and pol.objective == "worst-case" \
         and pol.certificate == "common"
+    # Size and time before the first solve (of the pairs the policy keeps, and the search it runs):
+    # refused above the limit, else told to the caller.
+    from maglevctl.domain.limits import check_design_estimate, design_time_estimate
+
+    estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), deployable)
+    check_design_estimate(estimate)
+    if on_estimate is not None:
+        on_estimate(estimate)
     if deployable and blocks is None:
         # theta_max of the decay-rate LMI alone bounds the deployable search; its gain is not written
         common_kw["resolve"] = False
