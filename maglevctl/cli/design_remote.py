@@ -136,16 +136,21 @@ def design_remote_command(
         on_estimate=_estimate if progress else None,
     )
     # A decay-rate design (remote_design.deployable false, theta_design, another policy's objective) carries
-    # no attenuation or amplitude certificate, so verify's default gate refuses it by construction: the
-    # user asked for it, and the summary says so instead of refusing to write it.
-    deployable = stage.design.remote.gamma is not None
-    if gate_check and deployable:
+    # no attenuation or amplitude certificate, so verify's default gate refuses it by construction
+    # (export.gate.design_problem, codegen's own test of that): the user asked for it, and the summary says
+    # so instead of refusing to write it.
+    from maglevctl.export.gate import design_problem
+
+    certifiable = design_problem(stage.design) is None
+    if gate_check and certifiable:
         gate_preflight(loaded, stage.design)
     write_design_output(out, stage.design, note_replaced=note_replaced)
     summary = remote_summary(loaded.spec, stage)
-    summary["gate_check"] = ("passed" if gate_check and deployable else "not run (--no-gate-check)" if deployable
-                             else "not run: a decay-rate design, which verify's default gate refuses (it needs the "
-                                  "deployable design's attenuation and amplitude certificates)")
+    if not certifiable:
+        summary["gate_check"] = ("not run: a decay-rate design, which verify's default gate refuses (it needs the "
+                                 "deployable design's attenuation and amplitude certificates)")
+    else:
+        summary["gate_check"] = "passed" if gate_check else "not run (--no-gate-check)"
     if tradeoff:
         from maglevctl.remote.stage import rate_tradeoff
 
