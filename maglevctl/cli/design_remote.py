@@ -393,7 +393,8 @@ def print_remote_summary(s: dict[str, Any]) -> None:
             typer.echo(f"    {row['theta']:>11.2f}  {_f(row['gamma_m'] and row['gamma_m'] * 1e3, '10.4g')}  "
                        f"{_f(row['gain_norm'], '9.4g')}  "
                        f"{_f(row['static_load_offset_m'] and row['static_load_offset_m'] * 1e3, '11.3g')}  "
-                       f"{_f(row['amplitude_margin'], '8.1%')}  {_f(row['robust_share'], '6.0%')}")
+                       f"{_f(row['amplitude_margin'], '8.1%')}  {_f(row['robust_share'], '6.0%')}"
+                       + ("" if row.get("solved", True) else "  (above a failed rate: not solved)"))
     elif s.get("tradeoff"):
         typer.echo("  rate against gain (certified gains, one solve each; choose remote_design.theta_design):")
         typer.echo(f"    {'theta [1/s]':>11}  {'||F||_2':>9}  {'max rho':>7}  {'static offset':>13}")

@@ -165,6 +165,14 @@ def certificate_problem(cert: Mapping[str, Any], where: str, design: Design, des
     return None
 
 
+#: Re-runs of the gate already made in this process: (design sha256, gate checks) -> problem or None.
+#: The sha256 is that of the design's stored arrays (:func:`maglevctl.io.design_h5.design_array_digests`),
+#: which are all the checks read, so a design exported to several targets in one process (the
+#: pipeline: C and LabVIEW) is re-checked once; a new process re-checks it again.
+_RECHECKED: dict[tuple[str, tuple[str, ...]], str | None] = {}
+_RECHECKED_MAX = 16
+
+
 def recheck_problem(design: Design, design_sha256: str) -> str | None:
     """Re-run every check of the gate on the design about to be exported; the problem, or None."""
     from maglevctl.certify.stage import verify_design
@@ -172,11 +180,16 @@ def recheck_problem(design: Design, design_sha256: str) -> str | None:
     problem = design_problem(design)
     if problem is not None:
         return problem
-    result = verify_design(design, design_sha256, None, gate_checks(design))
-    if not result.passed:
-        return (f"re-running {_gate_text(design)} on this design failed ({', '.join(result.failed)}), whatever "
-                "the certificate says")
-    return None
+    checks = tuple(gate_checks(design))
+    key = (design_sha256, checks)
+    if key not in _RECHECKED:
+        result = verify_design(design, design_sha256, None, checks)
+        if len(_RECHECKED) >= _RECHECKED_MAX:
+            _RECHECKED.pop(next(iter(_RECHECKED)))
+        _RECHECKED[key] = None if result.passed else (
+            f"re-running {_gate_text(design)} on this design failed ({', '.join(result.failed)}), whatever "
+            "the certificate says")
+    return _RECHECKED[key]
 
 
 def gate_result(design: Design, problem: str | None, path: Path | None, cert_sha: str | None,

@@ -388,11 +388,16 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
     observer-based loop's static offset at the most probable delay, the
     amplitude headroom on the design set and the share of the scenario check
     set it passes with the *unrelaxed* requirements.  Rates whose solve fails
-    are reported with ``gamma_m = None``.
+    are reported with ``gamma_m = None``; so are the rates above the first
+    one that fails, without a solve (``solved: False``): a gain that meets
+    the blocks at a rate meets them at every lower rate (the decay block only
+    loosens and no other block depends on theta), so a rate above a failed
+    one fails too, the rule the deployable bisection itself uses.
     """
     from dataclasses import replace
 
     from maglevctl.domain.controllers import most_probable_delay
+    from maglevctl.domain.parallel import default_workers, fork_map
     from maglevctl.remote import deployable as dp
     from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
     from maglevctl.remote.scenario_models import scenario_model
@@ -410,14 +415,19 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
         return []
     opts = spec.remote_design
     scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-    checks = [scenario_model(spec, design.local, r.integral, sc, tuple(r.delays)) for sc in scen]
+    checks = None  # the scenario plants, built on the first rate that has a gain to check
     rows = []
+    failed = False
     for theta in np.linspace(dep.theta, hi, points):
-        got = dp.solve_at_rate(dep.models, D, float(theta), T, relaxed)
         row: dict = {"theta": float(theta), "gamma_m": None, "gain_norm": None, "static_load_offset_m": None,
-                     "amplitude_margin": None, "robust_share": None}
-        if got is not None and got[2] > 0 and dp.passes(dp.check_design(dep.models, got[0], got[1], float(theta), T,
-                                                                         relaxed, D)):
+                     "amplitude_margin": None, "robust_share": None, "solved": not failed}
+        if failed:
+            rows.append(row)
+            continue
+        got = dp.solve_at_rate(dep.models, D, float(theta), T, relaxed)
+        failed = not (got is not None and got[2] > 0
+                      and dp.passes(dp.check_design(dep.models, got[0], got[1], float(theta), T, relaxed, D)))
+        if not failed:
             F, X = got[0], got[1]
             row["gamma_m"] = max(dp.brl_gamma(m, d, X, F) for m in dep.models for d in m.A)
             row["gain_norm"] = float(np.linalg.norm(F, 2))
@@ -425,8 +435,11 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
             if spec.disturbances.load is not None:
                 pred = static_prediction(spec, design.local, replace(r, F=F), design.kalman)
                 row["static_load_offset_m"] = pred.hierarchical_z.get(most_probable_delay(r))
+            if checks is None:
+                checks = fork_map(lambda sc: scenario_model(spec, design.local, r.integral, sc, tuple(r.delays)),
+                                  scen, default_workers())
             scenario_check = deployed_scenario_check(req, T, opts.robust_decay_min)
-            ok = [scenario_check(c, F, X)[0] for c in checks]
+            ok = fork_map(lambda c: scenario_check(c, F, X)[0], checks, default_workers())
             row["robust_share"] = float(np.mean(ok)) if ok else None
         rows.append(row)
     return rows

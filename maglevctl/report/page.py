@@ -362,8 +362,10 @@ def remote_section(art: ArtefactDir) -> dict[str, Any] | None:
                 # the deployable design's Pareto table (remote.stage.deployable_tradeoff)
                 # gamma_m null: no deployable gain at that rate (the solve failed or its gain failed the check)
                 def none(r: Val) -> list[Markup]:
+                    why = ("no deployable gain at this rate" if r.value.get("solved", True) else
+                           "none: above a rate with no deployable gain (not solved)")
                     return [Markup(f'<span class="na" data-src="{escape(r["gamma_m"].src)}" data-null="1">'
-                                   'no deployable gain at this rate</span>')] + \
+                                   f'{why}</span>')] + \
                         [Markup(f'<span class="na">{NOT_APPLICABLE}</span>')] * 4
 
                 rows_t = [[num(r["theta"])] + (none(r) if r["gamma_m"].value is None else
