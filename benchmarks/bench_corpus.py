@@ -90,7 +90,7 @@ def _copy(path: Path):
 CORPUS = {
     "rig": _copy(RIG),
     **{f"polygon{n}": _polygon(n) for n in range(3, 9)},
-    **{f"polygon{n}-jitter": _polygon(n, 0.02) for n in (3, 4, 6, 8)},
+    **{f"polygon{n}-jitter": _polygon(n, 0.02) for n in range(3, 9)},
     **{f"rig-{k}{'+' if f > 1 else '-'}25%": _rig_edit(_scale_actuators(k, f)) for k in ("R", "L", "K1")
        for f in (1.25, 0.75)},
     "rig-mass+20%": _rig_edit(_scale_mass(1.2)),

@@ -50,21 +50,56 @@ def printed_spec():
     return load_spec(PLANTS / "triple_maglev_paper_printed.yaml")
 
 
-def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -> Path:
-    """The paper's hierarchical design, built once per session (design-local + design-remote);
-    ``policy="buffered"``: under the buffered delay policy (one lifted pair at d_max)."""
-    from maglevctl.io.design_h5 import write_design
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.local.stage import run_design_local
-    from maglevctl.remote.stage import run_design_remote
+def shared_artefact(tmp_path_factory, key: str, build) -> Path:
+    """A folder ``build(folder)`` fills once per test run, shared by the pytest-xdist workers.
 
-    loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
-    local = run_design_local(loaded).design
-    stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False, policy=policy)
-    folder = tmp_path_factory.mktemp("paper" if policy is None else policy)
-    path = folder / ("design_integral.h5" if integral else "design.h5")
-    write_design(path, stage.design)
-    return path
+    ``make test`` runs two workers; a session fixture alone is built once per worker that needs
+    it.  Here the first worker to ask builds into the run's common temporary folder under a file
+    lock, and the others wait for it and read the same files (the build is deterministic, so it
+    does not matter which worker made it).  Without xdist it is an ordinary session folder.
+    """
+    import fcntl
+
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        folder = tmp_path_factory.mktemp(key)
+        build(folder)
+        return folder
+    root = tmp_path_factory.getbasetemp().parent
+    folder = root / f"shared-{key}"
+    with open(root / f"shared-{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not (folder / ".built").exists():
+                if folder.exists():  # a build that failed in another worker: start again
+                    import shutil
+
+                    shutil.rmtree(folder)
+                folder.mkdir()
+                build(folder)
+                (folder / ".built").write_text("")
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return folder
+
+
+def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -> Path:
+    """The paper's hierarchical design, built once per test run (design-local + design-remote);
+    ``policy="buffered"``: under the buffered delay policy (one lifted pair at d_max)."""
+    name = "design_integral.h5" if integral else "design.h5"
+
+    def build(folder: Path) -> None:
+        from maglevctl.io.design_h5 import write_design
+        from maglevctl.domain.spec import load_spec_file
+        from maglevctl.local.stage import run_design_local
+        from maglevctl.remote.stage import run_design_remote
+
+        loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
+        local = run_design_local(loaded).design
+        stage = run_design_remote(loaded.spec, local, integral=integral, per_delay=False, policy=policy)
+        write_design(folder / name, stage.design)
+
+    key = f"{'paper' if policy is None else policy}-{'integral' if integral else 'plain'}"
+    return shared_artefact(tmp_path_factory, key, build) / name
 
 
 @pytest.fixture(scope="session")

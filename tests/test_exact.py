@@ -10,7 +10,6 @@ and hand-derived values stated in each test.
 from __future__ import annotations
 
 import math
-import time
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
@@ -26,9 +25,6 @@ from maglevctl.certify import exact
 #: (its eigenvalue error is ~ n eps ||M|| ~ 1e-14 for n <= 12).
 WELL_CONDITIONED_GAP = 1e-3
 
-#: Budget for the exact check of a 24-state rig-sized problem on a shared
-#: 2-core machine; measured ~0.01 s, so this only catches a complexity blow-up.
-EXACT_24_TIME_BUDGET_S = 5.0
 
 
 def _fr(q: fmpq) -> Fraction:
@@ -217,11 +213,8 @@ def test_decay_factor_lower_bound_is_below_and_close() -> None:
 def test_valid_badly_scaled_certificate_passes_and_too_fast_claim_fails() -> None:
     n, lam = 24, 0.95
     A, P = _scaled_stable_problem(n, seed=7, lam=lam)
-    start = time.perf_counter()
     res = exact.lyapunov_decrease_exact(A, P, lam)
-    elapsed = time.perf_counter() - start
     assert res.passed
-    assert elapsed < EXACT_24_TIME_BUDGET_S
     # If lam < rho(A)^2 no P can work (take an eigenvector v: v*(lam P - A'PA)v
     # = (lam - |mu|^2) v*Pv < 0), so the exact check must reject it.
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))

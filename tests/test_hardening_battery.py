@@ -468,11 +468,17 @@ def test_pipeline_runs_the_single_commands_bodies(tmp_path):
 
 
 @pytest.mark.slow
-def test_pipeline_refuses_a_foreign_file_before_any_stage(tmp_path):
+def test_pipeline_refuses_a_foreign_file_before_any_stage(tmp_path, monkeypatch):
+    import maglevctl.cli.check
+    import maglevctl.cli.design_local
+
+    def no_stage(*_a, **_k):
+        raise AssertionError("a stage ran before the output folder was checked")
+
+    monkeypatch.setattr(maglevctl.cli.check, "check_command", no_stage)
+    monkeypatch.setattr(maglevctl.cli.design_local, "design_local_command", no_stage)
     out = tmp_path / "build"
     (out / "codegen" / "plain" / "c").mkdir(parents=True)
     (out / "codegen" / "plain" / "c" / "triple_maglev_local.h").write_text("/* mine */\n")
-    start = time.perf_counter()
     line = _refused(tmp_path, ["pipeline", RIG, "-o", out])
     assert "triple_maglev_local.h: exists and was not written by maglevctl" in line
-    assert time.perf_counter() - start < 30  # refused before design-local ran
