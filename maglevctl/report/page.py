@@ -565,18 +565,20 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
     """
     from maglevctl.report.reproduction import reproduction_section
 
+    from maglevctl.domain.parallel import default_workers, fork_map
+
     art = ArtefactDir(root)
-    sections = []
-    for build in (plant_section, local_section, remote_section):
-        s = build(art)
-        if s is not None:
-            sections.append(s)
+    # The sections with figures take most of the page's time (matplotlib): they are built in forked
+    # workers, each exactly as in a serial loop (maglevctl.domain.parallel), and kept in page order.
+    built = dict(zip(("plant", "local", "remote", "simulation"),
+                     fork_map(lambda build: build(art), (plant_section, local_section, remote_section,
+                                                         simulation_section), default_workers())))
+    sections = [s for s in (built["plant"], built["local"], built["remote"]) if s is not None]
     cert, verdicts = certificate_section(art)
     if cert is not None:
         sections.append(cert)
-    s = simulation_section(art)
-    if s is not None:
-        sections.append(s)
+    if built["simulation"] is not None:
+        sections.append(built["simulation"])
     rep = reproduction_section(art, reproduction)
     if rep is not None:
         sections.append(rep)
