@@ -146,9 +146,13 @@ def write_local_plots(spec: Any, stage: Any, directory: Path) -> None:
     from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode
     from maglevctl.local.design import actuator_discrete_model, design_local_controllers
 
+    from maglevctl.domain.parallel import default_workers, fork_map
+
     slow_T = spec.sampling.N * spec.sampling.T0
     slow = design_local_controllers(spec, T0=slow_T)
-    for i, (act, fast) in enumerate(zip(spec.actuators, stage.syntheses)):
+
+    def plots(i: int) -> None:
+        act, fast = spec.actuators[i], stage.syntheses[i]
         G_fast = actuator_discrete_model(spec, i)
         G_slow = actuator_discrete_model(spec, i, slow_T)
         plot_additive_sensitivity(act.name, [
@@ -156,3 +160,6 @@ def write_local_plots(spec: Any, stage: Any, directory: Path) -> None:
             (f"designed at N T0 = {slow_T * 1e3:g} ms", slow[i].controller, G_slow),
         ], directory / f"{act.name}_additive_sensitivity.png")
         plot_loop_bode(act.name, fast.controller, G_fast, directory / f"{act.name}_loop_bode.png")
+
+    # matplotlib is most of this: the actuators' figures are drawn in forked workers
+    fork_map(plots, range(len(spec.actuators)), default_workers())
