@@ -329,7 +329,7 @@ def test_gate_passes_with_certificate_beside_the_design_and_output_is_reproducib
             runs.append({p.name: p.read_bytes() for p in sorted(out.iterdir())})
         assert runs[-1] == runs[-2]  # byte-identical, and the output directory's name is not in them
     c_files = runs[0]
-    assert sorted(c_files) == ["float_safety.json", "triple_maglev_local.h", "triple_maglev_remote.h"]
+    assert sorted(c_files) == ["CMakeLists.txt", "float_safety.json", "triple_maglev_local.h", "triple_maglev_remote.h"]
     header = c_files["triple_maglev_local.h"].decode()
     assert f"design arrays sha256: {sha}" in header and "certified: certificate sha256" in header
     assert "maglevctl 0.1.0" in header

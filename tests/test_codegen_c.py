@@ -315,3 +315,53 @@ def test_example_program_builds_and_runs(builds, tmp_path):
                    check=True, capture_output=True, text=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
     assert "remote period" in out
+
+
+# --------------------------------------------------------------------------- the generated CMakeLists.txt
+# codegen --target c writes CMakeLists.txt beside the headers.  The host example
+# (examples/embedded/main.c) is configured and built with cmake and gcc through it
+# (add_subdirectory, target_link_libraries), and its output is compared with the same
+# program compiled by the plain command line of examples/embedded/Makefile
+# (cc -std=c99 ... -Igenerated main.c): the expected output is that independent build's.
+# The QEMU build through it: tests/test_embedded_qemu.py::test_the_cmake_build_through_the_generated_library.
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "embedded"
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        pytest.fail(f"{name} is required (apt-get install {name})")
+    return path
+
+
+@pytest.fixture(scope="module")
+def generated(builds) -> Path:
+    """The plain rig design's generated directory (headers, CMakeLists.txt) of the builds fixture."""
+    return builds["plain"].directory
+
+
+def test_cmakelists_is_generated_and_marked(generated):
+    from maglevctl.io.output import CODE, artefact_kind
+
+    text = (generated / "CMakeLists.txt").read_text()
+    assert artefact_kind(generated / "CMakeLists.txt") == CODE  # the output policy may replace it
+    assert "add_library(triple_maglev INTERFACE)" in text and "c_std_99" in text
+    assert "CMakeLists.txt" in (generated / "float_safety.json").read_text()
+
+
+def test_host_build_through_the_generated_library(generated, tmp_path):
+    cmake, cc = _tool("cmake"), _tool("gcc")
+    build = tmp_path / "build"
+    subprocess.run([cmake, "-S", str(EXAMPLE), "-B", str(build), f"-DMAGLEVCTL_GENERATED={generated}",
+                    f"-DCMAKE_C_COMPILER={cc}"], check=True, capture_output=True, text=True)
+    made = subprocess.run([cmake, "--build", str(build), "--verbose"], capture_output=True, text=True)
+    assert made.returncode == 0, made.stdout + made.stderr
+    assert f"-I{generated}" in made.stdout or f"-isystem {generated}" in made.stdout  # the target's include path
+    assert "-std=c99" in made.stdout  # C99, no GNU extensions
+    via_cmake = subprocess.run([str(build / "maglev_example")], capture_output=True, text=True, check=True).stdout
+    plain = tmp_path / "plain"
+    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", f"-I{generated}",
+                    str(EXAMPLE / "main.c"), "-o", str(plain)], check=True, capture_output=True, text=True)
+    expected = subprocess.run([str(plain)], capture_output=True, text=True, check=True).stdout
+    assert via_cmake == expected and "remote period 4" in expected

@@ -113,7 +113,7 @@ def test_uncertified_marks_every_generated_file(square, tmp_path, target):
     assert files
     for f in files:
         text = f.read_text()
-        if f.suffix in (".h", ".ini"):
+        if f.suffix in (".h", ".ini") or f.name == "CMakeLists.txt":
             head = "\n".join(text.splitlines()[:10])
             assert "UNCERTIFIED: the certificate: verification failed (amplitude, attenuation, robust)" in head, f.name
             assert str(design.parent) not in text  # the note names no path: reproducible

@@ -224,3 +224,39 @@ def test_worst_case_float32_gain_bounds_a_float32_evaluation():
             x = A @ x + B * ek
         err = np.max(np.abs(_float32_ss_run(A, B, C, D, e) - exact))
         assert 0 < err <= gain * np.max(np.abs(e))
+
+
+def test_the_cmake_build_through_the_generated_library(plain_run, tmp_path):
+    """`make qemu BUILD_SYSTEM=cmake`: the program compiled and linked by CMake, the controllers taken
+    through the generated CMakeLists.txt (add_subdirectory, target triple_maglev), agrees with Python
+    as the Makefile build does; expected: the same checks pass and the same program size (the Makefile
+    build's own program.elf, measured by arm-none-eabi-size) and resource table come out."""
+    if shutil.which("cmake") is None:
+        message = "missing cmake (apt-get install cmake)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    _, design, build, proc = plain_run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    copy = tmp_path / "build"
+    shutil.copytree(build, copy)  # keeps codegen's output and check.py's recording; drops the Makefile's build
+    for path in [*copy.glob("*.o"), *copy.glob("*.su"), *copy.glob("program.*"), copy / "qemu.out",
+                 copy / "resources.md"]:
+        path.unlink()
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
+    cm = subprocess.run(
+        ["make", "-s", "-C", str(EXAMPLE), "qemu", f"DESIGN={design}", f"QEMU_BUILD={copy}", "BUILD_SYSTEM=cmake",
+         f"MAGLEVCTL={bin_dir / 'maglevctl'}", f"PYTHON={sys.executable}"], capture_output=True, text=True, env=env)
+    assert cm.returncode == 0, cm.stdout + cm.stderr
+    assert "add_library(triple_maglev INTERFACE)" in (copy / "generated" / "CMakeLists.txt").read_text()
+    assert (copy / "cmake" / "generated").is_dir()  # the generated directory was added as a subdirectory
+    checks = [line for line in cm.stdout.splitlines() if line.startswith(("local ", "remote step"))]
+    assert checks and all(line.endswith(": ok") for line in checks), cm.stdout
+
+    def size(elf: Path) -> list[str]:
+        return subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True,
+                              check=True).stdout.splitlines()[1].split()[:3]
+
+    assert size(copy / "program.elf") == size(build / "program.elf")
+    assert (copy / "resources.md").read_text() == (build / "resources.md").read_text()

@@ -428,6 +428,12 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
     return files
 
 
+def cmake_lists(ctx: _Context, headers: list[str]) -> bytes:
+    """The generated directory's CMakeLists.txt: an INTERFACE library named after the plant (``<prefix>``,
+    alias ``maglevctl::<prefix>``) with the directory as its include path and C99 required."""
+    return _environment().get_template("CMakeLists.txt.j2").render(**_common(ctx), headers=headers).encode("ascii")
+
+
 @dataclass(frozen=True)
 class CodegenResult:
     """What :func:`generate` wrote (or would write).
@@ -503,6 +509,7 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult,
         files[f"{prefix}_local.h"] = env.get_template("c_local.h.j2").render(**_local_context(ctx)).encode("ascii")
         if design.remote is not None:
             files[f"{prefix}_remote.h"] = env.get_template("c_remote.h.j2").render(**_remote_context(ctx)).encode("ascii")
+        files["CMakeLists.txt"] = cmake_lists(ctx, sorted(files))
     else:
         files.update(_labview_files(ctx))
     report = {"design_sha256": design_sha256, "maglevctl_version": __version__, "float_safety": safety.as_dict(),

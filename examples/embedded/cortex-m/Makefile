@@ -9,6 +9,8 @@
 # (mps2-an386, semihosting) -> check.py compare (exit 1 on any mismatch) ->
 # check.py report (flash, RAM, floating-point operations: BUILD/resources.md).
 # Debian packages: gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm.
+# BUILD_SYSTEM=cmake compiles and links with CMake instead (CMakeLists.txt here, the
+# generated controllers through the CMakeLists.txt codegen writes; Debian's cmake).
 
 HERE := $(dir $(abspath $(lastword $(MAKEFILE_LIST))))
 VENV_BIN := $(abspath $(HERE)../../../.venv/bin)
@@ -23,6 +25,7 @@ CODEGEN_FLAGS ?=
 QEMU          ?= qemu-system-arm
 QEMU_TIMEOUT  ?= 60
 CROSS         ?= arm-none-eabi-
+BUILD_SYSTEM  ?= make
 CC            := $(CROSS)gcc
 SIZE          := $(CROSS)size
 
@@ -69,9 +72,18 @@ $(BUILD)/main.o: $(HERE)main.c $(HERE)semihost.h $(BUILD)/record.h $(BUILD)/unit
 $(BUILD)/startup.o: $(HERE)startup.c $(HERE)semihost.h
 	$(CC) $(CFLAGS) -c $< -o $@
 
+ifeq ($(BUILD_SYSTEM),cmake)
+$(BUILD)/program.elf: $(BUILD)/units.mk $(BUILD)/record.h $(BUILD)/units.h $(HEADERS) $(wildcard $(HERE)*.c) \
+		$(HERE)CMakeLists.txt $(HERE)link.ld $(GEN)/CMakeLists.txt
+	cmake -S $(HERE) -B $(BUILD)/cmake -DCMAKE_TOOLCHAIN_FILE=$(HERE)arm-none-eabi.cmake \
+		-DMAGLEVCTL_GENERATED=$(abspath $(GEN)) -DQEMU_BUILD=$(abspath $(BUILD)) >/dev/null
+	cmake --build $(BUILD)/cmake
+	$(SIZE) $@
+else
 $(BUILD)/program.elf: $(BUILD)/startup.o $(BUILD)/main.o $(LOCAL_OBJS) $(BUILD)/ctl_remote.o $(HERE)link.ld
 	$(CC) $(LDFLAGS) $(filter %.o,$^) -lc -lgcc -o $@
 	$(SIZE) $@
+endif
 
 build: $(BUILD)/program.elf
 
