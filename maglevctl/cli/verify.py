@@ -29,6 +29,11 @@ def verify(
              "robust,attenuation,amplitude,observer]. Names: spectral_radius, lyapunov_float, lyapunov_exact, "
              "mean_square, jsr, observer, out_of_grid, model_match, robust, attenuation, amplitude.",
     ),
+    junit: Path | None = typer.Option(
+        None, "--junit",
+        help="Also write the checks as JUnit XML (one testcase per check; a failed required check a failure, "
+             "a failed informational one skipped) for a CI system's test report.",
+    ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the certificate instead of a summary."),
 ) -> None:
@@ -38,7 +43,7 @@ def verify(
     """
 
     def body() -> None:
-        result = verify_command(design, output, plant, require, force=force)
+        result = verify_command(design, output, plant, require, force=force, junit=junit)
         if json_out:
             from maglevctl.io.certificate import dumps_certificate
 
@@ -66,12 +71,13 @@ def parse_required(require: str | None) -> tuple[str, ...]:
 
 
 def verify_command(design: Path, output: Path | None, plant: Path | None, require: str | None = None,
-                   force: bool = False, loaded: Any = None) -> dict[str, Any]:
+                   force: bool = False, loaded: Any = None, junit: Path | None = None) -> dict[str, Any]:
     """Everything ``verify`` does but printing: check, write the certificate, return the summary.
 
     The summary has ``certificate`` (the document written), ``output``,
     ``passed``, ``failed`` and ``required``.  ``loaded`` (a LoadedSpec) may
-    stand in for ``plant`` when the caller already loaded it.
+    stand in for ``plant`` when the caller already loaded it.  ``junit``: also
+    write the checks as JUnit XML there (:mod:`maglevctl.io.junit`).
     """
     from maglevctl.certify.stage import verify_design
     from maglevctl.domain.spec import load_spec_file
@@ -84,16 +90,29 @@ def verify_command(design: Path, output: Path | None, plant: Path | None, requir
     required = parse_required(require)
     require_input_file(design, "design file")  # before naming its certificate after it
     out = output if output is not None else default_certificate_path(design)
-    guard_not_inputs([out], [("design file", design), ("plant spec", plant)])
+    guard_not_inputs([out, junit], [("design file", design), ("plant spec", plant)])
     guard_output(out, force=force, what="certificate")
+    if junit is not None:
+        if Path(junit).absolute() == Path(out).absolute():
+            from maglevctl.domain.errors import OutputError
+
+            raise OutputError(f"--junit {junit}: is the certificate's path; give the JUnit report its own file")
+        guard_output(junit, force=force, what="JUnit report")
     d = read_design(design)
     if loaded is None and plant is not None:
         loaded = load_spec_file(plant)
     total, each = design_array_digests(design)
     result = verify_design(d, total, loaded, required)
     cert = with_array_hashes(result.certificate, each)
-    write_certificate(out, cert)
+    if junit is None:
+        write_certificate(out, cert)
+    else:
+        from maglevctl.io.junit import write_junit_with
+
+        write_junit_with(junit, cert, lambda: write_certificate(out, cert),
+                         describe=lambda c: _headline(c).splitlines()[0])
     return {"certificate": cert, "output": str(out), "design": str(design),
+            "junit": None if junit is None else str(junit),
             "passed": result.passed, "failed": list(result.failed),
             # the design's own gate (a policy, objective or certificate may change the default one)
             "required": [c["name"] for c in cert["checks"] if c["required"]]}
@@ -117,6 +136,8 @@ def print_verify(result: dict[str, Any]) -> None:
         gate = "required" if c["required"] else "info"
         typer.echo(f"  {flag}  {c['name']:<16} ({gate})  {_headline(c)}")
     typer.echo(f"wrote {result['output']}")
+    if result.get("junit"):
+        typer.echo(f"wrote {result['junit']}")
     if result["passed"]:
         typer.echo(f"verified: every required check passed ({', '.join(result['required'])})")
 
