@@ -78,6 +78,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("design_remote", "design-remote"),
     ("identify", "identify"),
     ("verify", "verify"),
+    ("reverify", "reverify"),
     ("codegen", "codegen"),
     ("simulate", "simulate"),
     ("pipeline", "pipeline"),
