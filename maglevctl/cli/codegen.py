@@ -12,7 +12,7 @@ from maglevctl.cli._common import FORCE_HELP, echo_json, run
 
 def codegen(
     design: Path = typer.Argument(..., help="Design file (design.h5)."),
-    target: str = typer.Option(..., "--target", help="What to generate: c or labview."),
+    target: str = typer.Option(..., "--target", help="What to generate: c, cmsis (CMSIS-DSP biquads) or labview."),
     output: Path = typer.Option(..., "-o", "--output", help="Output directory (created if missing)."),
     certificate: Path | None = typer.Option(
         None, "--certificate",
@@ -31,7 +31,11 @@ def codegen(
     --target c: <plant>_local.h (per-actuator state-space and second-order
     sections, double and float, static inline step functions) and, with a
     remote design, <plant>_remote.h (lifted models, Kalman gains, observer
-    step).  --target labview: <plant>.ini and tab-delimited .tsv matrices.
+    step) and a CMakeLists.txt (an INTERFACE library named after the plant).
+    --target cmsis: <plant>_cmsis.h (the local controllers as
+    arm_biquad_cascade_df2T_f32 coefficient arrays, a1 and a2 negated, with
+    their state buffers) and <plant>_remote.h.  --target labview:
+    <plant>.ini and tab-delimited .tsv matrices.
     Both write float_safety.json.  The gate is verify's default gate (the
     design as deployed): refuses (exit 1) without a passing certificate for
     this exact design that holds every check of the gate, a design that does

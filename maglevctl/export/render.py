@@ -72,7 +72,7 @@ __all__ = [
 MAX_ID_LENGTH = 20
 
 #: Code generation targets.
-TARGETS: tuple[str, ...] = ("c", "labview")
+TARGETS: tuple[str, ...] = ("c", "cmsis", "labview")
 
 #: C99 keywords (ISO/IEC 9899:1999 6.4.1) and C11 additions that must never be
 #: an identifier, plus names of common macros that would be expanded.
@@ -326,6 +326,27 @@ def _local_context(ctx: _Context) -> dict[str, Any]:
     }
 
 
+def cmsis_coefficients(sos: Array) -> Array:
+    """Second-order sections ``[b0, b1, b2, a1, a2]`` (scipy's signs) in CMSIS-DSP's biquad layout.
+
+    ``arm_biquad_cascade_df2T_f32`` computes ``y = b0 x + w1; w1 = b1 x + a1 y + w2; w2 = b2 x + a2 y``,
+    so its a1 and a2 are the negated denominator coefficients: rows ``[b0, b1, b2, -a1, -a2]``.
+    """
+    sos = np.atleast_2d(np.asarray(sos, dtype=float))
+    a = sos[:, 3:5]
+    return np.column_stack([sos[:, :3], np.where(a == 0.0, 0.0, -a)])  # +0.0, not -0.0, for a zero a_k
+
+
+def _cmsis_context(ctx: _Context) -> dict[str, Any]:
+    """The CMSIS-DSP header: each actuator's own sections (not zero-padded: a zero stage would zero the output)."""
+    base = _local_context(ctx)
+    acts = []
+    for a, c in zip(base["actuators"], ctx.design.local):
+        rows = cmsis_coefficients(ctx.sos[c.name])
+        acts.append({**a, "cmsis": _mat(rows, format_float32)})
+    return {**base, "actuators": acts, "guard": f"MAGLEVCTL_{ctx.prefix.upper()}_CMSIS_H"}
+
+
 def _modes(r: Any) -> tuple[list[int], list[float]]:
     """The observer's modes and their probabilities: the delays, and under the buffered policy also the
     dropout mode keyed N (previous reference held; the remote side is told d_prev = N after a late packet)."""
@@ -466,7 +487,7 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult,
     Parameters
     ----------
     design : Design
-    target : {"c", "labview"}
+    target : {"c", "cmsis", "labview"}
     design_sha256 : str
         Hash of the design arrays (recorded in every file).
     gate : GateResult
@@ -510,6 +531,11 @@ def render(design: Design, target: str, design_sha256: str, gate: GateResult,
         if design.remote is not None:
             files[f"{prefix}_remote.h"] = env.get_template("c_remote.h.j2").render(**_remote_context(ctx)).encode("ascii")
         files["CMakeLists.txt"] = cmake_lists(ctx, sorted(files))
+    elif target == "cmsis":
+        env = _environment()
+        files[f"{prefix}_cmsis.h"] = env.get_template("cmsis.h.j2").render(**_cmsis_context(ctx)).encode("ascii")
+        if design.remote is not None:
+            files[f"{prefix}_remote.h"] = env.get_template("c_remote.h.j2").render(**_remote_context(ctx)).encode("ascii")
     else:
         files.update(_labview_files(ctx))
     report = {"design_sha256": design_sha256, "maglevctl_version": __version__, "float_safety": safety.as_dict(),
