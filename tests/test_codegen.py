@@ -357,7 +357,7 @@ def test_bad_target_and_missing_design_exit_2(design_file, tmp_path):
     path, _ = design_file
     result = _invoke(str(path), "--target", "rust", "-o", str(tmp_path / "o"))
     assert result.exit_code == 2
-    assert result.output.strip() == "Error: --target: unknown target 'rust'; expected one of c, labview"
+    assert result.output.strip() == "Error: --target: unknown target 'rust'; expected one of c, cmsis, labview"
     result = _invoke(str(tmp_path / "nope.h5"), "--target", "c", "-o", str(tmp_path / "o"))
     assert result.exit_code == 2
     assert result.output.strip() == f"Error: {tmp_path / 'nope.h5'}: no such design file"
