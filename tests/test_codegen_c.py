@@ -315,3 +315,136 @@ def test_example_program_builds_and_runs(builds, tmp_path):
                    check=True, capture_output=True, text=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
     assert "remote period" in out
+
+
+# --------------------------------------------------------------------------- the generated CMakeLists.txt
+# codegen --target c writes CMakeLists.txt beside the headers.  The host example
+# (examples/embedded/main.c) is configured and built with cmake and gcc through it
+# (add_subdirectory, target_link_libraries), and its output is compared with the same
+# program compiled by the plain command line of examples/embedded/Makefile
+# (cc -std=c99 ... -Igenerated main.c): the expected output is that independent build's.
+# The QEMU build through it: tests/test_embedded_qemu.py::test_the_cmake_build_through_the_generated_library.
+
+EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "embedded"
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        pytest.fail(f"{name} is required (apt-get install {name})")
+    return path
+
+
+@pytest.fixture(scope="module")
+def generated(builds) -> Path:
+    """The plain rig design's generated directory (headers, CMakeLists.txt) of the builds fixture."""
+    return builds["plain"].directory
+
+
+def test_cmakelists_is_generated_and_marked(generated):
+    from maglevctl.io.output import CODE, artefact_kind
+
+    text = (generated / "CMakeLists.txt").read_text()
+    assert artefact_kind(generated / "CMakeLists.txt") == CODE  # the output policy may replace it
+    assert "add_library(triple_maglev INTERFACE)" in text and "c_std_99" in text
+    assert "CMakeLists.txt" in (generated / "float_safety.json").read_text()
+
+
+def test_host_build_through_the_generated_library(generated, tmp_path):
+    cmake, cc = _tool("cmake"), _tool("gcc")
+    build = tmp_path / "build"
+    subprocess.run([cmake, "-S", str(EXAMPLE), "-B", str(build), f"-DMAGLEVCTL_GENERATED={generated}",
+                    f"-DCMAKE_C_COMPILER={cc}"], check=True, capture_output=True, text=True)
+    made = subprocess.run([cmake, "--build", str(build), "--verbose"], capture_output=True, text=True)
+    assert made.returncode == 0, made.stdout + made.stderr
+    assert f"-I{generated}" in made.stdout or f"-isystem {generated}" in made.stdout  # the target's include path
+    assert "-std=c99" in made.stdout  # C99, no GNU extensions
+    via_cmake = subprocess.run([str(build / "maglev_example")], capture_output=True, text=True, check=True).stdout
+    plain = tmp_path / "plain"
+    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", f"-I{generated}",
+                    str(EXAMPLE / "main.c"), "-o", str(plain)], check=True, capture_output=True, text=True)
+    expected = subprocess.run([str(plain)], capture_output=True, text=True, check=True).stdout
+    assert via_cmake == expected and "remote period 4" in expected
+
+
+# --------------------------------------------------------------------------- the CMSIS-DSP target
+# codegen --target cmsis writes <prefix>_cmsis.h: each local controller as coefficients for
+# arm_biquad_cascade_df2T_f32.  Checked against CMSIS-DSP's own implementation of that
+# function (the cmsisdsp package's compiled CMSIS-DSP sources, independent of our templates):
+# the coefficients parsed from the header drive cmsisdsp's filter, whose output must equal
+# scipy.signal.sosfilt on the design's float32-rounded sections (scipy's signs) within the
+# float32 bound float_safety.json states for that form, and follow the design's own
+# state-space step (double) closely.  The same numbers with a1, a2 not negated must not.
+
+
+def _cmsis_files(design):
+    from maglevctl.export.render import GateResult, render
+
+    gate = GateResult(True, None, "0" * 64, "certified: test build")
+    return render(design, "cmsis", "ab" * 32, gate)
+
+
+def _cmsis_coefficients(header: str, prefix: str, ident: str) -> np.ndarray:
+    import re
+
+    body = re.search(rf"{prefix}_cmsis_{ident}_coeffs\[[^\]]*\] = \{{(.*?)\}};", header, re.S).group(1)
+    return np.array([float(x.strip().rstrip("f")) for x in body.split(",")], dtype=np.float32)
+
+
+def _cmsis_filter(coeffs: np.ndarray, e: np.ndarray) -> np.ndarray:
+    import cmsisdsp as dsp  # test extra (pyproject)
+
+    stages = coeffs.size // 5
+    inst = dsp.arm_biquad_cascade_df2T_instance_f32()
+    state = np.zeros(2 * stages, dtype=np.float32)
+    dsp.arm_biquad_cascade_df2T_init_f32(inst, stages, coeffs, state)
+    # one sample per call, as the generated step function calls it (the state carries over)
+    return np.array([dsp.arm_biquad_cascade_df2T_f32(inst, np.array([x], dtype=np.float32))[0] for x in e],
+                    dtype=float)
+
+
+@pytest.mark.parametrize("which", ["plain", "hostile"])
+def test_cmsis_coefficients_agree_with_cmsis_dsp(builds, which):
+    import json
+
+    from scipy.signal import sosfilt
+
+    from maglevctl.certify.float_safety import round_float32
+    from maglevctl.domain.controllers import LocalControllerState
+    from maglevctl.export.render import controller_sos
+
+    design = builds[which].design
+    res = _cmsis_files(design)
+    header = res.files[f"{res.prefix}_cmsis.h"].decode()
+    safety = json.loads(res.files["float_safety.json"])["float_safety"]["arithmetic_error"]["local"]
+    e = np.random.default_rng(31).uniform(-1.5, 1.5, 400).astype(np.float32)
+    for a, (ident, c) in enumerate(zip(res.actuator_ids, design.local)):
+        coeffs = _cmsis_coefficients(header, res.prefix, ident)
+        sos = round_float32(controller_sos(c))
+        assert coeffs.size == 5 * sos.shape[0]
+        got = _cmsis_filter(coeffs, e)
+        ref = sosfilt(np.column_stack([sos[:, :3], np.ones(len(sos)), sos[:, 3:]]), e.astype(float))
+        bound = safety[a]["sos_f"]["gain"] * float(np.max(np.abs(e)))
+        assert np.max(np.abs(got - ref)) <= bound, (ident, np.max(np.abs(got - ref)), bound)
+        st = LocalControllerState(c)  # the design's controller in double
+        exact = np.array([st.step(float(x)) for x in e])
+        assert np.max(np.abs(got - exact)) <= 1e-3 * np.max(np.abs(exact))
+        flipped = coeffs.reshape(-1, 5).copy()
+        flipped[:, 3:] *= -1  # scipy's signs handed to CMSIS: the layout mistake this target must not make
+        if np.any(flipped[:, 3:] != 0):
+            with np.errstate(all="ignore"):
+                wrong = _cmsis_filter(flipped.reshape(-1), e)  # may well diverge (nan): that is a disagreement too
+                diff = np.nan_to_num(np.abs(wrong - ref), nan=np.inf)
+            assert np.max(diff) > 100 * bound
+
+
+def test_cmsis_target_files(builds):
+    """The CMSIS header and the remote header (the C target's, byte for byte) beside it."""
+    design = builds["plain"].design
+    res = _cmsis_files(design)
+    p = res.prefix
+    assert sorted(res.files) == ["float_safety.json", f"{p}_cmsis.h", f"{p}_remote.h"]
+    assert res.files[f"{p}_remote.h"] == (builds["plain"].directory / f"{p}_remote.h").read_bytes()
+    header = res.files[f"{p}_cmsis.h"].decode()
+    assert '#include "arm_math.h"' in header and "arm_biquad_cascade_df2T_f32(" in header
+    assert "Generated by maglevctl" in "\n".join(header.splitlines()[:8])
