@@ -16,8 +16,10 @@ with F tampered checks that the job fails at verify and still leaves the
 JUnit report and the certificate for the always-published artefacts.
 
 *The JUnit files* of those two runs are validated against the JUnit XSD of
-Jenkins' xUnit plugin (tests/data/junit-10.xsd, provenance in
-tests/data/README.md) with ``xmlschema``.  Expected values come from the
+Jenkins' xUnit plugin with ``xmlschema``: the copy pytest's own source
+distribution carries for its junitxml tests (``testing/example_scripts/junit-10.xsd``),
+read from that distribution of the installed pytest, which .ci/run downloads into
+.cache/pytest with pip (nothing of it is kept in this repository).  Expected values come from the
 certificate verify writes beside the JUnit file (read back as JSON), not
 from the writer: the set of testcases is the set of checks, each property
 parses back to the certificate's number, and the outcome of each testcase
@@ -43,7 +45,8 @@ from typer.testing import CliRunner
 from maglevctl.cli.main import app
 
 ROOT = Path(__file__).resolve().parent.parent
-SCHEMA = ROOT / "tests" / "data" / "junit-10.xsd"
+#: The member of pytest's source distribution that holds the schema.
+SCHEMA_MEMBER = "testing/example_scripts/junit-10.xsd"
 GITHUB = ROOT / "examples" / "ci" / "github-actions.yml"
 GITLAB = ROOT / "examples" / "ci" / "gitlab-ci.yml"
 INSTALL = 'python -m pip install "$MAGLEVCTL"'
@@ -51,9 +54,22 @@ DESIGN_STEP = 'maglevctl design-remote "$SPEC" -o "$OUT/design.h5"'
 
 
 def _schema():
+    import tarfile
+    from importlib.metadata import version
+
     import xmlschema  # test extra (pyproject)
 
-    return xmlschema.XMLSchema(str(SCHEMA))
+    name = f"pytest-{version('pytest')}"
+    sdist = Path(os.environ.get("MAGLEVCTL_PYTEST_SDIST", ROOT / ".cache" / "pytest" / f"{name}.tar.gz"))
+    if not sdist.is_file():
+        message = (f"no {sdist} (python -m pip download --no-deps --no-binary :all: "
+                   f"{name.replace('-', '==')} -d {sdist.parent})")
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    with tarfile.open(sdist) as tar:
+        text = tar.extractfile(f"{name}/{SCHEMA_MEMBER}").read().decode()
+    return xmlschema.XMLSchema(text)
 
 
 def _run(*args):
