@@ -58,7 +58,7 @@ __all__ = [
 #: design never saw.
 ROBUST_SEED = 0x7E51F1ED
 
-#: Number of verify's samples (plus the axis corners): 64 keeps the whole
+#: Number of verify's samples (plus the one-at-a-time points): 64 keeps the whole
 #: robust check near a second on the rig (one fast-rate rebuild, three
 #: eigenvalue problems, three pair products and one Lyapunov check each).
 ROBUST_SAMPLES = 64
@@ -243,7 +243,13 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
 
 def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPLES,
                  seed: int = ROBUST_SEED) -> CheckResult:
-    """The fixed design on verify's own samples of the uncertainty set and its axis corners.
+    """SAMPLED, state feedback: the fixed design on verify's own samples of the uncertainty set and its
+    one-at-a-time points (face centres of the clipped box, not its vertices).  Check ``robust_sampled``.
+
+    Not a proof over the box (that is :mod:`maglevctl.certify.robust_proof`); the loop is
+    ``A(d) - B(d) F`` (the true state fed back), not the loop with the runtime observer.
+    With no parameter that moves (every spread 0, or an explicit ``platform.linear_model``) the
+    check is vacuous: it fails, with the reason in ``vacuous``.
 
     For every scenario the lifted family is rebuilt (:func:`simulate_lifted`
     on :func:`maglevctl.plant.uncertainty.perturbed_spec`, the design's local
@@ -257,19 +263,21 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
     Returns
     -------
     CheckResult
-        numbers: ``samples``, ``seed``, ``corners``, ``scenarios_checked``,
+        numbers: ``samples``, ``seed``, ``one_at_a_time_points``, ``scenarios_checked``, ``vacuous``,
         ``worst_radius`` / ``worst_radius_scenario``, ``worst_pair_radius`` /
         ``worst_pair`` / ``worst_pair_scenario``, ``worst_contraction`` (largest
         ``||A_cl(d)||_P``), ``overlap_with_design_set`` and ``failures`` (each
         with the scenario's name, factors and mass, its worst radius, worst pair
         and whether ``P`` decreased).
     """
-    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, axis_corners, sample_scenarios
+    from maglevctl.certify.robust_proof import vacuous_reason
+    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, one_at_a_time_points, sample_scenarios
 
     r = design.remote
     assert r is not None
     mine = sample_scenarios(spec, samples, seed)
-    corners = list(axis_corners(spec))
+    corners = list(one_at_a_time_points(spec))
+    vacuous = vacuous_reason(spec)
     P = np.linalg.inv(r.X)
     P = 0.5 * (P + P.T)
     delays = sorted(r.delays)
@@ -323,9 +331,12 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
     # Worst first, so the summary's first lines are the plants that diverge.
     failures.sort(key=lambda f: (-max(f["worst_radius"], f["worst_pair_radius"] or 0.0), f["scenario"]))
     return CheckResult(
-        passed=not failures,
-        method=(f"{samples} seeded samples (seed {seed}) of the spec's clipped-normal spreads and the "
-                f"{len(corners)} axis corners; per scenario the lifted family rebuilt by fast-rate simulation "
+        passed=not failures and vacuous is None,
+        method=(("VACUOUS (" + vacuous + "); " if vacuous else "")
+                + f"SAMPLED, state feedback A(d) - B(d) F, over a sample of the set (not a proof over the box): "
+                f"{samples} seeded samples (seed {seed}) of the spec's clipped-normal spreads and the "
+                f"{len(corners)} one-at-a-time points (one parameter at +/-3 sigma: face centres of the clipped "
+                f"box, not its vertices); per scenario the lifted family rebuilt by fast-rate simulation "
                 "with the design's local controllers and F fixed; rho(A_cl(d)) per delay, rho(A_cl(i) A_cl(j)) "
                 "per delay pair, and a Lyapunov function decreasing on every A_cl(d) (float check, factor 1): "
                 "the design's P = X^-1; where it does not decrease, the P-norm of every product of up to "
@@ -335,7 +346,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 f"{budget} scenarios: {ROBUST_OWN_P_BUDGET} for a deployable design, 0 for a decay-rate one)"),
         tolerances={"margin_rel": lyap.tolerances["margin_rel"]},
         numbers={
-            "samples": samples, "seed": seed, "corners": len(corners), "scenarios_checked": len(mine) + len(corners),
+            "samples": samples, "seed": seed, "one_at_a_time_points": len(corners),
+            "scenarios_checked": len(mine) + len(corners), "vacuous": vacuous,
             "worst_radius": worst["radius"][0], "worst_radius_scenario": worst["radius"][1],
             "worst_pair_radius": worst["pair"][0] if pairs else None,
             "worst_pair": list(worst["pair"][2]) if pairs else None,

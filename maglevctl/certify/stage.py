@@ -50,16 +50,23 @@ MODEL_MATCH_FLOOR = 1e-4
 #: Longest switching products enumerated for the JSR lower bound.
 JSR_MAX_LENGTH = 6
 
-#: Checks that gate the verdict unless --require says otherwise.  What they
-#: prove (docs/verify.md): model_match, spectral_radius, lyapunov_exact and
-#: mean_square the nominal state-feedback loop (lyapunov_exact in exact
-#: arithmetic); attenuation and amplitude exact certificates of the nominal
-#: state-feedback loop; observer the nominal output-feedback loop (runtime
-#: predictor, switching delays: stability only); robust a *sample* of the
-#: uncertainty set (seeded draws and one-at-a-time face points), state
-#: feedback, in floating point.  Not a proof over the whole uncertainty box.
+#: Checks that gate the verdict unless --require says otherwise.  What each
+#: proves (docs/verify.md has the table): model_match, spectral_radius,
+#: lyapunov_exact and mean_square the nominal state-feedback loop
+#: (lyapunov_exact in exact arithmetic); attenuation and amplitude exact
+#: certificates of the nominal state-feedback loop; observer the nominal
+#: output-feedback loop (runtime predictor, switching delays: stability only);
+#: robust_sampled a *sample* of the uncertainty set (seeded draws and
+#: one-at-a-time face points), state feedback, in floating point.  The proven
+#: robustness bracket ``robust`` (output feedback over the whole box,
+#: certify/robust_proof.py) is computed and reported on every design but not
+#: gated by default: the paper rig's designs reach k_proven far below
+#: ROBUST_REQUIRED_K (docs/verify.md), so requiring it would refuse every design.
 DEFAULT_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square",
-                    "robust", "attenuation", "amplitude", "observer")
+                    "robust_sampled", "attenuation", "amplitude", "observer")
+
+#: Checks that claim robustness over the spec's uncertainty: vacuous when no parameter moves.
+ROBUSTNESS_CHECKS = ("robust", "robust_sampled")
 
 #: The schema-1 gate: the state-feedback certificate alone (for designs made before schema 2).
 STATE_FEEDBACK_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square")
@@ -196,7 +203,10 @@ def verify_design(
     r = design.remote
     from maglevctl.certify.policies import policy_checks, required_for
 
+    default_gate = tuple(required) == tuple(DEFAULT_REQUIRED)
     required = required_for(r, tuple(required))
+    if default_gate:
+        required = _robustness_gate(spec, required)
     checks: dict[str, CheckResult] = {}
     checks["model_match"], fam = _model_match(design, spec, plant)
     C_int = r.integrator_map if r.integral else None
@@ -234,7 +244,10 @@ def verify_design(
     # Shorter products for many delays (N = 8 has 7): an informational bound never stops the command.
     checks["jsr"] = certify.jsr_bounds(Acls, max_length=certify.jsr_affordable_length(len(Acls), JSR_MAX_LENGTH), P=P)
     checks["observer"] = deployed.observer_check(design, fam)
-    checks["robust"] = deployed.robust_check(spec, design)
+    checks["robust_sampled"] = deployed.robust_check(spec, design)
+    from maglevctl.certify.robust_proof import robust_proof_check
+
+    checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star))
     checks["attenuation"] = deployed.attenuation_check(spec, design, fam)
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 
@@ -251,6 +264,16 @@ def verify_design(
     )
     failed = cert["verdict"]["failed_required"]
     return Verification(cert, not failed, failed)
+
+
+def _robustness_gate(spec: PlantSpec, required: tuple[str, ...]) -> tuple[str, ...]:
+    """The default gate without its robustness checks when the spec states no uncertainty that moves the
+    model (they are vacuous: reported as such, and failed, so an explicit ``--require`` refuses them)."""
+    from maglevctl.certify.robust_proof import vacuous_reason
+
+    if vacuous_reason(spec) is None:
+        return required
+    return tuple(c for c in required if c not in ROBUSTNESS_CHECKS)
 
 
 def _contiguous_value(value: Any) -> Any:

@@ -26,8 +26,9 @@ def verify(
     require: str | None = typer.Option(
         None, "--require",
         help="Comma-separated gating checks [default: model_match,spectral_radius,lyapunov_exact,mean_square,"
-             "robust,attenuation,amplitude,observer]. Names: spectral_radius, lyapunov_float, lyapunov_exact, "
-             "mean_square, jsr, observer, out_of_grid, model_match, robust, attenuation, amplitude.",
+             "robust_sampled,attenuation,amplitude,observer]. Names: spectral_radius, lyapunov_float, lyapunov_exact, "
+             "mean_square, jsr, observer, out_of_grid, model_match, robust (proven bracket), robust_sampled, "
+             "attenuation, amplitude.",
     ),
     force: bool = typer.Option(False, "--force", help=FORCE_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the certificate instead of a summary."),
@@ -135,7 +136,9 @@ def _robust_headline(n: dict) -> str:
 
     pair = ("" if n["worst_pair_radius"] is None else
             f", worst pair rho {fmt(n['worst_pair_radius'], 4)} at d={n['worst_pair']} ({n['worst_pair_scenario']})")
-    head = (f"{n['scenarios_checked']} scenarios ({n['samples']} samples, seed {n['seed']}, {n['corners']} corners): "
+    head = (("VACUOUS: " + n["vacuous"] + "; " if n.get("vacuous") else "") + "SAMPLED, state feedback: "
+            f"{n['scenarios_checked']} scenarios ({n['samples']} samples, seed {n['seed']}, "
+            f"{n['one_at_a_time_points']} one-at-a-time points): "
             f"worst rho {fmt(n['worst_radius'], 4)} ({n['worst_radius_scenario']}){pair}; {len(n['failures'])} failing")
     lines = [head] + [
         f"      fails: {f['scenario']}: rho {fmt(f['worst_radius'], 4)} at d={f['worst_radius_delay']}"
@@ -143,6 +146,23 @@ def _robust_headline(n: dict) -> str:
         + f", P decreases {f['P_decreases']}; {_factors(f)}"
         for f in n["failures"][:SHOWN_ROBUST_FAILURES]]
     return "\n".join(lines)
+
+
+def _bracket_headline(n: dict) -> str:
+    from maglevctl.cli.format import fmt
+
+    if n.get("vacuous"):
+        return f"VACUOUS: {n['vacuous']}"
+    ku = n["k_unstable"]
+    head = (f"PROVEN, output feedback, over the box: k in [{fmt(n['k_proven'], 3, 'g')}, "
+            f"{'none found' if ku is None else fmt(ku, 3, 'g')}] standard deviations "
+            f"({n['sub_boxes']} sub-boxes, {len(n['moving_parameters'])} parameters moving"
+            + (f", fixed at nominal: {', '.join(n['fixed_at_nominal'])}" if n["fixed_at_nominal"] else "") + ")")
+    if ku is None:
+        return head
+    vec = ", ".join(f"{k}={v:.4f}" for k, v in n["unstable_factors"].items())
+    return (head + f"\n      unstable at k={fmt(ku, 3, 'g')} under the periodic delay sequence "
+            f"{n['unstable_delay_sequence']} (growth {fmt(n['unstable_growth_per_period'], 5)} per period): {vec}")
 
 
 def _headline(c: dict) -> str:
@@ -153,8 +173,10 @@ def _headline(c: dict) -> str:
     try:
         if "reason" in n:
             return n["reason"]
-        if name == "robust":
+        if name == "robust_sampled":
             return _robust_headline(n)
+        if name == "robust":
+            return _bracket_headline(n)
         if name == "observer":
             return ("joint loop rho per delay " + ", ".join(f"d={k}: {fmt(v, 4)}" for k, v in n["radii"].items())
                     + f"; switching certified ({n['proof']}): {n['switching_certified']}")

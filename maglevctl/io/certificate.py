@@ -96,6 +96,7 @@ CHECK_NAMES: tuple[str, ...] = (
     "out_of_grid",
     "model_match",
     "robust",
+    "robust_sampled",
     "attenuation",
     "amplitude",
     # delay policies, objectives and certificates (certify/policies.py)

@@ -11,8 +11,9 @@ robust check (its own seeded samples), so "robust over the spec's spreads"
 means one thing everywhere.
 
 Draws are clipped to :data:`FACTOR_CLIP_SIGMAS` standard deviations so that
-no parameter changes sign; the corners of that clipped box are the extreme
-plants the spread allows.
+no parameter changes sign.  :func:`one_at_a_time_points` moves one parameter
+at a time to the clipped bound: those are the centres of the clipped box's
+faces, not its 2^m vertices (not the extreme plants of the box).
 """
 
 from __future__ import annotations
@@ -87,10 +88,11 @@ def sample_scenarios(spec: PlantSpec, count: int, seed: int) -> list[Scenario]:
     return [scenario_from_xi(spec, rng.standard_normal(size), f"sample-{seed}-{k}") for k in range(count)]
 
 
-def axis_corners(spec: PlantSpec, sigmas: float = FACTOR_CLIP_SIGMAS) -> Iterator[Scenario]:
+def one_at_a_time_points(spec: PlantSpec, sigmas: float = FACTOR_CLIP_SIGMAS) -> Iterator[Scenario]:
     """One parameter at a time at +/- ``sigmas`` standard deviations (2 per uncertain parameter).
 
-    Parameters with no spread give no corners.
+    These are the centres of the faces of the box ``|xi| <= sigmas``, not its
+    vertices.  Parameters with no spread give no points.
     """
     n = spec.n_actuators
     s = spreads(spec)
@@ -102,6 +104,10 @@ def axis_corners(spec: PlantSpec, sigmas: float = FACTOR_CLIP_SIGMAS) -> Iterato
             xi = np.zeros(len(labels))
             xi[k] = sign * sigmas
             yield scenario_from_xi(spec, xi, f"{label}{tag}{sigmas:g}sigma")
+
+
+#: Former name of :func:`one_at_a_time_points` (the points are face centres, not corners).
+axis_corners = one_at_a_time_points
 
 
 def perturbed_spec(spec: PlantSpec, scenario: Scenario) -> PlantSpec:

@@ -1,0 +1,854 @@
+"""A proven robust stability margin of the deployed loop over the spec's uncertainty box.
+
+The loop is the output-feedback loop as it runs: the plant with its local
+controllers at T0, lifted over the slow period with the delayed reference
+switch, the remote gain acting on the runtime Kalman predictor's estimate (its
+update with the previous period's known delay), under arbitrary switching of
+the delay within the design's delays.  Its joint state ``z = (Psi, q)`` (the
+true lifted state and the runtime controller's memory) moves by
+``z+ = M(d; p) z``, where the parameters ``p`` enter only the plant.
+
+**The box.**  ``p_i = p_i^nom (1 + sigma_i u_i)`` with ``sigma_i`` the spec's
+relative standard deviation of parameter ``i`` and ``|u_i| <= k`` for every
+``i`` at once (``k`` in standard deviations).  Parameters with no spread stay
+at nominal and are listed.
+
+**k_proven.**  One common quadratic Lyapunov function ``V(z) = |W z|^2`` (``W``
+computed in floating point from the nominal loop, any way: it is only a
+candidate) decreasing on ``M(d; p)`` for every delay ``d`` and every ``p`` in the
+box proves stability under arbitrary delay switching for every plant of the
+box.  The decrease ``W'W - M'W'W M > 0`` is proved with outward-rounded ball
+arithmetic (python-flint's arb): on each sub-box the continuous plant matrices
+are enclosed from the parameter balls, discretised by an enclosure of the
+matrix exponential (``arb_mat.exp``), lifted over the period and closed with
+the observer, all in ball arithmetic; the congruence ``Z'(.)Z`` with a float
+``Z`` (which makes the matrix nearly diagonal; positive definiteness of ``Z'SZ``
+for any ``Z`` implies that of ``S``) is then shown positive definite by
+Gershgorin's theorem on the enclosure.  A sub-box that fails is bisected along
+the parameter that widens the enclosure most, up to a budget; ``k`` is
+bisected between 0 and the destabilising ``k_unstable``.
+
+**k_unstable.**  The smallest ``k`` at which a search (directions of steepest
+increase of the worst spectral radius over constant and periodic delay
+sequences of length up to :data:`SEARCH_SEQUENCE_LENGTH`, bisected along each
+direction) found a parameter vector whose loop is unstable under a periodic
+delay sequence: a counterexample, reported with the vector and the sequence.
+
+The model is built here from the spec (the platform's physics, the ZOH, the
+lifting by its closed form), not by design-remote's code; the observer's
+equations are read from the runtime controller
+(:class:`maglevctl.domain.controllers.RemoteControllerState`) by probing it
+with unit states.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from flint import arb, arb_mat, ctx
+from scipy.linalg import expm
+
+from maglevctl.domain.checks import CheckResult
+from maglevctl.domain.design import Array, Design
+from maglevctl.domain.spec import PlantSpec
+
+__all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "vacuous_reason",
+           "ROBUST_REQUIRED_K"]
+
+#: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
+ROBUST_REQUIRED_K = 1.0
+
+#: Sub-boxes one proof attempt at one ``k`` may examine before giving up.
+BOX_BUDGET = 8
+
+#: Proof attempts of the (geometric) bisection on ``k`` once a box is proved.
+K_BISECTIONS = 3
+
+#: Factor by which ``k`` is lowered while no box is proved, and the smallest ``k`` tried.
+K_DESCENT = 8.0
+K_FLOOR = 1e-5
+
+#: The bisection on ``k`` stops when ``k_unstable / k_proven`` is below this.
+BRACKET_RATIO_TARGET = 1.25
+
+#: Longest periodic delay sequence the instability search evaluates.
+SEARCH_SEQUENCE_LENGTH = 3
+
+#: Refinements of a search direction (sign of the gradient at the crossing point).
+SEARCH_REFINEMENTS = 1
+
+#: Seeded random vertex directions the search starts from besides the gradient's sign at nominal.
+SEARCH_RANDOM_STARTS = 1
+SEARCH_SEED = 0x0B5EA2C4
+
+#: Relative accuracy of the bisection along a direction (k_unstable is its upper end).
+SEARCH_TOLERANCE = 1e-2
+
+#: Probe plants for the Lyapunov candidate's choice: at this fraction of k_unstable along the search's directions.
+PROBE_FRACTION = 0.1
+
+#: Working precision of the ball arithmetic [bits].
+ARB_PREC = 64
+
+#: Largest ``k`` the search looks at: no factor may reach zero (``1 - sigma k > 0``).
+MAX_FACTOR_SHRINK = 0.9
+
+PARAMETERS = ("R", "L", "K1", "K2", "Q")
+
+
+# --------------------------------------------------------------------------
+# the parameterised plant
+
+
+@dataclasses.dataclass(frozen=True)
+class _Box:
+    labels: list[str]
+    nominal: Array  # nominal values, as_vector order of maglevctl.plant.uncertainty
+    sigma: Array
+
+
+def _parameter_box(spec: PlantSpec) -> _Box:
+    acts = spec.actuators
+    labels = [f"{p}[{a.name}]" for p in PARAMETERS for a in acts] + ["mass"]
+    nominal = np.array([getattr(a, p) for p in PARAMETERS for a in acts] + [spec.platform.mass], dtype=float)
+    sigma = np.array([getattr(spec.uncertainty, p) for p in PARAMETERS for _ in acts] + [spec.uncertainty.mass],
+                     dtype=float)
+    return _Box(labels, nominal, sigma)
+
+
+def _platform_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> tuple[list[list[Any]], list[list[Any]]]:
+    """A and B of the platform (docs/method.md §2.2) as nested lists of numbers (float or arb).
+
+    ``f`` are the parameter *factors* in as_vector order (mass last); the
+    nominal values are the spec's.  Same physics as
+    :func:`maglevctl.plant.model.geometric_platform`, written for any number type.
+    """
+    acts = spec.actuators
+    n = len(acts)
+    zero = one * 0
+
+    def par(p: str, i: int) -> Any:
+        return one * getattr(acts[i], p) * f[PARAMETERS.index(p) * n + i]
+
+    mf = f[-1]
+    if spec.platform.kind == "single":
+        R, L, K1, K2, Q = (par(p, 0) for p in PARAMETERS)
+        m = one * spec.platform.mass * mf
+        A = [[-R / L, zero, -Q / L], [zero, zero, one], [K1 / m, K2 / m, zero]]
+        return A, [[one / L], [zero], [zero]]
+    inr = spec.platform.inertia
+    assert inr is not None
+    J = [[1.0, float(a.position[1]), -float(a.position[0])] for a in acts]
+    minv = [one / (one * spec.platform.mass * mf), one / (one * inr.Jxx * mf), one / (one * inr.Jyy * mf)]
+    nx = n + 6
+    A = [[zero] * nx for _ in range(nx)]
+    B = [[zero] * n for _ in range(nx)]
+    pos, vel = [n, n + 2, n + 4], [n + 1, n + 3, n + 5]
+    for i in range(n):
+        R, L, Q = par("R", i), par("L", i), par("Q", i)
+        A[i][i] = -R / L
+        for c, v in enumerate(vel):
+            A[i][v] = -(Q / L) * J[i][c]
+        B[i][i] = one / L
+    for p, v in zip(pos, vel):
+        A[p][v] = one
+    for r in range(3):
+        for i in range(n):
+            A[vel[r]][i] = minv[r] * J[i][r] * par("K1", i)
+        for c in range(3):
+            s = zero
+            for i in range(n):
+                s = s + J[i][r] * par("K2", i) * J[i][c]
+            A[vel[r]][pos[c]] = minv[r] * s
+    return A, B
+
+
+# --------------------------------------------------------------------------
+# the deployed loop's fixed parts
+
+
+@dataclasses.dataclass
+class _Loop:
+    """Everything of the deployed loop that does not move with the parameters (float)."""
+
+    spec: PlantSpec
+    box: _Box
+    N: int
+    T0: float
+    delays: list[int]
+    n_x: int
+    n: int
+    Ac: Array
+    Bc: Array
+    Cc: Array
+    Dc: Array
+    C: Array  # plant output map (does not move: K3 and the geometry have no spread)
+    # joint loop on the kept coordinates: M(d) = H Y(d) + K0(d), Y(d) = A*(d) Jp + B*(d) Er Jq
+    H: dict[int, Array]
+    K0: dict[int, Array]
+    Jp: Array
+    ErJq: Array
+    fields: list[str]
+    dim: int
+
+    @property
+    def n_chi(self) -> int:
+        return self.n_x + self.Ac.shape[0]
+
+
+def _local_blocks(design: Design) -> tuple[Array, Array, Array, Array]:
+    from scipy.linalg import block_diag
+
+    ctl = design.local
+    n = len(ctl)
+    n_c = sum(c.order for c in ctl)
+    Ac = block_diag(*[c.A for c in ctl]).reshape(n_c, n_c)
+    Bc = block_diag(*[c.B for c in ctl]).reshape(n_c, n)
+    Cc = block_diag(*[c.C for c in ctl]).reshape(n, n_c)
+    Dc = np.diag([float(c.D[0, 0]) for c in ctl])
+    return Ac, Bc, Cc, Dc
+
+
+def _runtime_maps(design: Design, delays: Sequence[int], n_psi: int, n_y: int
+                  ) -> tuple[dict[int, Array], dict[int, Array], list[str], list[int]]:
+    """``q+ = Phi(d) q + Gamma(d) y`` of the runtime controller's memory (probed with unit states)."""
+    from maglevctl.domain.controllers import RemoteControllerState
+
+    r, k = design.remote, design.kalman
+    probe = RemoteControllerState(r, k)
+    fields = [f.name for f in dataclasses.fields(probe) if isinstance(getattr(probe, f.name), np.ndarray)]
+    sizes = [int(getattr(probe, f).size) for f in fields]
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    nq = int(offs[-1])
+    Phi, Gam = {}, {}
+    for d in delays:
+        P_, G_ = np.zeros((nq, nq)), np.zeros((nq, n_y))
+        for col in range(nq + n_y):
+            z = np.zeros(nq)
+            y = np.zeros(n_y)
+            if col < nq:
+                z[col] = 1.0
+            else:
+                y[col - nq] = 1.0
+            st = RemoteControllerState(r, k, **{f: z[offs[i]:offs[i + 1]].copy() for i, f in enumerate(fields)})
+            st.step(y, d)
+            out = np.concatenate([np.asarray(getattr(st, f), dtype=float).ravel() for f in fields])
+            if col < nq:
+                P_[:, col] = out
+            else:
+                G_[:, col - nq] = out
+        Phi[d], Gam[d] = P_, G_
+    return Phi, Gam, fields, sizes
+
+
+def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
+    from maglevctl.plant.model import platform_matrices
+
+    box = _parameter_box(spec)
+    Ac, Bc, Cc, Dc = _local_blocks(design)
+    C = np.asarray(platform_matrices(spec).C, dtype=float)
+    n, n_x = C.shape
+    n_chi = n_x + Ac.shape[0]
+    n_psi = n_chi + n
+    delays = sorted(int(d) for d in delays)
+    Phi, Gam, fields, sizes = _runtime_maps(design, delays, n_psi, n)
+    C_star = np.hstack([C, np.zeros((n, n_psi - n_x))])
+    nq = sum(sizes)
+    # Runtime fields nothing depends on (the integrator without integral action) are outputs, not
+    # states of the loop: dropped (their columns are zero outside their own rows).
+    r_idx = fields.index("r_prev")
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    keep_q: list[int] = []
+    kept: list[str] = []
+    for i, f in enumerate(fields):
+        cols = list(range(offs[i], offs[i + 1]))
+        others = [j for j in range(nq) if j not in cols]
+        feeds = f == "r_prev" or any(np.any(Phi[d][np.ix_(others, cols)]) for d in delays)
+        if feeds:
+            keep_q += cols
+            kept.append(f)
+    kq = np.array(keep_q, dtype=int)
+    nk = len(kq)
+    dim = n_psi + nk
+    Jp = np.hstack([np.eye(n_psi), np.zeros((n_psi, nk))])
+    Jq = np.hstack([np.zeros((nk, n_psi)), np.eye(nk)])
+    Er = np.zeros((n, nk))
+    r_cols = list(range(offs[r_idx], offs[r_idx + 1]))
+    for a, c in enumerate(r_cols):
+        Er[a, keep_q.index(c)] = 1.0
+    H, K0 = {}, {}
+    for d in delays:
+        Phk = Phi[d][np.ix_(kq, kq)]
+        Gk = Gam[d][kq, :]
+        H[d] = Jp.T + Jq.T @ Gk @ C_star
+        K0[d] = Jq.T @ Phk @ Jq
+    return _Loop(spec, box, spec.sampling.N, float(spec.sampling.T0), delays, n_x, n, Ac, Bc, Cc, Dc, C, H, K0,
+                 Jp, Er @ Jq, kept, dim)
+
+
+# --------------------------------------------------------------------------
+# the loop at a parameter point (floating point)
+
+
+def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[int, Array]]:
+    A_l, B_l = _platform_entries(loop.spec, list(factors), 1.0)
+    A, B = np.array(A_l, dtype=float), np.array(B_l, dtype=float)
+    n_x, n = loop.n_x, loop.n
+    big = np.zeros((n_x + n, n_x + n))
+    big[:n_x, :n_x], big[:n_x, n_x:] = A * loop.T0, B * loop.T0
+    E = expm(big)
+    Ad, Bd = E[:n_x, :n_x], E[:n_x, n_x:]
+    C = loop.C
+    A0 = np.block([[Ad - Bd @ loop.Dc @ C, Bd @ loop.Cc], [-loop.Bc @ C, loop.Ac]])
+    B0 = np.vstack([Bd @ loop.Dc, loop.Bc])
+    N = loop.N
+    pw = [np.eye(A0.shape[0])]
+    for _ in range(N):
+        pw.append(A0 @ pw[-1])
+    n_chi = A0.shape[0]
+    As, Bs = {}, {}
+    for d in loop.delays:
+        prev = sum((pw[N - 1 - j] @ B0 for j in range(d)), np.zeros_like(B0))
+        new = sum((pw[N - 1 - j] @ B0 for j in range(d, N)), np.zeros_like(B0))
+        As[d] = np.block([[pw[N], prev], [np.zeros((n, n_chi + n))]])
+        Bs[d] = np.vstack([new, np.eye(n)])
+    return As, Bs
+
+
+def deployed_loops(loop: _Loop, factors: Array) -> dict[int, Array]:
+    """The joint matrices ``M(d)`` of the deployed loop at one parameter vector (factors)."""
+    As, Bs = _lifted_float(loop, factors)
+    return {d: loop.H[d] @ (As[d] @ loop.Jp + Bs[d] @ loop.ErJq) + loop.K0[d] for d in loop.delays}
+
+
+def _sequences(delays: Sequence[int], length: int) -> list[tuple[int, ...]]:
+    """Periodic delay sequences up to ``length``, one per rotation class (primitive words only)."""
+    out: list[tuple[int, ...]] = []
+    for k in range(1, length + 1):
+        for w in itertools.product(delays, repeat=k):
+            if any(w[i:] + w[:i] < w for i in range(1, k)):
+                continue
+            if k > 1 and any(k % p == 0 and w == w[:p] * (k // p) for p in range(1, k)):
+                continue
+            out.append(w)
+    return out
+
+
+def _worst_growth(M: dict[int, Array], seqs: Sequence[tuple[int, ...]]) -> tuple[float, tuple[int, ...]]:
+    """Largest ``rho(M(w_k) ... M(w_1))^(1/k)`` over the sequences, and its sequence."""
+    best, arg = -1.0, seqs[0]
+    for w in seqs:
+        prod = M[w[0]]
+        for d in w[1:]:
+            prod = M[d] @ prod
+        g = float(np.max(np.abs(np.linalg.eigvals(prod)))) ** (1.0 / len(w))
+        if g > best:
+            best, arg = g, w
+    return best, arg
+
+
+# --------------------------------------------------------------------------
+# k_unstable: the search
+
+
+def _factors(loop: _Loop, u: Array) -> Array:
+    return 1.0 + loop.box.sigma * u
+
+
+def _search_unstable(loop: _Loop, k_max: float) -> dict[str, Any] | None:
+    """The smallest ``k`` found at which some parameter vector with ``|u|_inf = k`` is unstable."""
+    moving = np.flatnonzero(loop.box.sigma > 0)
+    seqs = _sequences(loop.delays, 2)
+    m = len(loop.box.sigma)
+    evals = [0]
+
+    def growth(u: Array) -> tuple[float, tuple[int, ...]]:
+        evals[0] += 1
+        return _worst_growth(deployed_loops(loop, _factors(loop, u)), seqs)
+
+    def gradient(u: Array, h: float) -> Array:
+        g0 = growth(u)[0]
+        g = np.zeros(m)
+        for i in moving:
+            e = u.copy()
+            e[i] += h
+            g[i] = (growth(e)[0] - g0) / h
+        return g
+
+    def crossing(s: Array) -> float | None:
+        """Smallest t in (0, k_max] with growth(t s) >= 1 (bisection), None if none at k_max."""
+        if growth(k_max * s)[0] < 1.0:
+            return None
+        lo, hi = 0.0, k_max
+        while hi - lo > SEARCH_TOLERANCE * hi:
+            mid = 0.5 * (lo + hi)
+            if growth(mid * s)[0] >= 1.0:
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    best: dict[str, Any] | None = None
+    g = gradient(np.zeros(m), 1e-3)
+    rng = np.random.default_rng(np.random.SeedSequence([SEARCH_SEED, m]))
+    starts = [np.sign(g)] + [np.sign(rng.standard_normal(m)) for _ in range(SEARCH_RANDOM_STARTS)]
+    tried: set[tuple[float, ...]] = set()
+    for s0 in starts:
+        s = s0.copy()
+        s[loop.box.sigma == 0] = 0.0
+        s[s == 0] = 1.0 * (loop.box.sigma[s == 0] > 0)
+        for _ in range(SEARCH_REFINEMENTS + 1):
+            key = tuple(s)
+            if key in tried:
+                break
+            tried.add(key)
+            t = crossing(s)
+            if t is None:
+                break
+            if best is None or t < best["k"]:
+                best = {"k": t, "u": t * s, "direction": s.copy()}
+            gs = gradient(t * s, 1e-3 * max(t, 1e-3))
+            s = np.where(np.abs(gs) > 0, np.sign(gs), s)
+            s[loop.box.sigma == 0] = 0.0
+    if best is not None:
+        gval, seq = _worst_growth(deployed_loops(loop, _factors(loop, best["u"])),
+                                  _sequences(loop.delays, SEARCH_SEQUENCE_LENGTH))
+        best.update(growth=gval, sequence=list(seq), evaluations=evals[0])
+    return best
+
+
+# --------------------------------------------------------------------------
+# k_proven: the ball-arithmetic proof
+
+
+def _arb_mat(A: Array) -> arb_mat:
+    return arb_mat([[float(x) for x in row] for row in np.asarray(A, dtype=float)])
+
+
+@dataclasses.dataclass
+class _Certificate:
+    """The Lyapunov candidate and the fixed parts of the proof, in ball arithmetic."""
+
+    W: Array
+    Z: dict[int, Array]
+    # K(d) = Lw(d) X(d) + C0(d); X(d) = A0^N Ga(d) + S_prev(d) Gb(d) + S_new(d) Gc(d)
+    Lw: dict[int, arb_mat]
+    C0: dict[int, arb_mat]
+    Ga: dict[int, arb_mat]
+    Gb: dict[int, arb_mat]
+    Gc: dict[int, arb_mat]
+    D0: dict[int, arb_mat]
+    contraction: float
+    how: str
+
+
+def _max_norm(W: Array, mats: Sequence[Array]) -> float:
+    Wi = np.linalg.inv(W)
+    return max(float(np.linalg.norm(W @ A @ Wi, 2)) for A in mats)
+
+
+def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> list[tuple[Array, str]]:
+    """``W = chol(diag(X^-1, kappa P_e, mu I)) T`` in the estimator coordinates ``T`` = (xi, e, delta)
+    (:func:`maglevctl.certify.deployed._estimator_coordinates`), weights from a scan on powers of 2."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    from maglevctl.certify.deployed import _estimator_coordinates
+
+    r = design.remote
+    assert r is not None
+    n_psi = loop.n_chi + loop.n
+    sizes = {"psi_hat": n_psi, "r_prev": loop.n, "s": r.integrator_map.shape[0]}
+    C_star = np.hstack([loop.C, np.zeros((loop.n, n_psi - loop.n_x))])
+    coords = _estimator_coordinates(r, C_star, loop.fields, [sizes[f] for f in loop.fields])
+    if coords is None:
+        return []
+    T, n_e = coords
+    Ti = np.linalg.inv(T)
+    Mt = [T @ A @ Ti for A in M.values()]
+    n_xi = r.X.shape[0]
+    n_d = loop.dim - n_xi - n_e
+    P1 = np.linalg.inv(np.asarray(r.X, dtype=float))
+    P1 = 0.5 * (P1 + P1.T)
+    P1 = P1 / np.linalg.norm(P1, 2)
+    L1 = np.linalg.cholesky(P1).T
+    E = [A[n_xi:n_xi + n_e, n_xi:n_xi + n_e] for A in Mt]
+    out = []
+    for rho in (0.6, 0.8):
+        try:
+            P2 = sum(solve_discrete_lyapunov((A / rho).T, np.eye(n_e)) for A in E)
+            L2 = np.linalg.cholesky(0.5 * (P2 + P2.T) / np.linalg.norm(P2, 2)).T
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+
+        def W_of(lk: int, lm: int) -> Array:
+            Wt = np.zeros((loop.dim, loop.dim))
+            Wt[:n_xi, :n_xi] = L1
+            Wt[n_xi:n_xi + n_e, n_xi:n_xi + n_e] = 2.0 ** (lk / 2) * L2
+            Wt[n_xi + n_e:, n_xi + n_e:] = 2.0 ** (lm / 2) * np.eye(n_d)
+            return Wt
+
+        def val(lk: int, lm: int) -> float:
+            return _max_norm(W_of(lk, lm), Mt)
+
+        for a in range(-12, 73, 4):
+            for b in (a, a + 8):
+                W = W_of(a, b)
+                out.append((W @ T, f"chol(diag(X^-1, 2^{a} P_e({rho}), 2^{b} I)) in the estimator coordinates "
+                                   f"(xi, e, delta)"))
+    return out
+
+
+def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes: Sequence[dict[int, Array]]
+                        ) -> tuple[Array, str]:
+    """A float W (V = |W z|^2): among a few families of candidates, the one whose contraction
+    ``max_d ||W M(d) W^-1||_2`` leaves 1 at the largest extrapolated k along the probe plants (the
+    nominal loop first, then plants at a small k in the destabilising directions)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    mats = list(M.values())
+    dim = mats[0].shape[0]
+    cands = _composed_candidates(loop, design, M)
+    for rho in (0.97, 0.8, 0.6):
+        try:
+            P = sum(solve_discrete_lyapunov((B / rho).T, np.eye(dim)) for B in mats)
+            cands.append((np.linalg.cholesky(0.5 * (P + P.T)).T, f"sum of discrete Lyapunov equations at {rho}"))
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+    best, score = 0, -np.inf
+    for i, (W, _) in enumerate(cands):
+        c0 = _max_norm(W, mats)
+        if c0 >= 1.0:
+            continue
+        c1 = max([c0] + [_max_norm(W, list(F.values())) for F in probes])
+        sc = np.inf if c1 <= c0 else (1.0 - c0) / (c1 - c0)
+        if sc > score:
+            best, score = i, sc
+    return cands[best]
+
+
+def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
+    M = deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    Wi = np.linalg.inv(W)
+    n_chi, n = loop.n_chi, loop.n
+    Pchi = np.hstack([np.eye(n_chi), np.zeros((n_chi, n))])  # chi from Psi
+    Pr = np.hstack([np.zeros((n, n_chi)), np.eye(n)])  # r_{k-1} from Psi
+    Wa = _arb_mat(W)
+    Z, Lw, C0, Ga, Gb, Gc, D0 = {}, {}, {}, {}, {}, {}, {}
+    worst = 0.0
+    for d in loop.delays:
+        G = W @ M[d] @ Wi
+        worst = max(worst, float(np.linalg.norm(G, 2)))
+        S = np.eye(loop.dim) - G.T @ G
+        _, U = np.linalg.eigh(0.5 * (S + S.T))
+        Z[d] = Wi @ U
+        Za = _arb_mat(Z[d])
+        # Y(d) = A*(d) Jp + B*(d) Er Jq with A* = Pchi' (A0^N Pchi + S_prev Pr), B* = Pchi' S_new + Pr'
+        Lw[d] = Wa * _arb_mat(loop.H[d] @ Pchi.T)
+        C0[d] = Wa * (_arb_mat(loop.H[d] @ Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za
+        Ga[d] = _arb_mat(Pchi @ loop.Jp) * Za
+        Gb[d] = _arb_mat(Pr @ loop.Jp) * Za
+        Gc[d] = _arb_mat(loop.ErJq) * Za
+        WZ = Wa * Za
+        D0[d] = WZ.transpose() * WZ
+    return _Certificate(W, Z, Lw, C0, Ga, Gb, Gc, D0, worst, how)
+
+
+def _ball(lo: float, hi: float) -> arb:
+    return arb(lo).union(arb(hi))
+
+
+def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
+    """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u."""
+    sig = loop.box.sigma
+    f = [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(sig, lo, hi)]
+    A_l, B_l = _platform_entries(loop.spec, f, arb(1))
+    n_x, n = loop.n_x, loop.n
+    T0 = arb(loop.T0)
+    big = [[arb(0)] * (n_x + n) for _ in range(n_x + n)]
+    for i in range(n_x):
+        for j in range(n_x):
+            big[i][j] = A_l[i][j] * T0
+        for j in range(n):
+            big[i][n_x + j] = B_l[i][j] * T0
+    E = arb_mat(big).exp()
+    Ad = arb_mat([[E[i, j] for j in range(n_x)] for i in range(n_x)])
+    Bd = arb_mat([[E[i, n_x + j] for j in range(n)] for i in range(n_x)])
+    C, Dc = _arb_mat(loop.C), _arb_mat(loop.Dc)
+    TL = Ad - Bd * Dc * C
+    TR = Bd * _arb_mat(loop.Cc)
+    BL = _arb_mat(-loop.Bc @ loop.C)
+    nc = loop.Ac.shape[0]
+    A0 = arb_mat([[TL[i, j] for j in range(n_x)] + [TR[i, j] for j in range(nc)] for i in range(n_x)]
+                 + [[BL[i, j] for j in range(n_x)] + [arb(float(loop.Ac[i, j])) for j in range(nc)]
+                    for i in range(nc)])
+    top = Bd * Dc
+    B0 = arb_mat([[top[i, j] for j in range(n)] for i in range(n_x)]
+                 + [[arb(float(loop.Bc[i, j])) for j in range(n)] for i in range(nc)])
+    N = loop.N
+    terms = [B0]  # A0^j B0, j = 0..N-1
+    for _ in range(N - 1):
+        terms.append(A0 * terms[-1])
+    AN = A0
+    for _ in range(N - 1):
+        AN = A0 * AN
+    S_prev, S_new = {}, {}
+    zero = arb_mat(A0.nrows(), n)
+    for d in loop.delays:
+        sp, sn = zero, zero
+        for j in range(N):
+            if j < d:
+                sp = sp + terms[N - 1 - j]
+            else:
+                sn = sn + terms[N - 1 - j]
+        S_prev[d], S_new[d] = sp, sn
+    return AN, S_prev, S_new
+
+
+def _gershgorin_margin(S: arb_mat) -> tuple[bool, float]:
+    """Whether every row has ``S_ii - sum_j!=i |S_ij| > 0`` (rigorously: then S is positive definite),
+    and the smallest of those bounds' lower ends (for reading)."""
+    n = S.nrows()
+    proved, worst = True, np.inf
+    for i in range(n):
+        off = arb(0)
+        for j in range(n):
+            if j != i:
+                off += S[i, j].abs_upper()
+        v = S[i, i] - off
+        proved = proved and bool(v > 0)
+        worst = min(worst, float(v.lower()))
+    return proved, worst
+
+
+def _box_margin(loop: _Loop, cert: _Certificate, lo: Array, hi: Array) -> tuple[bool, float]:
+    """The proof on one sub-box: (proved for every delay, smallest Gershgorin lower bound)."""
+    AN, S_prev, S_new = _enclosed_lifting(loop, lo, hi)
+    proved, out = True, np.inf
+    for d in loop.delays:
+        X = AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d]
+        K = cert.Lw[d] * X + cert.C0[d]
+        S = cert.D0[d] - K.transpose() * K
+        ok, v = _gershgorin_margin(S)
+        proved, out = proved and ok, min(out, v)
+        if not proved:
+            break
+    return proved, out
+
+
+def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int) -> tuple[bool, int]:
+    """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined)."""
+    moving = loop.box.sigma > 0
+    lo0 = np.where(moving, -k, 0.0)
+    hi0 = np.where(moving, k, 0.0)
+    stack = [(lo0, hi0)]
+    examined = 0
+    while stack:
+        lo, hi = stack.pop()
+        examined += 1
+        if examined > budget:
+            return False, examined - 1
+        if _box_margin(loop, cert, lo, hi)[0]:
+            continue
+        w = (hi - lo) * order
+        i = int(np.argmax(w))
+        if w[i] <= 0:
+            return False, examined
+        mid = 0.5 * (lo[i] + hi[i])
+        a_hi, b_lo = hi.copy(), lo.copy()
+        a_hi[i], b_lo[i] = mid, mid
+        stack += [(lo, a_hi), (b_lo, hi)]
+    return True, examined
+
+
+def _split_order(loop: _Loop, cert: _Certificate, k: float) -> Array:
+    """How much each parameter widens the enclosure (one-at-a-time sub-boxes of width 2k): the split order."""
+    m = len(loop.box.sigma)
+    base = _box_margin(loop, cert, np.zeros(m), np.zeros(m))[1]
+    out = np.zeros(m)
+    for i in np.flatnonzero(loop.box.sigma > 0):
+        lo, hi = np.zeros(m), np.zeros(m)
+        lo[i], hi[i] = -k, k
+        out[i] = max(base - _box_margin(loop, cert, lo, hi)[1], 1e-300) / (2 * k)
+    return out
+
+
+# --------------------------------------------------------------------------
+# the margin
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustMargin:
+    """The bracket ``[k_proven, k_unstable]`` and how it was found (see the module docstring)."""
+
+    k_proven: float
+    k_unstable: float | None
+    unstable_factors: dict[str, float] | None
+    unstable_sequence: list[int] | None
+    unstable_growth: float | None
+    moving: list[str]
+    fixed: list[str]
+    vacuous: str | None
+    sub_boxes: int
+    attempts: list[dict[str, Any]]
+    nominal_contraction: float
+    candidate: str
+    seconds: float
+    dimension: int
+    state_fields: list[str]
+    stage_seconds: dict[str, float]
+    search_evaluations: int
+
+    @property
+    def ratio(self) -> float | None:
+        if self.k_unstable is None or self.k_proven <= 0:
+            return None
+        return self.k_unstable / self.k_proven
+
+
+def vacuous_reason(spec: PlantSpec) -> str | None:
+    """Why no parameter of the spec moves the model (None: some parameter does)."""
+    box = _parameter_box(spec)
+    if not np.any(box.sigma > 0):
+        return "every spread of the spec's uncertainty is 0: the box is the nominal plant alone"
+    if spec.platform.linear_model is not None:
+        return ("the spec gives an explicit platform.linear_model, whose A, B, C do not move with the "
+                "parameters: the box is the nominal plant alone")
+    return None
+
+
+_CACHE: dict[str, RobustMargin] = {}
+
+
+def _cache_key(spec: PlantSpec, design: Design, delays: Sequence[int], k_max: float) -> str:
+    h = hashlib.sha256()
+    h.update(spec.model_dump_json().encode())
+    r, k = design.remote, design.kalman
+    for a in [r.F, *(k.L[d] for d in sorted(k.L)), *(r.A_star[d] for d in sorted(r.A_star))]:
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    for c in design.local:
+        for a in (c.A, c.B, c.C, c.D):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS)).encode())
+    return h.hexdigest()
+
+
+def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None = None,
+                  k_max: float | None = None) -> RobustMargin:
+    """``[k_proven, k_unstable]`` of the deployed loop (cached per spec, design and delays)."""
+    r = design.remote
+    assert r is not None and design.kalman is not None
+    delays = sorted(r.A_star) if delays is None else sorted(delays)
+    box = _parameter_box(spec)
+    smax = float(np.max(box.sigma)) if np.any(box.sigma > 0) else 0.0
+    k_max = (MAX_FACTOR_SHRINK / smax if smax > 0 else 0.0) if k_max is None else k_max
+    key = _cache_key(spec, design, delays, k_max)
+    if key in _CACHE:
+        return _CACHE[key]
+    t0 = time.perf_counter()
+    moving = [lab for lab, s in zip(box.labels, box.sigma) if s > 0]
+    fixed = [lab for lab, s in zip(box.labels, box.sigma) if s == 0]
+    old = ctx.prec
+    ctx.prec = ARB_PREC
+    try:
+        loop = _build_loop(spec, design, delays)
+        M = deployed_loops(loop, np.ones(len(box.sigma)))
+        vacuous = vacuous_reason(spec)
+        nominal_stable = _worst_growth(M, _sequences(loop.delays, 2))[0] < 1.0
+        t_search = time.perf_counter()
+        found = None if vacuous or not nominal_stable else _search_unstable(loop, k_max)
+        t_search = time.perf_counter() - t_search
+        t_cand = time.perf_counter()
+        probes = []
+        if found is not None:
+            dk = PROBE_FRACTION * found["k"]
+            probes = [deployed_loops(loop, _factors(loop, sg * dk * found["direction"])) for sg in (1.0, -1.0)]
+        W, how = _lyapunov_candidate(loop, design, M, probes)
+        cert = _certificate(loop, W, how)
+        t_cand = time.perf_counter() - t_cand
+        t_proof = time.perf_counter()
+        attempts: list[dict[str, Any]] = []
+        boxes = 0
+        k_proven = 0.0
+        if vacuous is None and cert.contraction < 1.0:
+            k_hi = found["k"] if found is not None else k_max
+            order = _split_order(loop, cert, min(ROBUST_REQUIRED_K, k_hi))
+            # The gate's own k first, then down by factors of K_DESCENT until a box is proved (or
+            # K_FLOOR), then bisection between the proved and the failed k.
+            k_try, lo_k, hi_k = min(ROBUST_REQUIRED_K, 0.5 * k_hi), 0.0, k_hi
+            bisections = 0
+            while bisections <= K_BISECTIONS:
+                ok, used = _prove_box(loop, cert, k_try, order, BOX_BUDGET)
+                boxes += used
+                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used})
+                if ok:
+                    lo_k = k_proven = k_try
+                else:
+                    hi_k = k_try
+                if lo_k > 0:
+                    bisections += 1
+                    if hi_k / lo_k < BRACKET_RATIO_TARGET:
+                        break
+                    k_try = float(np.sqrt(lo_k * hi_k))
+                elif k_try / K_DESCENT < K_FLOOR:
+                    break
+                else:
+                    k_try = k_try / K_DESCENT
+        elif vacuous is not None:
+            # Nothing moves: the nominal decrease alone (a point box).
+            m = len(box.sigma)
+            boxes = 1
+            attempts.append({"k": 0.0, "proved": _box_margin(loop, cert, np.zeros(m), np.zeros(m))[0],
+                             "sub_boxes": 1})
+        t_proof = time.perf_counter() - t_proof
+    finally:
+        ctx.prec = old
+    fac = None
+    if found is not None:
+        fac = {lab: float(v) for lab, v in zip(box.labels, 1.0 + box.sigma * found["u"])}
+    out = RobustMargin(
+        k_proven=float(k_proven), k_unstable=None if found is None else float(found["k"]),
+        unstable_factors=fac, unstable_sequence=None if found is None else found["sequence"],
+        unstable_growth=None if found is None else float(found["growth"]),
+        moving=moving, fixed=fixed, vacuous=vacuous, sub_boxes=boxes, attempts=attempts,
+        nominal_contraction=cert.contraction, candidate=cert.how, seconds=time.perf_counter() - t0,
+        dimension=loop.dim, state_fields=loop.fields,
+        stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof},
+        search_evaluations=0 if found is None else int(found["evaluations"]))
+    _CACHE[key] = out
+    return out
+
+
+def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | None = None,
+                       required_k: float = ROBUST_REQUIRED_K) -> CheckResult:
+    """The ``robust`` check: passes when ``k_proven >= required_k`` on a box that moves (not vacuous)."""
+    m = robust_margin(spec, design, delays)
+    problems = []
+    if m.vacuous:
+        problems.append(f"vacuous: {m.vacuous}; nothing is proven about robustness")
+    elif m.k_proven < required_k:
+        problems.append(f"k_proven {m.k_proven:.3g} < the required {required_k:g} standard deviations")
+    return CheckResult(
+        passed=not problems,
+        method=("PROVEN, output feedback, over the set: the deployed loop (plant, local controllers, lifted remote "
+                "gain on the runtime Kalman predictor with its known-delay update, arbitrary delay switching "
+                "within the design's delays) on the box p_i = p_i_nom (1 + sigma_i u_i), |u_i| <= k for every "
+                "parameter with a spread at once; one common quadratic Lyapunov function (float candidate) whose "
+                "decrease is proved on an adaptive subdivision of the box in outward-rounded ball arithmetic "
+                "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
+                "Gershgorin on a congruence); k_unstable from a search for a destabilising parameter vector and "
+                "periodic delay sequence (a counterexample, in floating point)"),
+        tolerances={"required_k": required_k, "box_budget": BOX_BUDGET, "arb_prec_bits": ARB_PREC},
+        numbers={"k_proven": m.k_proven, "k_unstable": m.k_unstable, "bracket_ratio": m.ratio,
+                 "unstable_factors": m.unstable_factors, "unstable_delay_sequence": m.unstable_sequence,
+                 "unstable_growth_per_period": m.unstable_growth, "moving_parameters": m.moving,
+                 "fixed_at_nominal": m.fixed, "vacuous": m.vacuous, "sub_boxes": m.sub_boxes,
+                 "attempts": m.attempts, "nominal_contraction": m.nominal_contraction,
+                 "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
+                 "seconds": m.seconds, "problems": problems},
+    )
