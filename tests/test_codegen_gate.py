@@ -74,7 +74,7 @@ def test_a_state_feedback_certificate_no_longer_passes_the_gate(square, tmp_path
     assert _cli(["verify", design, "-o", narrow, "--require", ",".join(STATE_FEEDBACK_REQUIRED)]).exit_code == 0
     result = _cli(["codegen", design, "--target", "c", "-o", tmp_path / "out", "--certificate", narrow])
     assert result.exit_code == 1, result.output
-    assert "does not hold robust, attenuation, amplitude, observer as required and passed, which the deployed gate (" \
+    assert "does not hold robust_sampled, attenuation, amplitude, observer as required and passed, which the deployed gate (" \
         in result.stderr
     assert not (tmp_path / "out").exists()
 
@@ -115,7 +115,7 @@ def test_uncertified_marks_every_generated_file(square, tmp_path, target):
         text = f.read_text()
         if f.suffix in (".h", ".ini"):
             head = "\n".join(text.splitlines()[:10])
-            assert "UNCERTIFIED: the certificate: verification failed (amplitude, attenuation, robust)" in head, f.name
+            assert "UNCERTIFIED: the certificate: verification failed (amplitude, attenuation, robust_sampled)" in head, f.name
             assert str(design.parent) not in text  # the note names no path: reproducible
         elif f.suffix == ".json":
             doc = json.loads(text)

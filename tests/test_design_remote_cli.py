@@ -101,13 +101,13 @@ def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design,
     def strict(design, sha, plant, required):
         got = real(design, sha, plant, required)
         seen.append(tuple(required))
-        # the same verdict with 'robust' failed: what verify would print for an unstable scenario plant
+        # the same verdict with 'robust_sampled' failed: what verify would print for an unstable scenario plant
         cert = json.loads(json.dumps(got.certificate))
         for c in cert["checks"]:
-            if c["name"] == "robust":
+            if c["name"] == "robust_sampled":
                 c["passed"] = False
                 c["numbers"]["reason"] = "scenario K1[maglev1]+3sigma diverges"
-        return certify_stage.Verification(cert, False, ["robust"])
+        return certify_stage.Verification(cert, False, ["robust_sampled"])
 
     monkeypatch.setattr(certify_stage, "verify_design", strict)
     out = tmp_path / "o.h5"
@@ -116,7 +116,7 @@ def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design,
     assert result.exit_code == 1, result.output
     assert seen == [certify_stage.DEFAULT_REQUIRED]
     assert result.stderr.strip().splitlines()[-1] == (  # after the solver's progress lines
-        "Error: the design fails verify's default gate (robust: scenario K1[maglev1]+3sigma diverges); nothing "
+        "Error: the design fails verify's default gate (robust_sampled: scenario K1[maglev1]+3sigma diverges); nothing "
         "written. Re-run with --no-gate-check to write it anyway (verify will refuse it), or change the spec "
         "(docs/remote-design.md: what each requirement costs)")
     assert not out.exists()

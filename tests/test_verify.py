@@ -32,7 +32,7 @@ def test_paper_rig_verifies(request, fixture, tmp_path):
     assert cert["verdict"]["passed"] is True
     names = {c["name"]: c for c in cert["checks"]}
     assert {"model_match", "spectral_radius", "lyapunov_float", "lyapunov_exact", "mean_square", "jsr",
-            "observer", "out_of_grid", "robust", "attenuation", "amplitude"} <= set(names)
+            "observer", "out_of_grid", "robust", "robust_sampled", "attenuation", "amplitude"} <= set(names)
     # Independent of the certificate's own arithmetic: numpy eigenvalues of the
     # stored closed loops against the claimed exp(-theta T).
     with h5py.File(design, "r") as f:

@@ -286,8 +286,8 @@ def test_design_made_without_robustness_is_refused_on_the_rig(decay_rate_design)
     assert design.remote.integral and design.remote.scenarios is None
     assert out.exit_code == 1
     failed = out.stderr.strip().removeprefix("Error: verification failed: ").split(" (")[0].split(", ")
-    assert "robust" in failed
-    robust = next(c for c in cert["checks"] if c["name"] == "robust")
+    assert "robust_sampled" in failed
+    robust = next(c for c in cert["checks"] if c["name"] == "robust_sampled")
     worst = robust["numbers"]["failures"][0]
     assert worst["worst_radius"] > 1.0
     scenario = next(s for s in sample_scenarios(spec, deployed.ROBUST_SAMPLES, deployed.ROBUST_SEED)
@@ -376,7 +376,7 @@ def test_design_without_certificate_fails_attenuation_and_amplitude_with_the_rea
     assert "FAIL  attenuation      (required)  design carries no attenuation certificate (made before schema 2)" \
         in out.stdout
     assert cert["schema_version"] == 2
-    assert {"attenuation", "amplitude", "robust"} <= set(cert["verdict"]["failed_required"])
+    assert {"attenuation", "amplitude", "robust_sampled"} <= set(cert["verdict"]["failed_required"])
     assert "observer" not in cert["verdict"]["failed_required"]
 
 

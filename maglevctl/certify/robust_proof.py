@@ -87,6 +87,9 @@ SEARCH_REFINEMENTS = 1
 SEARCH_RANDOM_STARTS = 1
 SEARCH_SEED = 0x0B5EA2C4
 
+#: First k the search tries along a direction (then doubled up to k_max).
+SEARCH_FIRST_K = 1.0 / 16
+
 #: Relative accuracy of the bisection along a direction (k_unstable is its upper end).
 SEARCH_TOLERANCE = 1e-2
 
@@ -382,10 +385,17 @@ def _search_unstable(loop: _Loop, k_max: float) -> dict[str, Any] | None:
         return g
 
     def crossing(s: Array) -> float | None:
-        """Smallest t in (0, k_max] with growth(t s) >= 1 (bisection), None if none at k_max."""
-        if growth(k_max * s)[0] < 1.0:
-            return None
-        lo, hi = 0.0, k_max
+        """Smallest t in (0, k_max] with growth(t s) >= 1 found by doubling from SEARCH_FIRST_K, then
+        bisection; None if none."""
+        lo, hi = 0.0, None
+        t = min(SEARCH_FIRST_K, k_max)
+        while True:
+            if growth(t * s)[0] >= 1.0:
+                hi = t
+                break
+            if t >= k_max:
+                return None
+            lo, t = t, min(2.0 * t, k_max)
         while hi - lo > SEARCH_TOLERANCE * hi:
             mid = 0.5 * (lo + hi)
             if growth(mid * s)[0] >= 1.0:
@@ -762,10 +772,14 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         nominal_stable = _worst_growth(M, _sequences(loop.delays, 2))[0] < 1.0
         t_search = time.perf_counter()
         found = None if vacuous or not nominal_stable else _search_unstable(loop, k_max)
+        if not nominal_stable:
+            g, seq = _worst_growth(M, _sequences(loop.delays, SEARCH_SEQUENCE_LENGTH))
+            u0 = np.zeros(len(box.sigma))
+            found = {"k": 0.0, "u": u0, "direction": u0, "growth": g, "sequence": list(seq), "evaluations": 1}
         t_search = time.perf_counter() - t_search
         t_cand = time.perf_counter()
         probes = []
-        if found is not None:
+        if found is not None and found["k"] > 0:
             dk = PROBE_FRACTION * found["k"]
             probes = [deployed_loops(loop, _factors(loop, sg * dk * found["direction"])) for sg in (1.0, -1.0)]
         W, how = _lyapunov_candidate(loop, design, M, probes)
@@ -775,7 +789,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         attempts: list[dict[str, Any]] = []
         boxes = 0
         k_proven = 0.0
-        if vacuous is None and cert.contraction < 1.0:
+        if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
             order = _split_order(loop, cert, min(ROBUST_REQUIRED_K, k_hi))
             # The gate's own k first, then down by factors of K_DESCENT until a box is proved (or

@@ -206,7 +206,7 @@ def verify_design(
     default_gate = tuple(required) == tuple(DEFAULT_REQUIRED)
     required = required_for(r, tuple(required))
     if default_gate:
-        required = _robustness_gate(spec, required)
+        required = robustness_gate(spec, required)
     checks: dict[str, CheckResult] = {}
     checks["model_match"], fam = _model_match(design, spec, plant)
     C_int = r.integrator_map if r.integral else None
@@ -266,7 +266,7 @@ def verify_design(
     return Verification(cert, not failed, failed)
 
 
-def _robustness_gate(spec: PlantSpec, required: tuple[str, ...]) -> tuple[str, ...]:
+def robustness_gate(spec: PlantSpec, required: tuple[str, ...]) -> tuple[str, ...]:
     """The default gate without its robustness checks when the spec states no uncertainty that moves the
     model (they are vacuous: reported as such, and failed, so an explicit ``--require`` refuses them)."""
     from maglevctl.certify.robust_proof import vacuous_reason

@@ -90,13 +90,18 @@ class GateResult:
 
 
 def gate_checks(design: Design) -> tuple[str, ...]:
-    """The checks of the gate for ``design``: verify's default gate with its policy's substitutions."""
+    """The checks of the gate for ``design``: verify's default gate with its policy's substitutions (and
+    without the robustness checks when the design's spec states no uncertainty, as verify does)."""
+    import json
+
     from maglevctl.certify.policies import required_for
-    from maglevctl.certify.stage import DEFAULT_REQUIRED
+    from maglevctl.certify.stage import DEFAULT_REQUIRED, robustness_gate
+    from maglevctl.domain.spec import validate_spec
 
     if design.remote is None:
         return tuple(DEFAULT_REQUIRED)
-    return required_for(design.remote, tuple(DEFAULT_REQUIRED))
+    return robustness_gate(validate_spec(json.loads(design.plant_json)),
+                           required_for(design.remote, tuple(DEFAULT_REQUIRED)))
 
 
 def _gate_text(design: Design) -> str:

@@ -1,0 +1,156 @@
+"""verify's ``robust`` bracket [k_proven, k_unstable] of the deployed loop (certify/robust_proof.py).
+
+The expected values come from elsewhere: the joint loop is compared with the runtime controller run on
+the fast-rate rebuild of a perturbed plant, and every counterexample is confirmed by a brute-force
+simulation of the lifted loop (the rebuilt plant, the runtime controller, a periodic delay sequence).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from maglevctl.io.design_h5 import read_design
+
+
+@pytest.fixture(scope="module")
+def rig(paper_design, triple_spec):
+    return triple_spec, read_design(paper_design)
+
+
+def _scenario(spec, factors: dict[str, float], stretch: float = 1.0):
+    """The scenario of labelled factors, its deviations from 1 scaled by ``stretch``."""
+    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, Scenario
+
+    f = {p: np.array([1.0 + stretch * (factors[f"{p}[{a.name}]"] - 1.0) for a in spec.actuators])
+         for p in UNCERTAIN_ACTUATOR_PARAMETERS}
+    return Scenario("probe", f, 1.0 + stretch * (factors["mass"] - 1.0))
+
+
+def _growth(spec, design, scenario, sequence, periods: int = 400) -> float:
+    """Growth per period of the lifted loop under a periodic delay sequence, by simulation: the plant is
+    the fast-rate rebuild of the perturbed spec, the controller the runtime's own step."""
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.domain.controllers import RemoteControllerState
+    from maglevctl.plant.uncertainty import perturbed_spec
+
+    fam = simulate_lifted(perturbed_spec(spec, scenario), design.local, design.remote.delays)
+    st = RemoteControllerState(design.remote, design.kalman)
+    psi = np.random.default_rng(7).standard_normal(fam.n_psi) * 1e-3
+    norms = []
+    for k in range(periods):
+        d = sequence[k % len(sequence)]
+        psi = fam.A_star[d] @ psi + fam.B_star[d] @ st.r_prev
+        st.step(fam.C_star @ psi, d)
+        norms.append(np.linalg.norm(np.concatenate([psi, st.psi_hat])))
+    half = periods // 2
+    return float((norms[-1] / norms[half - 1]) ** (1.0 / (periods - half)))
+
+
+def test_deployed_loop_is_the_runtime_on_the_rebuilt_perturbed_plant(rig):
+    """M(d; p) of the proof equals the runtime controller closed around the fast-rate rebuild of the plant."""
+    from maglevctl.certify import robust_proof
+    from maglevctl.certify.deployed import _drop_inert, runtime_joint_loops
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
+
+    spec, design = rig
+    loop = robust_proof._build_loop(spec, design, design.remote.delays)
+    sc = sample_scenarios(spec, 1, 11)[0]
+    fam = simulate_lifted(perturbed_spec(spec, sc), design.local, design.remote.delays)
+    ref, fields, sizes = runtime_joint_loops(design.remote, design.kalman, fam.A_star, fam.B_star, fam.C_star)
+    ref, _, _, _ = _drop_inert(ref, fields, sizes, fam.n_psi)
+    got = robust_proof.deployed_loops(loop, sc.as_vector())
+    for d in design.remote.delays:
+        np.testing.assert_allclose(got[d], ref[d], rtol=0, atol=1e-9 * np.max(np.abs(ref[d])))
+
+
+def test_counterexample_just_above_k_unstable_grows_in_simulation(rig):
+    """The reported destabilising vector: 3 % beyond it the simulated loop grows under the reported delay
+    sequence, 3 % short of it it decays; the bracket and its width are reported."""
+    from maglevctl.certify.robust_proof import robust_proof_check
+
+    spec, design = rig
+    res = robust_proof_check(spec, design)
+    n = res.numbers
+    assert n["vacuous"] is None and len(n["moving_parameters"]) == 16 and n["fixed_at_nominal"] == []
+    assert 0.0 < n["k_proven"] < n["k_unstable"]
+    assert n["bracket_ratio"] == pytest.approx(n["k_unstable"] / n["k_proven"])
+    assert n["sub_boxes"] >= 1
+    seq = n["unstable_delay_sequence"]
+    assert _growth(spec, design, _scenario(spec, n["unstable_factors"], 1.03), seq) > 1.0
+    assert _growth(spec, design, _scenario(spec, n["unstable_factors"], 0.97), seq) < 1.0
+    # the check is honest about what the rig reaches: below the gate's k, so it fails (informational)
+    assert not res.passed and "k_proven" in res.numbers["problems"][0]
+    assert res.method.startswith("PROVEN, output feedback, over the set")
+
+
+def test_proven_box_holds_at_its_vertices(rig):
+    """Spot check of soundness: at random vertices of the proven box the loop is stable under every
+    delay sequence of length <= 3 (spectral radii of the products, numpy)."""
+    from maglevctl.certify import robust_proof
+
+    spec, design = rig
+    m = robust_proof.robust_margin(spec, design)
+    loop = robust_proof._build_loop(spec, design, design.remote.delays)
+    rng = np.random.default_rng(3)
+    seqs = robust_proof._sequences(loop.delays, 3)
+    for _ in range(4):
+        u = m.k_proven * np.sign(rng.standard_normal(16))
+        g, _ = robust_proof._worst_growth(robust_proof.deployed_loops(loop, 1.0 + loop.box.sigma * u), seqs)
+        assert g < 1.0
+
+
+def test_fragile_gain_fails_the_gate(rig):
+    """A gain scaled to just inside the nominal stability limit: k_unstable < 1 (confirmed by simulation),
+    so k_proven < 1 and a gate requiring ``robust`` refuses it."""
+    from maglevctl.certify import robust_proof
+    from maglevctl.io.certificate import build_certificate
+
+    spec, design = rig
+
+    def scaled(a):
+        return dataclasses.replace(design, remote=dataclasses.replace(design.remote, F=a * design.remote.F))
+
+    def nominal_growth(a):
+        d = scaled(a)
+        loop = robust_proof._build_loop(spec, d, d.remote.delays)
+        return robust_proof._worst_growth(robust_proof.deployed_loops(loop, np.ones(16)),
+                                          robust_proof._sequences(loop.delays, 2))[0]
+
+    lo, hi = 1.0, 4.0
+    assert nominal_growth(lo) < 1.0 < nominal_growth(hi)
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if nominal_growth(mid) < 1.0 else (lo, mid)
+    fragile = scaled(lo * 0.999)
+    res = robust_proof.robust_proof_check(spec, fragile)
+    n = res.numbers
+    assert n["k_proven"] < 1.0 and n["k_unstable"] is not None and n["k_unstable"] < 1.0
+    assert _growth(spec, fragile, _scenario(spec, n["unstable_factors"], 1.03), n["unstable_delay_sequence"]) > 1.0
+    cert = build_certificate(maglevctl_version="0", design_sha256="0" * 64, plant_spec_sha256="0" * 64,
+                             theta=1.0, T=0.02, lam=0.9, checks={"robust": res}, required=("robust",))
+    assert cert["verdict"]["failed_required"] == ["robust"]
+
+
+def test_vacuous_box_is_reported_and_refused(rig):
+    """No spread, or an explicit linear model: nothing moves; the checks say so and fail, and the default
+    gate does not claim robustness for such a spec (an explicit --require refuses it)."""
+    from maglevctl.certify.robust_proof import robust_proof_check, vacuous_reason
+    from maglevctl.certify.stage import DEFAULT_REQUIRED, ROBUSTNESS_CHECKS, robustness_gate
+    from maglevctl.plant.model import platform_matrices
+
+    triple_spec, design = rig
+    still = triple_spec.model_copy(update={"uncertainty": type(triple_spec.uncertainty)()})
+    assert "every spread" in vacuous_reason(still)
+    assert set(ROBUSTNESS_CHECKS).isdisjoint(robustness_gate(still, DEFAULT_REQUIRED))
+    res = robust_proof_check(still, design)
+    assert not res.passed and res.numbers["vacuous"] and res.numbers["problems"][0].startswith("vacuous")
+    m = platform_matrices(triple_spec)
+    explicit = triple_spec.model_copy(update={"platform": triple_spec.platform.model_copy(update={
+        "linear_model": {"A": m.A.tolist(), "B": m.B.tolist(), "C": m.C.tolist()}})})
+    assert "linear_model" in vacuous_reason(explicit)
+    assert vacuous_reason(triple_spec) is None
+    assert robustness_gate(triple_spec, DEFAULT_REQUIRED) == DEFAULT_REQUIRED
