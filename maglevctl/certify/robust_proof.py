@@ -65,10 +65,10 @@ __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loop
 ROBUST_REQUIRED_K = 1.0
 
 #: Sub-boxes one proof attempt at one ``k`` may examine before giving up.
-BOX_BUDGET = 8
+BOX_BUDGET = 4
 
 #: Proof attempts of the (geometric) bisection on ``k`` once a box is proved.
-K_BISECTIONS = 3
+K_BISECTIONS = 2
 
 #: Factor by which ``k`` is lowered while no box is proved, and the smallest ``k`` tried.
 K_DESCENT = 8.0
@@ -864,5 +864,5 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "fixed_at_nominal": m.fixed, "vacuous": m.vacuous, "sub_boxes": m.sub_boxes,
                  "attempts": m.attempts, "nominal_contraction": m.nominal_contraction,
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
-                 "seconds": m.seconds, "problems": problems},
+                 "problems": problems},
     )
