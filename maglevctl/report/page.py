@@ -416,6 +416,26 @@ def remote_section(art: ArtefactDir) -> dict[str, Any] | None:
 # --------------------------------------------------------------------------- certificates
 
 
+def _robust_bracket(cert: Any) -> list[dict[str, Any]]:
+    """The robust check's bracket [k_proven, k_unstable] and its destabilising vector, as tables."""
+    rb = [c for c in cert["checks"].elements() if c["name"].value == "robust"]
+    if not rb or rb[0]["numbers"].get("k_proven") is None:
+        return []
+    n = rb[0]["numbers"]
+    out = [kv("Robust stability margin of the deployed loop over the box ±k·σ (robust check: k_proven proven "
+              "in ball arithmetic, k_unstable by counterexample)",
+              [("k_proven", num(n["k_proven"], 6), "σ"), ("k_unstable", value(n["k_unstable"], 6), "σ"),
+               ("k_unstable / k_proven", value(n["bracket_ratio"], 6), ""),
+               ("sub-boxes", num(n["sub_boxes"]), ""),
+               ("vacuous", value(n["vacuous"]), ""),
+               ("unstable delay sequence", value(n["unstable_delay_sequence"]), ""),
+               ("growth per period", value(n["unstable_growth_per_period"], 6), "")])]
+    if n.get("unstable_factors") is not None and n["unstable_factors"].value:
+        out.append(table("Destabilising parameter vector (factors on the nominal values)", ["parameter", "factor"],
+                         [[Markup(escape(k)), num(v, 6)] for k, v in n["unstable_factors"].items()]))
+    return out
+
+
 def certificate_section(art: ArtefactDir) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
     parts = []
     verdicts = []
@@ -441,6 +461,7 @@ def certificate_section(art: ArtefactDir) -> tuple[dict[str, Any] | None, list[d
         rows += [("schema version", num(cert["schema_version"]), ""),
                  ("maglevctl version", text(cert["maglevctl_version"]), "")]
         blocks.append(kv(None, rows))
+        blocks += _robust_bracket(cert)
         cards = []
         for c in cert["checks"].elements():
             nums = [(k, value(v, 6)) for k, v in c["numbers"].items()]
