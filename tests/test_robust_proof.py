@@ -154,3 +154,22 @@ def test_vacuous_box_is_reported_and_refused(rig):
     assert "linear_model" in vacuous_reason(explicit)
     assert vacuous_reason(triple_spec) is None
     assert robustness_gate(triple_spec, DEFAULT_REQUIRED) == DEFAULT_REQUIRED
+
+
+def test_attenuation_rebuilds_the_performance_output(rig):
+    """Nothing trusted: a design whose stored C_z was halved (the offset bound would halve with it) fails,
+    and the rebuilt C_z is the gap y_i / K3_i (measured against the plant's own output map)."""
+    from maglevctl.certify import deployed
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.plant.model import platform_matrices
+
+    spec, design = rig
+    fam = simulate_lifted(spec, design.local, design.remote.delays)
+    Cz, D = deployed.performance_output(spec, fam, design.remote.E_w.shape[0], design.remote.E_w.shape[1])
+    C = platform_matrices(spec).C
+    K3 = np.array([a.K3 for a in spec.actuators])
+    np.testing.assert_allclose(Cz[:, :C.shape[1]] * K3[:, None], C, rtol=1e-15)
+    assert not np.any(D)
+    halved = dataclasses.replace(design, remote=dataclasses.replace(design.remote, C_z=0.5 * design.remote.C_z))
+    res = deployed.attenuation_check(spec, halved, fam)
+    assert not res.passed and res.numbers["problems"][0].startswith("stored C_z differs")

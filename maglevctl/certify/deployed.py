@@ -430,6 +430,16 @@ def _missing_certificate(what: str, fields: Sequence[str], remote: RemoteControl
                               missing_fields=absent)
 
 
+def performance_output(spec: PlantSpec, fam: SimulatedFamily, n_xi: int, n_w: int) -> tuple[Array, Array]:
+    """``(C_z, D_zw)`` of the attenuation certificate rebuilt from the spec: the gaps in metres at the
+    period's start, ``z = (C* / K3) Psi`` (zero on the integrator states), and no feedthrough."""
+    K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
+    n = len(K3)
+    Cz = np.zeros((n, n_xi))
+    Cz[:, :fam.n_psi] = fam.C_star / K3[:, None]
+    return Cz, np.zeros((n, n_w))
+
+
 def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> CheckResult:
     """The bounded-real certificate ``||T_zw(d)||_inf < gamma``: sweep, load column, exact BRL.
 
@@ -459,8 +469,16 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
     if missing is not None:
         return missing
     gamma = float(r.gamma)  # type: ignore[arg-type]
-    E, Cz, D = (np.asarray(M, dtype=float) for M in (r.E_w, r.C_z, r.D_zw))
+    E, Cz_stored, D_stored = (np.asarray(M, dtype=float) for M in (r.E_w, r.C_z, r.D_zw))
     problems: list[str] = []
+    # The performance output is rebuilt, not read: the gaps in metres, y_i / K3_i at the period's start
+    # (C* / K3 on Psi, zero on the integrator), with no direct feedthrough of the disturbances.
+    Cz, D = performance_output(spec, fam, E.shape[0], E.shape[1])
+    for name, stored, mine in (("C_z", Cz_stored, Cz), ("D_zw", D_stored, D)):
+        diff = _rel_diff(stored, mine) if np.any(mine) else float(np.max(np.abs(stored), initial=0.0))
+        if not diff <= MODEL_MATCH_RTOL:
+            problems.append(f"stored {name} differs from the one rebuilt from the spec (difference {diff:.3g}); "
+                            "the rebuilt one is checked")
     k = _load_column(r)
     load_diff: float | None = None
     if k is None:
@@ -490,8 +508,11 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
             problems.append(f"bounded-real matrix fails on design scenario {sc.name} (min rel eig {scen[sc.name]:.3g})")
     return CheckResult(
         passed=not problems,
-        method=("frequency sweep of C_z (zI - A_cl(d))^-1 E_w + D_zw (A_cl from the rebuilt lifted family, E_w, "
-                f"C_z, D_zw as stored) at {SWEEP_POINTS + 1} frequencies refined by golden section, against gamma; "
+        method=("PROVEN (exact), state feedback A(d) - B(d) F, nominal plant (floating point with a margin on the "
+                "design's own scenarios); not the loop with the observer, not over the uncertainty box: "
+                "frequency sweep of C_z (zI - A_cl(d))^-1 E_w + D_zw (A_cl from the rebuilt lifted family, E_w "
+                f"as stored, C_z, D_zw rebuilt) at {SWEEP_POINTS + 1} frequencies refined by golden section, against gamma; "
+                "C_z (the gaps, C* / K3) and D_zw (zero) rebuilt from the spec and compared with the stored ones; "
                 "E_w's load column against the fast-rate rebuild; the dual bounded-real matrix "
                 "[[X, A X - B M, E_w, 0], [., X, 0, X C_z'], [., ., gamma I, D_zw'], [., ., ., gamma I]] with "
                 "M = F X exactly positive definite per delay (python-flint, Bareiss); on the other design "
@@ -631,7 +652,9 @@ def amplitude_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> Ch
                         f"{headroom[i]:.6g} V (limit {limit[i]:g} V - loaded operating voltage {v0[i]:.6g} V)")
     return CheckResult(
         passed=not problems,
-        method=("invariant ellipsoid {xi' X^-1 xi <= 1}: [[(1 - alpha) X, 0, (A X - B M)'], [0, alpha I, E_w'], "
+        method=("PROVEN (exact), state feedback A(d) - B(d) F, nominal plant (floating point with a margin on the "
+                "design's own scenarios); not the loop with the observer, not over the uncertainty box: "
+                "invariant ellipsoid {xi' X^-1 xi <= 1}: [[(1 - alpha) X, 0, (A X - B M)'], [0, alpha I, E_w'], "
                 "[A X - B M, E_w, X]] exactly positive definite per delay (nominal, rebuilt pairs, M = F X), in "
                 "floating point with a margin on the other design scenarios; F_i X F_i' <= r_max_i^2 exactly; "
                 "coil voltages v_j = (G_j - H_j F) xi at every fast step, G_j, H_j from the fast-rate rebuild, "
@@ -894,7 +917,9 @@ def observer_check(design: Design, fam: SimulatedFamily) -> CheckResult:
     certified = P is not None and p_pd and all(decrease.values())
     return CheckResult(
         passed=stable and certified,
-        method=("joint state (Psi, runtime controller memory " + ", ".join(fields) + ") after the controller's "
+        method=(("PROVEN (exact)" if proof == "exact" else "floating point with a margin")
+                + ", output feedback (runtime Kalman predictor), nominal plant, arbitrary delay switching, "
+                "stability only: joint state (Psi, runtime controller memory " + ", ".join(fields) + ") after the controller's "
                 "update; one period with delay d: plant by the rebuilt A*(d), B*(d) with the reference sent, "
                 "then the runtime RemoteControllerState.step with the Kalman gain of that (the previous) "
                 "period's delay; matrices by probing the runtime with unit states; radii per delay and per "
