@@ -81,10 +81,10 @@ BRACKET_RATIO_TARGET = 1.25
 SEARCH_SEQUENCE_LENGTH = 3
 
 #: Refinements of a search direction (sign of the gradient at the crossing point).
-SEARCH_REFINEMENTS = 1
+SEARCH_REFINEMENTS = 2
 
 #: Seeded random vertex directions the search starts from besides the gradient's sign at nominal.
-SEARCH_RANDOM_STARTS = 1
+SEARCH_RANDOM_STARTS = 0
 SEARCH_SEED = 0x0B5EA2C4
 
 #: First k the search tries along a direction (then doubled up to k_max).
@@ -95,6 +95,12 @@ SEARCH_TOLERANCE = 1e-2
 
 #: Probe plants for the Lyapunov candidate's choice: at this fraction of k_unstable along the search's directions.
 PROBE_FRACTION = 0.1
+
+#: Rates at which the estimation error's Lyapunov equation is solved for the composed candidates.
+ERROR_RATES = (0.6,)
+
+#: Candidates (best nominal contraction first) whose contraction is evaluated on the probe plants.
+CANDIDATES_PROBED = 64
 
 #: Working precision of the ball arithmetic [bits].
 ARB_PREC = 64
@@ -489,7 +495,7 @@ def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> li
     L1 = np.linalg.cholesky(P1).T
     E = [A[n_xi:n_xi + n_e, n_xi:n_xi + n_e] for A in Mt]
     out = []
-    for rho in (0.6, 0.8):
+    for rho in ERROR_RATES:
         try:
             P2 = sum(solve_discrete_lyapunov((A / rho).T, np.eye(n_e)) for A in E)
             L2 = np.linalg.cholesky(0.5 * (P2 + P2.T) / np.linalg.norm(P2, 2)).T
@@ -531,8 +537,11 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes
         except (np.linalg.LinAlgError, ValueError):
             continue
     best, score = 0, -np.inf
-    for i, (W, _) in enumerate(cands):
-        c0 = _max_norm(W, mats)
+    nominal = [_max_norm(W, mats) for W, _ in cands]
+    # the probes only for the candidates that contract best at nominal
+    short = sorted(range(len(cands)), key=lambda i: nominal[i])[:CANDIDATES_PROBED]
+    for i in short:
+        W, c0 = cands[i][0], nominal[i]
         if c0 >= 1.0:
             continue
         c1 = max([c0] + [_max_norm(W, list(F.values())) for F in probes])
@@ -797,7 +806,8 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
             k_try, lo_k, hi_k = min(ROBUST_REQUIRED_K, 0.5 * k_hi), 0.0, k_hi
             bisections = 0
             while bisections <= K_BISECTIONS:
-                ok, used = _prove_box(loop, cert, k_try, order, BOX_BUDGET)
+                # while descending, the whole box alone: subdivision is for the bisection's finer steps
+                ok, used = _prove_box(loop, cert, k_try, order, BOX_BUDGET if lo_k > 0 else 1)
                 boxes += used
                 attempts.append({"k": k_try, "proved": ok, "sub_boxes": used})
                 if ok:
