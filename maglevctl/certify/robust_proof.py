@@ -38,7 +38,9 @@ The model is built here from the spec (the platform's physics, the ZOH, the
 lifting by its closed form), not by design-remote's code; the observer's
 equations are read from the runtime controller
 (:class:`maglevctl.domain.controllers.RemoteControllerState`) by probing it
-with unit states.
+with unit states (its maps ``q+ = Phi(d) q + Gamma(d) y``, as the doubles it
+computes them in; the proof is for the loop with those matrices, every other
+product is formed in balls).
 """
 
 from __future__ import annotations
@@ -205,6 +207,9 @@ class _Loop:
     ErJq: Array
     fields: list[str]
     dim: int
+    # H = Jp' + Gq C* with Gq the embedded Gamma (exact); the proof forms the product in balls
+    Gq: dict[int, Array]
+    C_star: Array
 
     @property
     def n_chi(self) -> int:
@@ -291,14 +296,15 @@ def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop
     r_cols = list(range(offs[r_idx], offs[r_idx + 1]))
     for a, c in enumerate(r_cols):
         Er[a, keep_q.index(c)] = 1.0
-    H, K0 = {}, {}
+    H, K0, Gq = {}, {}, {}
     for d in delays:
         Phk = Phi[d][np.ix_(kq, kq)]
         Gk = Gam[d][kq, :]
         H[d] = Jp.T + Jq.T @ Gk @ C_star
-        K0[d] = Jq.T @ Phk @ Jq
+        K0[d] = Jq.T @ Phk @ Jq  # an embedding of the probed matrix: exact
+        Gq[d] = Jq.T @ Gk  # an embedding: exact
     return _Loop(spec, box, spec.sampling.N, float(spec.sampling.T0), delays, n_x, n, Ac, Bc, Cc, Dc, C, H, K0,
-                 Jp, Er @ Jq, kept, dim)
+                 Jp, Er @ Jq, kept, dim, Gq, C_star)
 
 
 # --------------------------------------------------------------------------
@@ -568,8 +574,10 @@ def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
         Z[d] = Wi @ U
         Za = _arb_mat(Z[d])
         # Y(d) = A*(d) Jp + B*(d) Er Jq with A* = Pchi' (A0^N Pchi + S_prev Pr), B* = Pchi' S_new + Pr'
-        Lw[d] = Wa * _arb_mat(loop.H[d] @ Pchi.T)
-        C0[d] = Wa * (_arb_mat(loop.H[d] @ Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za
+        # H = Jp' + Gq C*, products in balls (Jp' Pchi', C* Pchi', Pr' Er Jq are selections: exact)
+        Ha = _arb_mat(loop.Jp.T) + _arb_mat(loop.Gq[d]) * _arb_mat(loop.C_star)
+        Lw[d] = Wa * (Ha * _arb_mat(Pchi.T))
+        C0[d] = Wa * (Ha * _arb_mat(Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za
         Ga[d] = _arb_mat(Pchi @ loop.Jp) * Za
         Gb[d] = _arb_mat(Pr @ loop.Jp) * Za
         Gc[d] = _arb_mat(loop.ErJq) * Za
