@@ -257,6 +257,10 @@ def verify_design(
     if outside:
         A_out, B_out = simulate_lifted(spec, design.local, outside).pairs(C_int)
         checks["out_of_grid"] = certify.out_of_grid_radii({d: A_out[d] - B_out[d] @ r.F for d in outside}, P=P)
+        checks["out_of_grid"] = checks["out_of_grid"].with_method_note(
+            f"floating point, state feedback, nominal plant, each delay held; a packet later than the period "
+            f"(d >= N) is not modelled under the gridded policy (the spec's late_probability "
+            f"{spec.network.late_probability:g})")
 
     cert = build_certificate(
         maglevctl_version=__version__, design_sha256=design_sha256, plant_spec_sha256=design.plant_sha256,
