@@ -173,3 +173,25 @@ def test_attenuation_rebuilds_the_performance_output(rig):
     halved = dataclasses.replace(design, remote=dataclasses.replace(design.remote, C_z=0.5 * design.remote.C_z))
     res = deployed.attenuation_check(spec, halved, fam)
     assert not res.passed and res.numbers["problems"][0].startswith("stored C_z differs")
+
+
+def test_ball_enclosure_contains_the_plants_of_its_box(rig):
+    """The enclosure the proof rests on: the lifted matrices of plants drawn inside a sub-box (by scipy's
+    expm, in floating point) lie inside the arb balls computed for that sub-box."""
+    from flint import arb_mat
+
+    from maglevctl.certify import robust_proof
+
+    spec, design = rig
+    loop = robust_proof._build_loop(spec, design, design.remote.delays)
+    rng = np.random.default_rng(5)
+    lo, hi = -0.5 * np.ones(16), 0.3 * np.ones(16)
+    AN, S_prev, S_new = robust_proof._enclosed_lifting(loop, lo, hi)
+    n_chi = loop.n_chi
+    for _ in range(3):
+        u = rng.uniform(lo, hi)
+        As, Bs = robust_proof._lifted_float(loop, 1.0 + loop.box.sigma * u)
+        for d in loop.delays:
+            assert AN.contains(arb_mat(As[d][:n_chi, :n_chi].tolist()))
+            assert S_prev[d].contains(arb_mat(As[d][:n_chi, n_chi:].tolist()))
+            assert S_new[d].contains(arb_mat(Bs[d][:n_chi, :].tolist()))
