@@ -880,7 +880,9 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "unstable_factors": m.unstable_factors, "unstable_delay_sequence": m.unstable_sequence,
                  "unstable_growth_per_period": m.unstable_growth, "moving_parameters": m.moving,
                  "fixed_at_nominal": m.fixed, "vacuous": m.vacuous, "sub_boxes": m.sub_boxes,
-                 "attempts": m.attempts, "nominal_contraction": m.nominal_contraction,
+                 "attempt_k": [a["k"] for a in m.attempts], "attempt_proved": [a["proved"] for a in m.attempts],
+                 "attempt_sub_boxes": [a["sub_boxes"] for a in m.attempts],
+                 "nominal_contraction": m.nominal_contraction,
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
                  "problems": problems},
     )
