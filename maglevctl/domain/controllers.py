@@ -33,9 +33,12 @@ side is told ``d_prev = N`` after a late period.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
+import scipy.signal
 
 from maglevctl.domain.design import Array, KalmanGains, LocalController, RemoteController
 
@@ -46,18 +49,31 @@ class LocalControllerState:
 
     ctrl: LocalController
     x: Array = field(default=None)  # type: ignore[assignment]
+    #: Amplifier limit |v| <= limit [V] (inf: no saturation, the design's linear controller).
+    limit: float = math.inf
+    #: Anti-windup gain L_aw (order,), or None for none (see :func:`anti_windup_gain`).
+    aw: Array | None = None
 
     def __post_init__(self) -> None:
         if self.x is None:
             self.x = np.zeros(self.ctrl.order)
 
     def step(self, e: float) -> float:
-        """One T0 step: return v for error e and advance the state."""
+        """One T0 step: return the (saturated) v for error e and advance the state."""
         c = self.ctrl
         v = float((c.C @ self.x)[0] + c.D[0, 0] * e) if c.order else float(c.D[0, 0] * e)
+        v_sat = min(max(v, -self.limit), self.limit)
         if c.order:
             self.x = c.A @ self.x + c.B[:, 0] * e
-        return v
+            if self.aw is not None and v_sat != v:
+                self.x = self.x + self.aw * (v_sat - v)
+        return v_sat
+
+    def switch_to(self, ctrl: LocalController, v_prev: float, e: float, gain: Array | None = None) -> None:
+        """Bumpless transfer to ``ctrl``: its state becomes ``g (v_prev - D e)`` (g = :func:`bumpless_gain`)."""
+        g = bumpless_gain(ctrl) if gain is None else gain
+        self.ctrl = ctrl
+        self.x = g * (v_prev - float(ctrl.D[0, 0]) * e)
 
 
 @dataclass
@@ -70,6 +86,10 @@ class RemoteControllerState:
     r_prev: Array = field(default=None)  # type: ignore[assignment]
     s: Array = field(default=None)  # type: ignore[assignment]
     started: bool = False
+    #: Reference limit |r_i| <= r_limit applied by the slaves [V] (inf: none).
+    r_limit: float = math.inf
+    #: Condition the integrator on a clipped reference (anti-windup; integral action only).
+    anti_windup: bool = False
 
     def __post_init__(self) -> None:
         n_psi = next(iter(self.remote.A_star.values())).shape[0]
@@ -91,10 +111,27 @@ class RemoteControllerState:
         self.psi_hat = psi_pred + L @ (np.asarray(y, dtype=float) - C @ psi_pred)
         state = np.concatenate([self.psi_hat, self.s]) if r.integral else self.psi_hat
         r_k = -(r.F @ state)
+        r_sat = np.clip(r_k, -self.r_limit, self.r_limit)
         if r.integral:
+            if self.anti_windup and np.any(r_sat != r_k):
+                self.s = self.s + integrator_conditioning_gain(r) @ (r_k - r_sat)
             self.s = self.s - self.remote.integrator_map @ np.asarray(y, dtype=float)
-        self.r_prev = r_k
-        return r_k
+        self.r_prev = r_sat
+        return r_sat
+
+    def reinitialise(self, y: Array, r_applied: Array, d: int) -> None:
+        """Reconnection after a loss: restart the predictor from the fresh measurement y.
+
+        Psihat becomes the Kalman update of a zero prior with the stationary covariance P(d)
+        (``P C' (C P C' + W)^-1 y``), its reference part the slaves' applied reference, and the
+        previous reference ``r_applied``; the integrator keeps its value (it was frozen during the loss).
+        """
+        P, C, W = self.kalman.P[d], self.kalman.C, self.kalman.W
+        y = np.asarray(y, dtype=float)
+        self.psi_hat = P @ C.T @ np.linalg.solve(C @ P @ C.T + W, y)
+        n_r = self.r_prev.shape[0]
+        self.psi_hat[-n_r:] = r_applied
+        self.r_prev = np.asarray(r_applied, dtype=float).copy()
 
 
 @dataclass
@@ -135,3 +172,126 @@ class ReferenceBuffer:
 def most_probable_delay(remote: RemoteController) -> int:
     """The delay assumed for the first period, before the bus has revealed one."""
     return int(remote.delays[int(np.argmax(remote.probabilities))])
+
+
+#: Anti-windup: controller modes slower than this many T0 (|lambda| > exp(-1/this)) are the ones a saturation
+#: winds up; the anti-windup gain places them at this time constant (10 T0 = 50 ms on the rig, about the local
+#: closed loop's own time constants), leaving faster modes alone.
+ANTI_WINDUP_TAU = 10.0
+
+#: Bumpless transfer: the incoming controller's free response matches the last output over this many T0 ticks
+#: (or the controller's order, if larger): long against its fast modes, short against the near-integrator.
+BUMPLESS_HORIZON = 20
+
+
+def anti_windup_gain(ctrl: LocalController) -> Array:
+    """Anti-windup gain L_aw (order,) of a local controller: modal back-calculation.
+
+    ``x <- A x + B e + L_aw (v_sat - v)`` has, while the output saturates, the state matrix A - L_aw C.
+    L_aw is designed so that A - L_aw C keeps every mode of A faster than :data:`ANTI_WINDUP_TAU` T0
+    and pulls the slower ones (the integral weight's near-integrator) in to that time constant, at
+    their own angle (pole placement on (A', C'); one output, so the gain is unique).  A controller
+    without slow modes (a constant weight) gets L_aw = 0: its state forgets a saturation within a
+    few ticks by itself.  Zero too for a static controller, or if a slow mode is unobservable from v
+    (then no output feedback can move it).
+    """
+    n = ctrl.order
+    if n == 0:
+        return np.zeros(0)
+    A, C = np.asarray(ctrl.A, dtype=float), np.asarray(ctrl.C, dtype=float).reshape(1, n)
+    rho = math.exp(-1.0 / ANTI_WINDUP_TAU)
+    poles = np.linalg.eigvals(A)
+    slow = np.abs(poles) > rho
+    if not slow.any():
+        return np.zeros(n)
+    target = np.where(slow, poles / np.abs(np.where(slow, poles, 1.0)) * rho, poles)
+    try:
+        # distinct targets, as place_poles needs (a repeated pole is nudged by a relative 1e-6)
+        for i in range(n):
+            for j in range(i):
+                if abs(target[i] - target[j]) < 1e-9:
+                    target[i] = target[i] * (1.0 - 1e-6)
+        L = scipy.signal.place_poles(A.T, C.T, target).gain_matrix.T[:, 0]
+    except (ValueError, np.linalg.LinAlgError):
+        return np.zeros(n)
+    return np.asarray(L, dtype=float)
+
+
+def integrator_conditioning_gain(remote: RemoteController) -> Array:
+    """G_s = pinv(F_s) (n_s, n_r): the integrator change that makes -F (Psi, s) equal the applied reference."""
+    n_s = remote.integrator_map.shape[0]
+    return np.linalg.pinv(remote.F[:, -n_s:])
+
+
+def bumpless_gain(ctrl: LocalController, horizon: int = BUMPLESS_HORIZON) -> Array:
+    """g (order,) with ``x = g (v_prev - D e)``: the incoming controller's first output equals ``v_prev``
+    exactly (``C g = 1``) and its free response ``C A^k x`` stays as close to it as least squares can for
+    k = 1..H-1 (H = max(horizon, order)); the equality-constrained least-squares problem is solved by its
+    KKT system.  Zero for a static controller."""
+    n = ctrl.order
+    if n == 0:
+        return np.zeros(0)
+    H = max(horizon, n)
+    A, C = np.asarray(ctrl.A, dtype=float), np.asarray(ctrl.C, dtype=float).reshape(1, n)
+    rows = [C]
+    for _ in range(H - 1):
+        rows.append(rows[-1] @ A)
+    O = np.vstack(rows)
+    kkt = np.zeros((n + 1, n + 1))
+    kkt[:n, :n] = O.T @ O
+    kkt[:n, n] = C[0]
+    kkt[n, :n] = C[0]
+    rhs = np.concatenate([O.T @ np.ones(H), [1.0]])
+    return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:n]
+
+
+@dataclass
+class SlaveLink:
+    """One slave's view of the remote level: missed-update counter, hold, ramp and blend.
+
+    Call :meth:`update` once per remote period, when the period's reference is applied (or would have
+    been), with the packet's reference or None if it missed (lost, or later than the period).  The
+    returned reference is what the slave applies until the next update:
+
+    * received, connected: the packet's r (clipped to ``limit``);
+    * 1..K misses: the last applied reference held; K+1..K+M: ramped linearly to zero
+      (``r_hold (1 - (m - K)/M)``); later: 0 (local level alone);
+    * the j-th packet after a miss (j = 1..M): ``(1 - j/M) r_base + (j/M) r``, r_base the reference
+      applied when the packet came, so the reference never steps.
+    """
+
+    hold: int
+    ramp: int
+    limit: float = math.inf
+    r: float = 0.0
+    misses: int = 0
+    r_hold: float = 0.0
+    r_base: float = 0.0
+    blend: int = 0  # packets received since reconnection, while blending (0: not blending)
+
+    def update(self, packet: float | None) -> float:
+        if packet is None:
+            if self.misses == 0:
+                self.r_hold = self.r
+            self.misses += 1
+            self.blend = 0
+            m = self.misses
+            if m <= self.hold:
+                self.r = self.r_hold
+            elif m < self.hold + self.ramp:
+                self.r = self.r_hold * (1.0 - (m - self.hold) / self.ramp)
+            else:
+                self.r = 0.0
+            return self.r
+        r_new = min(max(float(packet), -self.limit), self.limit)
+        if self.misses > 0:
+            self.misses = 0
+            self.r_base = self.r
+            self.blend = 1
+        if self.blend:
+            w = self.blend / self.ramp
+            self.r = (1.0 - w) * self.r_base + w * r_new
+            self.blend = 0 if self.blend >= self.ramp else self.blend + 1
+        else:
+            self.r = r_new
+        return self.r

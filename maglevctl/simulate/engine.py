@@ -153,6 +153,40 @@ class Experiment:
     #: Buffered policy: probability that a packet arrives after d_max (a dropout), i.i.d. per period;
     #: None: the design's network.late_probability.
     late_probability: float | None = None
+    #: The runtime safety layer of spec.runtime (docs/method.md §8): anti-windup (as
+    #: ``runtime.anti_windup`` unless :attr:`anti_windup` overrides it), the slaves' reference clip, and
+    #: the slaves' missed-update counter with hold / ramp / blend (late packets of the gridded policy and
+    #: :attr:`link_loss` periods are misses).  False: the loop as designed (the amplifier limit acts at
+    #: the plant input only), as before the runtime layer existed.
+    runtime: bool = False
+    anti_windup: bool | None = None
+    #: The remote level is silent (no measurements in, no packets out) for the remote periods starting in
+    #: [start, start + length) [s]; needs ``runtime``.
+    link_loss: tuple[float, float] | None = None
+    #: Switch the local controllers to ``switch_local`` at the first T0 instant at or after this time [s];
+    #: with ``runtime`` the switch is bumpless (domain/controllers.bumpless_gain), otherwise the incoming
+    #: controllers start from a zero state.
+    switch_time: float | None = None
+    switch_local: tuple[LocalController, ...] | None = None
+
+    @property
+    def use_anti_windup(self) -> bool:
+        """Anti-windup in this run: runtime layer on and (the override, or the spec) asks for it."""
+        if not self.runtime:
+            return False
+        return self.spec.runtime.anti_windup == "observer" if self.anti_windup is None else self.anti_windup
+
+    @property
+    def switch_step(self) -> int | None:
+        """The fast step of the controller switch (None: no switch)."""
+        if self.switch_time is None or self.switch_local is None:
+            return None
+        return int(math.ceil(self.switch_time / self.spec.sampling.T0 - 1e-9))
+
+    @cached_property
+    def switch_bank(self) -> _LocalBank | None:
+        """The incoming controllers' bank (None: no switch)."""
+        return None if self.switch_local is None else _local_bank(self.switch_local)
 
     @property
     def n_steps(self) -> int:
@@ -236,6 +270,10 @@ class _LocalBank:
     B: Array
     C: Array
     D: Array
+    #: Anti-windup gains (n_c, n), block-diagonal like B (domain/controllers.anti_windup_gain).
+    aw: Array
+    #: Bumpless-transfer gains (n_c, n), block-diagonal (domain/controllers.bumpless_gain).
+    g: Array
 
 
 def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
@@ -253,7 +291,25 @@ def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
         B[o:o + c.order, i] = c.B.reshape(-1)
         C[i, o:o + c.order] = c.C.reshape(-1)
         o += c.order
-    return _LocalBank(np.asarray(A, dtype=float).reshape(n_c, n_c), B, C, D)
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gain
+
+    aw, g = np.zeros((n_c, n)), np.zeros((n_c, n))
+    o = 0
+    for i, c in enumerate(local):
+        aw[o:o + c.order, i] = anti_windup_gain(c)
+        g[o:o + c.order, i] = bumpless_gain(c)
+        o += c.order
+    return _LocalBank(np.asarray(A, dtype=float).reshape(n_c, n_c), B, C, D, aw, g)
+
+
+def _switch_state(exp: Experiment, e: Array, v_prev: Array) -> Array:
+    """The incoming controllers' state at the switch (n_c', K): bumpless under the runtime layer
+    (``x = g (v_prev - D e)`` per actuator, domain/controllers.LocalControllerState.switch_to), else zero."""
+    new = exp.switch_bank
+    assert new is not None
+    if not exp.runtime:
+        return np.zeros((new.A.shape[0], e.shape[1]))
+    return _matvec(new.g, v_prev - new.D[:, None] * e)
 
 
 def _draws(exp: Experiment, runs: Sequence[int], seed: int
@@ -283,6 +339,9 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
     buffered = exp.remote is not None and exp.remote.policy == "buffered"
     p_late = 0.0 if not buffered else float(
         exp.remote.late_probability if exp.late_probability is None else exp.late_probability)
+    if exp.runtime and exp.remote is not None and not buffered:
+        # gridded policy under the runtime layer: a packet later than the period is a miss (held r)
+        p_late = float(spec.network.late_probability if exp.late_probability is None else exp.late_probability)
     noise = np.zeros((exp.n_steps, n, K))
     sigma_y = math.sqrt(spec.kalman.W)
     # Each run's numbers are drawn in the fixed order into per-run rows (``out=`` fills exactly what
@@ -505,6 +564,99 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         r_prev = r_new
         return r_new, before
 
+    rt = exp.runtime and remote is not None
+    use_aw = exp.use_anti_windup
+    if rt:
+        # The runtime layer (domain/controllers.py: RemoteControllerState with r_limit / anti_windup /
+        # reinitialise, SlaveLink), vectorised over runs; every slave sees the same misses.
+        if buffered:
+            raise ValueError("the runtime layer's missed-update policy is simulated for the gridded policy only")
+        r_lim = spec.runtime_reference_limit
+        hold, ramp = spec.runtime.hold_periods, spec.runtime.ramp_periods
+        reinit = np.stack([exp.kalman.P[d] @ Ck.T @ np.linalg.inv(Ck @ exp.kalman.P[d] @ Ck.T + exp.kalman.W)
+                           for d in ds])
+        if remote.integral and use_aw:
+            from maglevctl.domain.controllers import integrator_conditioning_gain
+
+            G_s = integrator_conditioning_gain(remote)
+        T = spec.remote_period
+        if exp.link_loss is not None:
+            t_lo, t_len = exp.link_loss
+            lost = [t_lo - 1e-9 <= k * T < t_lo + t_len - 1e-9 for k in range(exp.n_periods)]
+        else:
+            lost = [False] * exp.n_periods
+        misses = np.zeros(K, dtype=np.int64)
+        blend = np.zeros(K, dtype=np.int64)
+        missed = np.zeros(K, dtype=bool)
+        r_cur = np.zeros((n, K))
+        r_hold = np.zeros((n, K))
+        r_base = np.zeros((n, K))
+
+    def link_miss(mask: NDArray[np.bool_]) -> None:
+        """SlaveLink.update(None) for the runs in ``mask``."""
+        nonlocal r_cur, r_hold
+        first_miss = mask & (misses == 0)
+        r_hold = np.where(first_miss[None, :], r_cur, r_hold)
+        misses[mask] += 1
+        blend[mask] = 0
+        m = misses.astype(float)
+        ramped = r_hold * (1.0 - (m - hold) / ramp)
+        new = np.where((misses <= hold)[None, :], r_hold, np.where((misses < hold + ramp)[None, :], ramped, 0.0))
+        r_cur = np.where(mask[None, :], new, r_cur)
+
+    def link_receive(packet: Array, mask: NDArray[np.bool_]) -> None:
+        """SlaveLink.update(packet) for the runs in ``mask``."""
+        nonlocal r_cur, r_base
+        r_new = np.minimum(np.maximum(packet, -r_lim), r_lim)
+        back = mask & (misses > 0)
+        misses[back] = 0
+        r_base = np.where(back[None, :], r_cur, r_base)
+        blend[back] = 1
+        bl = mask & (blend > 0)
+        w = blend.astype(float) / ramp
+        mixed = (1.0 - w) * r_base + w * r_new
+        r_cur = np.where(bl[None, :], mixed, np.where(mask[None, :], r_new, r_cur))
+        blend[:] = np.where(bl, np.where(blend >= ramp, 0, blend + 1), blend)
+
+    def remote_update_rt(k: int, y: Array) -> tuple[Array, Array]:
+        """remote_update under the runtime layer: (the slaves' reference after this period's packet, before it)."""
+        nonlocal psi_hat, s, r_prev, missed
+        if k > 0 and missed.any():
+            link_miss(missed)
+        before = r_cur
+        if lost[k]:
+            missed = np.ones(K, dtype=bool)
+            return before, before
+        prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
+        A = np.moveaxis(A_st[prev], 0, -1)
+        B = np.moveaxis(B_st[prev], 0, -1)
+        L = np.moveaxis(L_st[prev], 0, -1)
+        psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
+        psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+        if k > 0 and missed.any():
+            # reconnection: the predictor restarts from the fresh measurement (RemoteControllerState.reinitialise)
+            fresh = _matvec(np.moveaxis(reinit[prev], 0, -1), y)
+            fresh[-n:] = r_cur
+            psi_hat = np.where(missed[None, :], fresh, psi_hat)
+        state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
+        r_new = -_matvec(F, state)
+        r_sat = np.minimum(np.maximum(r_new, -r_lim), r_lim)
+        if remote.integral:
+            if use_aw:
+                clipped = np.any(r_sat != r_new, axis=0)
+                s = np.where(clipped[None, :], s + _matvec(G_s, r_new - r_sat), s)
+            s = s - (y if C_int is None else _matvec(C_int, y))
+        delivered = ~late[:, k]
+        link_receive(r_sat, delivered)
+        r_prev = r_cur
+        missed = ~delivered
+        return r_cur, before
+
+    update = remote_update_rt if rt else remote_update
+    js = exp.switch_step
+    js = js if js is not None and 0 < js < n_steps else None
+    v_last = np.zeros((n, K))
+
     if keep_traces:
         tr_states = np.empty((n_steps + 1, nx, K))
         tr_states[0] = x
@@ -527,17 +679,34 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                                  plant.fall_gap, 1.0 / MM_free, 1.0 / MM_load, w_load)]
         x = c(x)
         noise = c(noise)
-        state = [x, xc, alive, fall_time, z_abs_max, z_sum]
+        state = [x, xc, alive, fall_time, z_abs_max, z_sum, v_last]
         tr = [tr_states, tr_y, tr_v, tr_r] if keep_traces else [empty] * 4
+        cur = [bank]  # the local bank in use (the switch replaces it)
 
         def kernel(j0: int, j1: int, r_seq: Array, noise_: Array, state_: list[Array], params_: list[Array],
                    tr_: list[Array]) -> None:
             g0, I0, kf, P0, R, inv_L, Q, K3, lim_, fall_gap, inv_MM_free, inv_MM_load, w = params_
+            b = cur[0]
             fast_steps(j0, j1, r_seq, noise_, *state_, linear is not None, plant.J, g0, I0, kf, P0, R, inv_L, Q, K3,
                        lim_, fall_gap, inv_MM_free, inv_MM_load, w, lin.Ad, lin.Bd, lin.Ed, lin.C,
-                       bank.A, bank.B, bank.C, bank.D, h, exp.substeps, load_step, final_from, T0, keep_traces, *tr_)
+                       b.A, b.B, b.C, b.D, b.aw, use_aw, h, exp.substeps, load_step, final_from, T0, keep_traces,
+                       *tr_)
 
-        if remote is None:
+        def advance(j0: int, j1: int, r_seq: Array) -> None:
+            """Fast steps j0..j1-1 (one thread), switching the local controllers at step js."""
+            if js is None or not j0 <= js < j1:
+                kernel(j0, j1, r_seq, noise, state, params, tr)
+                return
+            if js > j0:
+                kernel(j0, js, c(r_seq[:js - j0]), noise, state, params, tr)
+            dz_s = gap_deviation(plant, state[0]) if linear is None else _matvec(linear.C, state[0]) / plant.K3
+            state[1] = c(_switch_state(exp, r_seq[js - j0] - (plant.K3 * dz_s + noise[js]), state[6]))
+            cur[0] = exp.switch_bank
+            kernel(js, j1, c(r_seq[js - j0:]), noise, state, params, tr)
+
+        if remote is None and js is not None:
+            advance(0, n_steps, np.zeros((n_steps, n, K)))
+        elif remote is None:
             # One call for the whole run; the runs split over threads (the kernel releases the GIL and
             # every run is independent, so the numbers do not depend on the split).
             r_zero = np.zeros((n_steps, n, K))
@@ -563,9 +732,9 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                 for k in range(exp.n_periods):
                     j0, j1 = k * N, min((k + 1) * N, n_steps)
                     dz = gap_deviation(plant, x) if linear is None else _matvec(linear.C, x) / plant.K3
-                    r_k, r_before = remote_update(k, plant.K3 * dz + noise[j0])
+                    r_k, r_before = update(k, plant.K3 * dz + noise[j0])
                     late_m = (np.arange(j1 - j0)[:, None] >= delays_T0[None, :, k])[:, None, :]
-                    kernel(j0, j1, c(np.where(late_m, r_k[None], r_before[None])), noise, state, params, tr)
+                    advance(j0, j1, c(np.where(late_m, r_k[None], r_before[None])))
     elif engine != "numpy":
         raise ValueError(f"unknown engine {engine!r} (numba or numpy)")
     else:
@@ -576,12 +745,21 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                 y = plant.K3 * dz + noise[j]
                 if remote is not None:
                     if m == 0:
-                        r_k, r_before = remote_update(k, y)
+                        r_k, r_before = update(k, y)
                     r_applied = np.where((m >= delays_T0[:, k])[None, :], r_k, r_before)
                 e = r_applied - y
+                if j == js:
+                    xc = _switch_state(exp, e, v_last)
+                    bank = exp.switch_bank
                 v = _matvec(bank.C, xc) + bank.D[:, None] * e
                 xc = _matvec(bank.A, xc) + _matvec(bank.B, e)
+                v_raw = v
                 v = np.minimum(np.maximum(v, -lim), lim)
+                if use_aw:  # the kernel's order: actuator by actuator, saturated runs only
+                    for i in range(n):
+                        dv = v[i] - v_raw[i]
+                        xc = np.where((dv != 0)[None, :], xc + bank.aw[:, i, None] * dv, xc)
+                v_last = v
                 loaded = j >= load_step
                 if linear is None:
                     x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,

@@ -568,6 +568,38 @@ class Disturbances(_Frozen):
     load: Load | None = None
 
 
+class Runtime(_Frozen):
+    """How the deployed controllers behave at the limits of the bench (docs/method.md §8).
+
+    None of it changes a design; it sets the runtime step functions (domain/controllers.py, the
+    simulator's kernel, the generated C and LabVIEW files).
+    """
+
+    anti_windup: Literal["observer", "none"] = Field(
+        "observer",
+        description="Local and remote anti-windup: 'observer' feeds the saturation excess back into the local "
+        "controller's state through the gain of the controller's own steady-state observer and conditions the "
+        "remote integrator so that the unclipped reference equals the applied one; 'none' lets them wind up.",
+    )
+    reference_limit: PositiveFloat | None = Field(
+        None,
+        description="The slaves clip each applied reference to |r_i| <= this [V]; default remote_design.reference_limit.",
+    )
+    hold_periods: int = Field(
+        5, ge=0, le=100000,
+        description="Loss of the remote level: a slave holds its last reference for this many missed periods K.",
+    )
+    ramp_periods: int = Field(
+        10, ge=1, le=100000,
+        description="Then ramps it linearly to zero over this many periods M; on reconnection it blends the first "
+        "new references in over the same M periods (no step).",
+    )
+    switch_tolerance: float = Field(
+        0.05, gt=0,
+        description="Bumpless transfer: the largest jump of the coil voltage command allowed at a controller switch [V].",
+    )
+
+
 class PlantSpec(_Frozen):
     """A complete maglev rig description."""
 
@@ -582,6 +614,7 @@ class PlantSpec(_Frozen):
     remote_design: RemoteDesign = RemoteDesign()
     disturbances: Disturbances = Disturbances()
     uncertainty: Uncertainty = Uncertainty()
+    runtime: Runtime = Runtime()
 
     @model_validator(mode="after")
     def _consistency(self) -> PlantSpec:
@@ -619,6 +652,12 @@ class PlantSpec(_Frozen):
                               "the delay-dependent certificate is for the gridded worst-case design (network.policy "
                               f"is '{self.network.policy}', remote_design.objective '{rd.objective}')")
         return self
+
+    @property
+    def runtime_reference_limit(self) -> float:
+        """The slaves' clip on |r_i| [V] (runtime.reference_limit, default remote_design.reference_limit)."""
+        lim = self.runtime.reference_limit
+        return self.remote_design.reference_limit if lim is None else lim
 
     @property
     def n_actuators(self) -> int:
