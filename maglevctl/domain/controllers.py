@@ -113,9 +113,9 @@ class RemoteControllerState:
         r_k = -(r.F @ state)
         r_sat = np.clip(r_k, -self.r_limit, self.r_limit)
         if r.integral:
+            self.s = self.s - self.remote.integrator_map @ np.asarray(y, dtype=float)
             if self.anti_windup and np.any(r_sat != r_k):
                 self.s = self.s + integrator_conditioning_gain(r) @ (r_k - r_sat)
-            self.s = self.s - self.remote.integrator_map @ np.asarray(y, dtype=float)
         self.r_prev = r_sat
         return r_sat
 

@@ -315,6 +315,7 @@ def _local_context(ctx: _Context) -> dict[str, Any]:
     r = ctx.design.remote
     return {
         **_common(ctx),
+        "runtime": _runtime_context(ctx, acts),
         # buffered policy: each slave applies a new reference at the d_max-th T0 tick (docs/policies.md)
         "buffer": {"d_max": r.d_max, "N": int(r.N)} if r is not None and r.policy == "buffered" else None,
         "T0": format_double(local[0].T0),
@@ -324,6 +325,30 @@ def _local_context(ctx: _Context) -> dict[str, Any]:
         "actuators": acts,
         "guard": f"MAGLEVCTL_{ctx.prefix.upper()}_LOCAL_H",
     }
+
+
+def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The spec's runtime section for the headers (docs/method.md §8); adds each actuator's amplifier limit,
+    anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
+    import json
+
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gain
+    from maglevctl.domain.spec import validate_spec
+
+    spec = validate_spec(json.loads(ctx.design.plant_json))
+    rt = spec.runtime
+    local = ctx.design.local
+    max_order = max(1, max(c.order for c in local))
+    for a, c, act in zip(acts, local, spec.actuators):
+        aw = anti_windup_gain(c) if rt.anti_windup == "observer" else np.zeros(c.order)
+        aw_p, g_p = np.zeros(max_order), np.zeros(max_order)
+        aw_p[:c.order], g_p[:c.order] = aw, bumpless_gain(c)
+        a.update({"limit": format_double(act.voltage_limit), "limit_f": format_float32(act.voltage_limit),
+                  "aw": _vec(aw_p), "aw_f": _vec(aw_p, format_float32),
+                  "g": _vec(g_p), "g_f": _vec(g_p, format_float32)})
+    return {"anti_windup": int(rt.anti_windup == "observer"), "hold": rt.hold_periods, "ramp": rt.ramp_periods,
+            "reference_limit": format_double(spec.runtime_reference_limit),
+            "reference_limit_f": format_float32(spec.runtime_reference_limit)}
 
 
 def _modes(r: Any) -> tuple[list[int], list[float]]:
@@ -392,6 +417,12 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             "arrays": {key.lower(): _ini_array(M) for key, M in mats.items() if key != "tf" and np.size(M)},
             "tf_num": ",".join(_vec(num)), "tf_den": ",".join(_vec(den)),
         })
+    runtime = _runtime_context(ctx, acts)
+    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 8)
+        a["runtime"] = {"voltage_limit": a.pop("limit"), "aw": ",".join(a.pop("aw")[:a["order"]]),
+                        "g": ",".join(a.pop("g")[:a["order"]])}
+        for key in ("limit_f", "aw_f", "g_f"):
+            a.pop(key)
     remote: dict[str, Any] | None = None
     r, k = design.remote, design.kalman
     if r is not None and k is not None:
@@ -420,7 +451,7 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             files["remote_C_int.tsv"] = _tsv(r.integrator_map)
             remote["arrays"]["c_int"] = _ini_array(r.integrator_map)
     ini = env.get_template("labview.ini.j2").render(
-        **_common(ctx), T0=format_double(design.local[0].T0), actuators=acts, remote=remote,
+        **_common(ctx), T0=format_double(design.local[0].T0), actuators=acts, remote=remote, runtime=runtime,
         buffer=None if r is None or r.policy != "buffered" else {"d_max": r.d_max, "N": int(r.N)},
         actuator_ids=",".join(ctx.actuator_ids),
     )

@@ -642,10 +642,10 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         r_new = -_matvec(F, state)
         r_sat = np.minimum(np.maximum(r_new, -r_lim), r_lim)
         if remote.integral:
+            s = s - (y if C_int is None else _matvec(C_int, y))
             if use_aw:
                 clipped = np.any(r_sat != r_new, axis=0)
                 s = np.where(clipped[None, :], s + _matvec(G_s, r_new - r_sat), s)
-            s = s - (y if C_int is None else _matvec(C_int, y))
         delivered = ~late[:, k]
         link_receive(r_sat, delivered)
         r_prev = r_cur
