@@ -15,9 +15,11 @@ def simulate(
     plant: Path = typer.Argument(..., help="Plant spec (YAML) the design was made from."),
     design: Path = typer.Argument(..., help="Design file (design.h5)."),
     scenario: str = typer.Option(..., "--scenario", help="single, local-only, local-only-integral, hierarchical "
-                                                         "or hierarchical-integral (docs/simulate.md)."),
+                                                         "or hierarchical-integral (docs/simulate.md); runtime safety: switch, "
+                                                         "saturation, link-loss, late-packets (docs/method.md, section 8)."),
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
-    duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s."),
+    duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s "
+                                          "(longer where a runtime scenario needs it)."),
     seed: int = typer.Option(0, "--seed", help="Seed of delays, noise and parameter draws (an integer >= 0)."),
     runs: int | None = typer.Option(
         None, "--runs", help="Monte Carlo runs over delays, noise and the spec's parameter spreads (>= 1) "
@@ -147,7 +149,8 @@ def simulate_command(
     spec = spec_of_design(d, loaded)
     sc = build_scenario(scenario, spec, d)
     load = spec.disturbances.load
-    dur = duration if duration is not None else (load.time if load is not None else 1.0) + 4.0
+    dur = duration if duration is not None else max((load.time if load is not None else 1.0) + 4.0,
+                                                    sc.min_duration or 0.0)
     check_value(dur, DURATION_S, "the simulated duration")
     estimate_memory(spec, sc, dur, runs)
     trace = None

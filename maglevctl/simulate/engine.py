@@ -168,6 +168,8 @@ class Experiment:
     #: controllers start from a zero state.
     switch_time: float | None = None
     switch_local: tuple[LocalController, ...] | None = None
+    #: The load is lifted off again this long after it was placed [s] (None: it stays).
+    load_duration: float | None = None
 
     @property
     def use_anti_windup(self) -> bool:
@@ -498,6 +500,8 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     lim = plant.voltage_limit
     load = spec.disturbances.load
     load_step = n_steps + 1 if load is None else int(math.ceil(load.time / T0 - 1e-9))
+    load_end = n_steps + 2 if load is None or exp.load_duration is None else \
+        int(math.ceil((load.time + exp.load_duration) / T0 - 1e-9))
     w_load = plant.load_force[:, None] * np.ones((1, K))
     w_zero = np.zeros_like(w_load)
     MM_free = generalised_inertia(plant, loaded=False)
@@ -689,7 +693,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             b = cur[0]
             fast_steps(j0, j1, r_seq, noise_, *state_, linear is not None, plant.J, g0, I0, kf, P0, R, inv_L, Q, K3,
                        lim_, fall_gap, inv_MM_free, inv_MM_load, w, lin.Ad, lin.Bd, lin.Ed, lin.C,
-                       b.A, b.B, b.C, b.D, b.aw, use_aw, h, exp.substeps, load_step, final_from, T0, keep_traces,
+                       b.A, b.B, b.C, b.D, b.aw, use_aw, h, exp.substeps, load_step, load_end, final_from, T0, keep_traces,
                        *tr_)
 
         def advance(j0: int, j1: int, r_seq: Array) -> None:
@@ -760,7 +764,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
                         dv = v[i] - v_raw[i]
                         xc = np.where((dv != 0)[None, :], xc + bank.aw[:, i, None] * dv, xc)
                 v_last = v
-                loaded = j >= load_step
+                loaded = load_step <= j < load_end
                 if linear is None:
                     x_new = rk4_step(plant, x, v, w_load if loaded else w_zero, MM_load if loaded else MM_free,
                                      h, exp.substeps)

@@ -148,7 +148,7 @@ def _gaps(linear, J, Cl, K3, x, out):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy", nogil=True)
 def fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum, v_last,
                linear, J, g0, I0, kf, P0, R, inv_L, Q, K3, lim, fall_gap, inv_MM_free, inv_MM_load, w_load,
-               Ad, Bd, Ed, Cl, cA, cB, cC, cD, aw, use_aw, h, substeps, load_step, final_from, T0, keep,
+               Ad, Bd, Ed, Cl, cA, cB, cC, cD, aw, use_aw, h, substeps, load_step, load_end, final_from, T0, keep,
                tr_states, tr_y, tr_v, tr_r):  # pragma: no cover - compiled
     """Advance fast steps ``j0 <= j < j1`` of every run in place.
 
@@ -157,7 +157,8 @@ def fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum, 
     applied references, ``noise`` (n_steps, n, K), per-run plant parameters
     (n, K) / (n_q, K) with the reciprocals ``inv_L = 1 / L`` and ``inv_MM_* =
     1 / MM`` (unloaded / loaded generalised inertia); the linear plant's ``Ad, Bd, Ed, Cl`` and the local
-    bank ``cA, cB, cC, cD`` are shared by all runs; ``use_aw``: add the anti-windup term
+    bank ``cA, cB, cC, cD`` are shared by all runs; ``load_end``: the load is lifted off at this
+    step (past the run: never); ``use_aw``: add the anti-windup term
     ``aw[:, i] (v_sat_i - v_i)`` (``aw`` (n_c, n), block-diagonal like the bank) to the controller
     state of a run whose output i saturated in the step (domain/controllers.LocalControllerState).  ``keep``: write the
     traces ``tr_*`` (time axis first, as in the engine).  A fallen run keeps
@@ -214,7 +215,7 @@ def fast_steps(j0, j1, r_seq, noise, x, xc, alive, fall_time, z_abs_max, z_sum, 
                         xc[a, col] = xc[a, col] + aw[a, i] * dv
                 v[i, col] = t
                 v_last[i, col] = t
-        loaded = j >= load_step
+        loaded = j >= load_step and j < load_end
         if linear:
             _matvec_into(Ad, x, xn)
             _matvec_into(Bd, v, u)

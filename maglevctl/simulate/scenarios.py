@@ -32,6 +32,9 @@ from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
 
 SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral")
 
+#: The runtime-safety scenarios (docs/method.md, section 8; :func:`build_runtime_scenario`).
+RUNTIME_SCENARIOS: tuple[str, ...] = ("switch", "saturation", "link-loss", "late-packets")
+
 #: The paper's integral weight, Tustin-discretised at T0 = 5 ms (docs/method.md §3).
 PAPER_INTEGRAL_W1 = DiscreteTF(num=[1.001, -0.9982], den=[1.0, -0.9997])
 
@@ -76,6 +79,10 @@ class Variant:
     local: tuple[LocalController, ...]
     remote: RemoteController | None = None
     kalman: KalmanGains | None = None
+    #: The variant's own copy of the spec (None: the scenario's).
+    spec: PlantSpec | None = None
+    #: Further Experiment fields (the runtime layer's: runtime, anti_windup, link_loss, switch_*, ...).
+    settings: tuple[tuple[str, object], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -85,6 +92,8 @@ class Scenario:
     name: str
     variants: tuple[Variant, ...]
     notes: tuple[str, ...]
+    #: The shortest run that shows the scenario [s] (None: the default duration).
+    min_duration: float | None = None
 
 
 def _is_integral(weight: float | DiscreteTF) -> bool:
@@ -109,8 +118,12 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         Unknown scenario, a scenario for the other plant kind, or a design
         without the remote level the scenario needs.
     """
+    if name in RUNTIME_SCENARIOS:
+        from maglevctl.simulate.runtime_scenarios import build_runtime_scenario
+
+        return build_runtime_scenario(name, spec, design)
     if name not in SCENARIOS:
-        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS)}")
+        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS + RUNTIME_SCENARIOS)}")
     single = spec.platform.kind == "single"
     if (name == "single") != single:
         need = "a single-maglev spec (platform.kind: single)" if name == "single" else "a platform spec (kind: rigid)"
@@ -219,15 +232,19 @@ def run_scenario(
     sub = rk4_substeps(spec)
     out = []
     for v in scenario.variants:
-        exp = Experiment(spec=spec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
+        exp = Experiment(spec=v.spec or spec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
                          plant_model=plant_model, noise=noise,
                          delay_trace=tuple(delay_trace) if delay_trace is not None and v.remote is not None else None,
                          delay_sampler=delay_sampler if v.remote is not None else None,
-                         substeps=sub, label=v.label)
+                         substeps=sub, label=v.label, **dict(v.settings))
         res = run_batch(exp, [0], seed, keep_traces=True)
         out.append(VariantResult(v, exp, res, static_prediction(spec, v.local, v.remote, v.kalman)))
     notes = list(scenario.notes)
-    agrees = _verdict(scenario.name, out, notes, plant_model) if covers_paper_experiment(
+    if scenario.name in RUNTIME_SCENARIOS:
+        from maglevctl.simulate.runtime_scenarios import runtime_notes
+
+        notes.extend(runtime_notes(scenario.name, out))
+    agrees = None if scenario.name in RUNTIME_SCENARIOS else _verdict(scenario.name, out, notes, plant_model) if covers_paper_experiment(
         scenario.name, spec, duration) else None
     return ScenarioResult(scenario=scenario, variants=tuple(out), notes=tuple(notes), agrees_with_paper=agrees)
 
