@@ -76,26 +76,26 @@ def _errors() -> tuple[np.ndarray, np.ndarray]:
     return _f32(e), switch
 
 
-def _reference(ctrl, limit: float, aw: np.ndarray, g: np.ndarray, e: np.ndarray, switch: np.ndarray) -> np.ndarray:
+def _reference(ctrl, limit: float, aw: np.ndarray, g: tuple[np.ndarray, np.ndarray], e: np.ndarray, switch: np.ndarray) -> np.ndarray:
     from maglevctl.domain.controllers import LocalControllerState
 
     st = LocalControllerState(ctrl, limit=limit, aw=aw)
     out, v_prev = [], 0.0
     for ek, sw in zip(e, switch):
         if sw:
-            st.switch_to(ctrl, v_prev, float(ek), gain=g)
+            st.switch_to(ctrl, v_prev, float(ek), gains=g)
         v_prev = st.step(float(ek))
         out.append(v_prev)
     return np.array(out)
 
 
 def test_saturation_anti_windup_and_switch_match_python(built):
-    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gain
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
 
     design, exe = built
     (ctrl,) = design.local
     limit = 10.0
-    aw, g = anti_windup_gain(ctrl), bumpless_gain(ctrl)
+    aw, g = anti_windup_gain(ctrl), bumpless_gains(ctrl)
     assert np.any(aw != 0), "the integral-weight controller has a slow mode to protect"
     e, switch = _errors()
     text = f"{N_STEPS}\n" + "".join(f"{s} {float(x).hex()}\n" for s, x in zip(switch, e))
@@ -107,7 +107,7 @@ def test_saturation_anti_windup_and_switch_match_python(built):
     assert np.sum(np.abs(wound) >= limit) > 60 and np.sum(np.abs(ref) >= limit) >= 4
     assert np.max(np.abs(out[:, 0] - ref)) <= DOUBLE_RTOL * np.max(np.abs(ref))
     cf = replace(ctrl, A=_f32(ctrl.A), B=_f32(ctrl.B), C=_f32(ctrl.C), D=_f32(ctrl.D))
-    ref_f = _reference(cf, float(_f32(limit)), _f32(aw), _f32(g), e, switch)
+    ref_f = _reference(cf, float(_f32(limit)), _f32(aw), (_f32(g[0]), _f32(g[1])), e, switch)
     ulp = 2.0 ** -24 * np.max(np.abs(ref_f))
     assert np.max(np.abs(out[:, 1] - ref_f)) <= FLOAT_ULPS * ulp
     # Without the anti-windup term the reference winds up: the same sequence leaves a larger excursion
@@ -118,8 +118,8 @@ def test_saturation_anti_windup_and_switch_match_python(built):
 
 
 def test_bumpless_switch_keeps_the_output(built):
-    """A switch request moves v by less than the spec's tolerance at the switch tick (gain g: C g = 1)."""
-    from maglevctl.domain.controllers import LocalControllerState, bumpless_gain
+    """A switch request keeps v at the switch tick (C x + D e = v_prev), where a zero-state start jumps."""
+    from maglevctl.domain.controllers import LocalControllerState, bumpless_gains
 
     design, _ = built
     (ctrl,) = design.local
@@ -128,7 +128,7 @@ def test_bumpless_switch_keeps_the_output(built):
     vs = [st.step(float(x)) for x in e[:140]]
     zero = LocalControllerState(ctrl, limit=10.0)
     zero_jump = abs(zero.step(float(e[140])) - vs[-1])
-    st.switch_to(ctrl, vs[-1], float(e[140]), gain=bumpless_gain(ctrl))
+    st.switch_to(ctrl, vs[-1], float(e[140]), gains=bumpless_gains(ctrl))
     jump = abs(st.step(float(e[140])) - vs[-1])
     assert jump <= 1e-9 * max(1.0, abs(vs[-1]))
     assert zero_jump > 1e3 * jump  # a zero-state start would have jumped

@@ -69,11 +69,13 @@ class LocalControllerState:
                 self.x = self.x + self.aw * (v_sat - v)
         return v_sat
 
-    def switch_to(self, ctrl: LocalController, v_prev: float, e: float, gain: Array | None = None) -> None:
-        """Bumpless transfer to ``ctrl``: its state becomes ``g (v_prev - D e)`` (g = :func:`bumpless_gain`)."""
-        g = bumpless_gain(ctrl) if gain is None else gain
+    def switch_to(self, ctrl: LocalController, v_prev: float, e: float,
+                  gains: tuple[Array, Array] | None = None) -> None:
+        """Bumpless transfer to ``ctrl`` at a tick with error e: its state becomes ``g_v v_prev + g_e e``
+        (:func:`bumpless_gains`), so its first output is the last applied ``v_prev``."""
+        g_v, g_e = bumpless_gains(ctrl) if gains is None else gains
         self.ctrl = ctrl
-        self.x = g * (v_prev - float(ctrl.D[0, 0]) * e)
+        self.x = g_v * v_prev + g_e * e
 
 
 @dataclass
@@ -179,10 +181,6 @@ def most_probable_delay(remote: RemoteController) -> int:
 #: closed loop's own time constants), leaving faster modes alone.
 ANTI_WINDUP_TAU = 10.0
 
-#: Bumpless transfer: the incoming controller's free response matches the last output over this many T0 ticks
-#: (or the controller's order, if larger): long against its fast modes, short against the near-integrator.
-BUMPLESS_HORIZON = 20
-
 
 def anti_windup_gain(ctrl: LocalController) -> Array:
     """Anti-windup gain L_aw (order,) of a local controller: modal back-calculation.
@@ -223,26 +221,39 @@ def integrator_conditioning_gain(remote: RemoteController) -> Array:
     return np.linalg.pinv(remote.F[:, -n_s:])
 
 
-def bumpless_gain(ctrl: LocalController, horizon: int = BUMPLESS_HORIZON) -> Array:
-    """g (order,) with ``x = g (v_prev - D e)``: the incoming controller's first output equals ``v_prev``
-    exactly (``C g = 1``) and its free response ``C A^k x`` stays as close to it as least squares can for
-    k = 1..H-1 (H = max(horizon, order)); the equality-constrained least-squares problem is solved by its
-    KKT system.  Zero for a static controller."""
+def bumpless_gains(ctrl: LocalController) -> tuple[Array, Array]:
+    """(g_v, g_e), each (order,): the incoming controller's state at a switch is ``x = g_v v_prev + g_e e``.
+
+    Its first output equals the last applied one, ``C x + D e = v_prev``, and its state is the one it
+    would settle to under the current error: in the real Schur basis of A, split into the modes faster
+    than :data:`ANTI_WINDUP_TAU` (w_1) and the slower ones (w_2, the integral weight's near-integrator),
+    the fast modes sit at their steady state for the error e and the slow state, ``w_1 = (I - T_11)^-1
+    (T_12 w_2 + b_1 e)``, and the slow modes carry what the output needs (the least-norm w_2).  Without slow
+    modes the fast steady state is corrected by the least-norm state change that makes the output
+    continuous.  Zero for a static controller.
+    """
     n = ctrl.order
     if n == 0:
-        return np.zeros(0)
-    H = max(horizon, n)
-    A, C = np.asarray(ctrl.A, dtype=float), np.asarray(ctrl.C, dtype=float).reshape(1, n)
-    rows = [C]
-    for _ in range(H - 1):
-        rows.append(rows[-1] @ A)
-    O = np.vstack(rows)
-    kkt = np.zeros((n + 1, n + 1))
-    kkt[:n, :n] = O.T @ O
-    kkt[:n, n] = C[0]
-    kkt[n, :n] = C[0]
-    rhs = np.concatenate([O.T @ np.ones(H), [1.0]])
-    return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:n]
+        return np.zeros(0), np.zeros(0)
+    A = np.asarray(ctrl.A, dtype=float)
+    B = np.asarray(ctrl.B, dtype=float).reshape(n)
+    C = np.asarray(ctrl.C, dtype=float).reshape(n)
+    D = float(np.asarray(ctrl.D).reshape(-1)[0])
+    rho = math.exp(-1.0 / ANTI_WINDUP_TAU)
+    T, Z, k = scipy.linalg.schur(A, output="real", sort=lambda re, im: math.hypot(re, im) <= rho)
+    if k == n:
+        x_e = np.linalg.solve(np.eye(n) - A, B)
+        g_v = C / (C @ C)
+        return g_v, x_e - g_v * (C @ x_e + D)
+    Z1, Z2 = Z[:, :k], Z[:, k:]
+    inv = np.linalg.inv(np.eye(k) - T[:k, :k]) if k else np.zeros((0, 0))
+    b1 = (Z.T @ B)[:k]
+    M = Z1 @ inv @ T[:k, k:] + Z2           # x = M w_2 + Z1 inv b1 e
+    h = C @ M                               # C x = h w_2 + c1 e
+    c1 = float(C @ Z1 @ inv @ b1)
+    h_pinv = h / (h @ h)
+    g_v = M @ h_pinv
+    return g_v, -(D + c1) * g_v + Z1 @ inv @ b1
 
 
 @dataclass

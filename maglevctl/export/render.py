@@ -332,7 +332,7 @@ def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any
     anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
     import json
 
-    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gain
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
     from maglevctl.domain.spec import validate_spec
 
     spec = validate_spec(json.loads(ctx.design.plant_json))
@@ -341,11 +341,13 @@ def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any
     max_order = max(1, max(c.order for c in local))
     for a, c, act in zip(acts, local, spec.actuators):
         aw = anti_windup_gain(c) if rt.anti_windup == "observer" else np.zeros(c.order)
-        aw_p, g_p = np.zeros(max_order), np.zeros(max_order)
-        aw_p[:c.order], g_p[:c.order] = aw, bumpless_gain(c)
+        aw_p, gv_p, ge_p = np.zeros(max_order), np.zeros(max_order), np.zeros(max_order)
+        aw_p[:c.order] = aw
+        gv_p[:c.order], ge_p[:c.order] = bumpless_gains(c)
         a.update({"limit": format_double(act.voltage_limit), "limit_f": format_float32(act.voltage_limit),
                   "aw": _vec(aw_p), "aw_f": _vec(aw_p, format_float32),
-                  "g": _vec(g_p), "g_f": _vec(g_p, format_float32)})
+                  "g_v": _vec(gv_p), "g_v_f": _vec(gv_p, format_float32),
+                  "g_e": _vec(ge_p), "g_e_f": _vec(ge_p, format_float32)})
     return {"anti_windup": int(rt.anti_windup == "observer"), "hold": rt.hold_periods, "ramp": rt.ramp_periods,
             "reference_limit": format_double(spec.runtime_reference_limit),
             "reference_limit_f": format_float32(spec.runtime_reference_limit)}
@@ -420,8 +422,8 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
     runtime = _runtime_context(ctx, acts)
     for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 8)
         a["runtime"] = {"voltage_limit": a.pop("limit"), "aw": ",".join(a.pop("aw")[:a["order"]]),
-                        "g": ",".join(a.pop("g")[:a["order"]])}
-        for key in ("limit_f", "aw_f", "g_f"):
+                        "g_v": ",".join(a.pop("g_v")[:a["order"]]), "g_e": ",".join(a.pop("g_e")[:a["order"]])}
+        for key in ("limit_f", "aw_f", "g_v_f", "g_e_f"):
             a.pop(key)
     remote: dict[str, Any] | None = None
     r, k = design.remote, design.kalman

@@ -164,7 +164,7 @@ class Experiment:
     #: [start, start + length) [s]; needs ``runtime``.
     link_loss: tuple[float, float] | None = None
     #: Switch the local controllers to ``switch_local`` at the first T0 instant at or after this time [s];
-    #: with ``runtime`` the switch is bumpless (domain/controllers.bumpless_gain), otherwise the incoming
+    #: with ``runtime`` the switch is bumpless (domain/controllers.bumpless_gains), otherwise the incoming
     #: controllers start from a zero state.
     switch_time: float | None = None
     switch_local: tuple[LocalController, ...] | None = None
@@ -274,8 +274,9 @@ class _LocalBank:
     D: Array
     #: Anti-windup gains (n_c, n), block-diagonal like B (domain/controllers.anti_windup_gain).
     aw: Array
-    #: Bumpless-transfer gains (n_c, n), block-diagonal (domain/controllers.bumpless_gain).
-    g: Array
+    #: Bumpless-transfer gains on v_prev and e (n_c, n), block-diagonal (domain/controllers.bumpless_gains).
+    g_v: Array
+    g_e: Array
 
 
 def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
@@ -293,25 +294,25 @@ def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
         B[o:o + c.order, i] = c.B.reshape(-1)
         C[i, o:o + c.order] = c.C.reshape(-1)
         o += c.order
-    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gain
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
 
-    aw, g = np.zeros((n_c, n)), np.zeros((n_c, n))
+    aw, g_v, g_e = np.zeros((n_c, n)), np.zeros((n_c, n)), np.zeros((n_c, n))
     o = 0
     for i, c in enumerate(local):
         aw[o:o + c.order, i] = anti_windup_gain(c)
-        g[o:o + c.order, i] = bumpless_gain(c)
+        g_v[o:o + c.order, i], g_e[o:o + c.order, i] = bumpless_gains(c)
         o += c.order
-    return _LocalBank(np.asarray(A, dtype=float).reshape(n_c, n_c), B, C, D, aw, g)
+    return _LocalBank(np.asarray(A, dtype=float).reshape(n_c, n_c), B, C, D, aw, g_v, g_e)
 
 
 def _switch_state(exp: Experiment, e: Array, v_prev: Array) -> Array:
     """The incoming controllers' state at the switch (n_c', K): bumpless under the runtime layer
-    (``x = g (v_prev - D e)`` per actuator, domain/controllers.LocalControllerState.switch_to), else zero."""
+    (``x = g_v v_prev + g_e e`` per actuator, domain/controllers.LocalControllerState.switch_to), else zero."""
     new = exp.switch_bank
     assert new is not None
     if not exp.runtime:
         return np.zeros((new.A.shape[0], e.shape[1]))
-    return _matvec(new.g, v_prev - new.D[:, None] * e)
+    return _matvec(new.g_v, v_prev) + _matvec(new.g_e, e)
 
 
 def _draws(exp: Experiment, runs: Sequence[int], seed: int
