@@ -72,10 +72,10 @@ def required_for(r: RemoteController, required: tuple[str, ...]) -> tuple[str, .
         return tuple(required)
     out = list(required)
     if r.objective == "mean-square":
-        # theta is a mean-square rate: no per-delay radius or common P is claimed.
-        out = [c for c in out if c not in ("spectral_radius", "lyapunov_exact")] + ["mean_square_exact"]
+        # theta is a mean-square rate: no per-delay radius or common P is claimed (fallback measures in it).
+        out = [c for c in out if c not in ("spectral_radius", "lyapunov_exact", "fallback")] + ["mean_square_exact"]
     if r.certificate == "delay-dependent":
-        out = [c for c in out if c != "lyapunov_exact"] + ["lyapunov_delay_dependent"]
+        out = [c for c in out if c not in ("lyapunov_exact", "fallback")] + ["lyapunov_delay_dependent"]
     if r.policy == "buffered":
         out.append("late_packet")
     return tuple(out)

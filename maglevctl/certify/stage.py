@@ -59,7 +59,7 @@ JSR_MAX_LENGTH = 6
 #: uncertainty set (seeded draws and one-at-a-time face points), state
 #: feedback, in floating point.  Not a proof over the whole uncertainty box.
 DEFAULT_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square",
-                    "robust", "attenuation", "amplitude", "observer")
+                    "robust", "attenuation", "amplitude", "observer", "fallback")
 
 #: The schema-1 gate: the state-feedback certificate alone (for designs made before schema 2).
 STATE_FEEDBACK_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square")
@@ -239,6 +239,11 @@ def verify_design(
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 
     checks.update(policy_checks(r, fam, Acls, Acls_exact, T, spec))
+    # the runtime layer's loss of the remote level and reconnection (certify/fallback.py)
+    from maglevctl.certify.fallback import fallback_check
+
+    checks["fallback"] = fallback_check(A, B, r.F, P, fam.A0, fam.B0, fam.N, spec.runtime.hold_periods,
+                                        spec.runtime.ramp_periods, T, 0 if C_int is None else C_int.shape[0])
     # Under the buffered policy every delay up to d_max is applied at d_max: no other delay occurs.
     outside = [d for d in sorted({0, spec.sampling.N - 1}) if d not in r.A_star] if r.policy == "gridded" else []
     if outside:

@@ -190,6 +190,11 @@ def _headline(c: dict) -> str:
         if name == "mean_square_exact":
             return (f"exact mean-square decrease {n['exact']['passed']} at theta {n['theta_claimed']:.3f} 1/s; "
                     f"mean-square rate {n['mean_square_rate']:.3f} 1/s")
+        if name == "fallback":
+            return "; ".join(n["problems"]) or (
+                f"rho_H {fmt(n['rho_hierarchical'], 4)}, local-only {fmt(n['rho_local_only'], 4)}; loss gain "
+                f"{fmt(n['gamma_loss'], 4, 'g')}, reconnection transient bound {fmt(n['gamma_blend'], 4, 'g')}; "
+                f"stable with >= {n['dwell_periods']} periods ({fmt(n['dwell_s'], 3, 'g')} s) up between losses")
         if name == "lyapunov_delay_dependent":
             return f"exact: P_d > 0 {n.get('p_positive_definite')}, every pair {n.get('pair_decrease_positive_definite')}"
     except (KeyError, TypeError, AttributeError):

@@ -102,6 +102,8 @@ CHECK_NAMES: tuple[str, ...] = (
     "late_packet",
     "mean_square_exact",
     "lyapunov_delay_dependent",
+    # the runtime layer: loss of the remote level and reconnection (certify/fallback.py)
+    "fallback",
 )
 
 _TOP_KEYS = frozenset({"schema_version", "maglevctl_version", "hashes", "claim", "checks", "verdict"})
