@@ -1,4 +1,4 @@
-"""The runtime layer (spec ``runtime``; docs/method.md, section 8) in the simulator and the fallback check.
+"""The runtime layer (spec ``runtime``; docs/method.md, section 9) in the simulator and the fallback check.
 
 Expected values come from elsewhere than the code under test: the traces without the layer (bit for bit when
 nothing saturates), the numpy engine (the array-at-a-time reference of the compiled kernel), the hold /

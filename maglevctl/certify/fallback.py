@@ -1,6 +1,6 @@
 """The ``fallback`` check: hierarchical operation, loss of the remote level and reconnection, as one switched system.
 
-The runtime policy (spec ``runtime``; docs/method.md, section 8) switches the loop between three kinds of
+The runtime policy (spec ``runtime``; docs/method.md, section 9) switches the loop between three kinds of
 remote period, all on the lifted state the gain acts on, ``xi = (chi, r_{k-1} [, s])`` at the remote
 period T (state feedback, the nominal rebuilt model of :mod:`maglevctl.certify.rebuild`):
 

@@ -16,7 +16,7 @@ def simulate(
     design: Path = typer.Argument(..., help="Design file (design.h5)."),
     scenario: str = typer.Option(..., "--scenario", help="single, local-only, local-only-integral, hierarchical "
                                                          "or hierarchical-integral (docs/simulate.md); runtime safety: switch, "
-                                                         "saturation, link-loss, late-packets (docs/method.md, section 8)."),
+                                                         "saturation, link-loss, late-packets (docs/method.md, section 9)."),
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
     duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s "
                                           "(longer where a runtime scenario needs it)."),

@@ -328,7 +328,7 @@ def _local_context(ctx: _Context) -> dict[str, Any]:
 
 
 def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any]:
-    """The spec's runtime section for the headers (docs/method.md §8); adds each actuator's amplifier limit,
+    """The spec's runtime section for the headers (docs/method.md §9); adds each actuator's amplifier limit,
     anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
     import json
 
@@ -420,7 +420,7 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             "tf_num": ",".join(_vec(num)), "tf_den": ",".join(_vec(den)),
         })
     runtime = _runtime_context(ctx, acts)
-    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 8)
+    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 9)
         a["runtime"] = {"voltage_limit": a.pop("limit"), "aw": ",".join(a.pop("aw")[:a["order"]]),
                         "g_v": ",".join(a.pop("g_v")[:a["order"]]), "g_e": ",".join(a.pop("g_e")[:a["order"]])}
         for key in ("limit_f", "aw_f", "g_v_f", "g_e_f"):

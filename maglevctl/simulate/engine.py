@@ -153,7 +153,7 @@ class Experiment:
     #: Buffered policy: probability that a packet arrives after d_max (a dropout), i.i.d. per period;
     #: None: the design's network.late_probability.
     late_probability: float | None = None
-    #: The runtime safety layer of spec.runtime (docs/method.md §8): anti-windup (as
+    #: The runtime safety layer of spec.runtime (docs/method.md §9): anti-windup (as
     #: ``runtime.anti_windup`` unless :attr:`anti_windup` overrides it), the slaves' reference clip, and
     #: the slaves' missed-update counter with hold / ramp / blend (late packets of the gridded policy and
     #: :attr:`link_loss` periods are misses).  False: the loop as designed (the amplifier limit acts at

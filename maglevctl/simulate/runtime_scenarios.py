@@ -1,4 +1,4 @@
-"""The runtime-safety scenarios (docs/method.md, section 8): what the spec's ``runtime`` section does on a bench.
+"""The runtime-safety scenarios (docs/method.md, section 9): what the spec's ``runtime`` section does on a bench.
 
 * ``switch`` (one maglev): the constant-weight local controller, then the integral-weight one from
   :data:`SWITCH_TIME_S` on, as in the paper's preliminary experiment ((31) then (32) at t = 10.5 s), with the
@@ -58,8 +58,11 @@ LINK_LOSS_AFTER_LOAD_S = 1.0
 #: Late-packets scenario: the share of late packets when the spec's network.late_probability is zero.
 LATE_PACKET_SHARE = 0.1
 
-#: Every scenario runs at least this long after its last event [s].
+#: Every scenario runs at least this long after its last event [s] ...
 SETTLE_S = 3.0
+
+#: ... the switch scenario this long after the switch (the integral controller removes the offset slowly).
+SWITCH_SETTLE_S = 6.0
 
 
 def _load_time(spec: PlantSpec) -> float:
@@ -101,7 +104,7 @@ def build_runtime_scenario(name: str, spec: PlantSpec, design: Design) -> Scenar
         sw = (("switch_time", SWITCH_TIME_S), ("switch_local", integ))
         variants = (Variant("bumpless switch", const, settings=rt + sw),
                     Variant("switch from zero state", const, settings=sw))
-        return Scenario(name, variants, tuple(notes), SWITCH_TIME_S + SETTLE_S)
+        return Scenario(name, variants, tuple(notes), SWITCH_TIME_S + SWITCH_SETTLE_S)
     _need_remote(name, design)
     remote, kalman = design.remote, design.kalman
     t_load = _load_time(spec)
@@ -186,13 +189,15 @@ def runtime_notes(name: str, out: list[VariantResult]) -> list[str]:
             js = exp.switch_step
             v = res.traces["controls"][0][:, 0]
             jump = abs(float(v[js] - v[js - 1])) if js is not None and 0 < js < v.size else float("nan")
-            settle = _settle_time(t, z, SWITCH_TIME_S, SWITCH_REMOVED_FRACTION)
-            said = "never within the run" if settle is None else f"{settle:.2f} s"
+            said = []
+            for frac in (0.5, SWITCH_REMOVED_FRACTION):
+                settle = _settle_time(t, z, SWITCH_TIME_S, frac)
+                said.append(f"below {frac:g} of it after " + ("more than the run" if settle is None else f"{settle:.2f} s"))
             tol = exp.spec.runtime.switch_tolerance
             notes.append(f"{label}: v jumps by {jump:.3g} V at the switch (tolerance {tol:g} V: "
-                         f"{'within' if jump <= tol else 'BEYOND'}); the offset falls below "
-                         f"{SWITCH_REMOVED_FRACTION:g} of its value at the switch after {said} (the paper prints a "
-                         f"{PAPER_SWITCH_TRANSIENT_S:g}-s transient)")
+                         f"{'within' if jump <= tol else 'BEYOND'}); the offset at the switch "
+                         f"({abs(float(z[int(np.searchsorted(t, SWITCH_TIME_S))])) * 1e3:.3g} mm) falls "
+                         + ", ".join(said) + f" (the paper prints a {PAPER_SWITCH_TRANSIENT_S:g}-s transient)")
         elif name == "saturation":
             t_off = _load_time(exp.spec) + SATURATION_LOAD_S
             notes.append(f"{label}: mean |z| over the {SATURATION_LOAD_S:g} s after the lift-off "

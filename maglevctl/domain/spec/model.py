@@ -569,7 +569,7 @@ class Disturbances(_Frozen):
 
 
 class Runtime(_Frozen):
-    """How the deployed controllers behave at the limits of the bench (docs/method.md §8).
+    """How the deployed controllers behave at the limits of the bench (docs/method.md §9).
 
     None of it changes a design; it sets the runtime step functions (domain/controllers.py, the
     simulator's kernel, the generated C and LabVIEW files).
