@@ -114,6 +114,21 @@ def test_target_matches_python_within_the_stated_bounds(run):
     assert sum(line.startswith("L ") for line in out) > load_step + 100
 
 
+def test_runtime_paths_agree_bit_for_bit(run):
+    """Saturation with anti-windup, switch requests and a link loss through the generated C on the target,
+    against the same float32 arithmetic in Python (check.py runtime_references): bit for bit."""
+    _, _, build, proc = run
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("runtime ")]
+    assert len(lines) == 2 and all(line.endswith(": ok") for line in lines), proc.stdout
+    local = next(line for line in lines if line.startswith("runtime local"))
+    saturated = int(re.search(r"(\d+) saturated outputs", local).group(1))
+    assert saturated > 100, local  # the amplifier limit was hit for about 100 steps per actuator
+    assert "switch requests at [200, 201, 320]" in local
+    link = next(line for line in lines if line.startswith("runtime link"))
+    assert int(re.search(r"longest loss (\d+)", link).group(1)) > 15  # longer than hold + ramp
+
+
 def test_float_controllers_never_touch_double_and_nothing_allocates(run):
     """No soft-double or float->double call in the float units; no allocator, no libm in the program."""
     _, _, build, proc = run

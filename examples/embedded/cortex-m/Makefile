@@ -63,13 +63,16 @@ $(foreach u,$(LOCAL_UNITS),$(eval $(call local_rule,$(u))))
 $(BUILD)/ctl_remote.o: $(HERE)unit_remote.c $(HEADERS) $(BUILD)/units.mk
 	$(CC) $(CFLAGS) -DPREFIX=$(PREFIX) -DUNIT=ctl_remote -c $< -o $@
 
+$(BUILD)/ctl_runtime.o: $(HERE)unit_runtime.c $(HEADERS) $(BUILD)/units.mk
+	$(CC) $(CFLAGS) -DPREFIX=$(PREFIX) -DUNIT=ctl_runtime -c $< -o $@
+
 $(BUILD)/main.o: $(HERE)main.c $(HERE)semihost.h $(BUILD)/record.h $(BUILD)/units.h
 	$(CC) $(CFLAGS) -c $< -o $@
 
 $(BUILD)/startup.o: $(HERE)startup.c $(HERE)semihost.h
 	$(CC) $(CFLAGS) -c $< -o $@
 
-$(BUILD)/program.elf: $(BUILD)/startup.o $(BUILD)/main.o $(LOCAL_OBJS) $(BUILD)/ctl_remote.o $(HERE)link.ld
+$(BUILD)/program.elf: $(BUILD)/startup.o $(BUILD)/main.o $(LOCAL_OBJS) $(BUILD)/ctl_remote.o $(BUILD)/ctl_runtime.o $(HERE)link.ld
 	$(CC) $(LDFLAGS) $(filter %.o,$^) -lc -lgcc -o $@
 	$(SIZE) $@
 

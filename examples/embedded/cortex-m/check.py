@@ -24,6 +24,12 @@ recorded sequence instead of for the worst input.  The remote step (double preci
 compared with ``maglevctl.domain.controllers.RemoteControllerState``; its
 bound is the first-order bound of float_safety.json's depth, evaluated along
 the sequence (``maglevctl.certify.float_safety.switched_output_error_bound``).
+
+*The runtime replay.*  The recorded errors scaled and stepped so that the float controllers saturate, with
+switch requests (bumpless, to the same controllers), through ``_ss_f_step_sat`` / ``_ss_f_switch``; and a
+packet / miss sequence with a loss longer than hold + ramp, short losses and a packet beyond the reference
+limit through ``_link_f_update``.  The reference is the same arithmetic in numpy float32 scalars, in the C
+code's order (``runtime_references``): the target must agree bit for bit.
 """
 
 from __future__ import annotations
@@ -88,6 +94,109 @@ def record(design) -> dict[str, np.ndarray]:
     return {"e": e, "y": y[::N][:n_periods], "d_prev": d_prev}
 
 
+#: Runtime replay: T0 steps, the error scale (times the largest recorded |e|) and its window.
+RUNTIME_STEPS = 400
+RUNTIME_KICK = (60, 160)
+#: ... steps with a switch request, and the link sequence's length.
+RUNTIME_SWITCHES = (200, 201, 320)
+LINK_PERIODS = 80
+
+
+def runtime_sequences(design, e: np.ndarray) -> dict[str, np.ndarray]:
+    """Errors that saturate every amplifier for about 100 T0, switch requests, and a link sequence."""
+    from maglevctl.domain.embedded import spec_of_design
+
+    spec = spec_of_design(design)
+    lim = min(a.voltage_limit for a in spec.actuators)
+    D = max(abs(float(c.D[0, 0])) for c in design.local)
+    n = min(RUNTIME_STEPS, e.shape[0])
+    k = np.arange(n)[:, None]
+    kick = ((k >= RUNTIME_KICK[0]) & (k < RUNTIME_KICK[1])) * (2.0 * lim / max(D, 1e-12))
+    e_rt = (e[:n] + kick).astype(np.float32).astype(np.float64)
+    switch = np.zeros(n, dtype=np.int64)
+    switch[[s for s in RUNTIME_SWITCHES if s < n]] = 1
+    K, M = spec.runtime.hold_periods, spec.runtime.ramp_periods
+    received = np.ones(LINK_PERIODS, dtype=np.int64)
+    received[10:min(LINK_PERIODS, 10 + K + M + 5)] = 0
+    received[[p for p in (60, 61, 70) if p < LINK_PERIODS]] = 0
+    rng = np.random.default_rng(SEED)
+    r = (0.5 * spec.runtime_reference_limit * rng.standard_normal(LINK_PERIODS)).astype(np.float32)
+    r[5] = np.float32(3.0 * spec.runtime_reference_limit)  # beyond the limit: clipped
+    return {"rt_e": e_rt, "rt_switch": switch, "link_received": received, "link_r": r.astype(np.float64)}
+
+
+def runtime_references(design, seq: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The float runtime functions of the generated header, in numpy float32 scalars in the C code's order."""
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
+    from maglevctl.domain.embedded import spec_of_design
+
+    f32 = np.float32
+    spec = spec_of_design(design)
+    rt = spec.runtime
+    v_out = np.zeros((seq["rt_e"].shape[0], len(design.local)), dtype=np.float32)
+    for a, (c, act) in enumerate(zip(design.local, spec.actuators)):
+        n = c.order
+        A, B, C = (np.asarray(M, dtype=np.float32) for M in (c.A, c.B[:, 0], c.C[0]))
+        D, lim = f32(c.D[0, 0]), f32(act.voltage_limit)
+        aw = np.asarray(anti_windup_gain(c) if rt.anti_windup == "observer" else np.zeros(n), dtype=np.float32)
+        g_v, g_e = (np.asarray(g, dtype=np.float32) for g in bumpless_gains(c))
+        x = [f32(0.0)] * n
+        v_prev = f32(0.0)
+        for j, (ek, sw) in enumerate(zip(seq["rt_e"][:, a], seq["rt_switch"])):
+            ek = f32(ek)
+            if sw:
+                x = [f32(f32(g_v[i] * v_prev) + f32(g_e[i] * ek)) for i in range(n)]
+            v = f32(0.0)
+            for i in range(n):
+                v = f32(v + f32(C[i] * x[i]))
+            v = f32(v + f32(D * ek))
+            xn = []
+            for i in range(n):
+                acc = f32(0.0)
+                for m in range(n):
+                    acc = f32(acc + f32(A[i, m] * x[m]))
+                xn.append(f32(acc + f32(B[i] * ek)))
+            vs = -lim if v < -lim else v
+            vs = lim if vs > lim else vs
+            if vs != v:
+                xn = [f32(xn[i] + f32(aw[i] * f32(vs - v))) for i in range(n)]
+            x = xn
+            v_prev = vs
+            v_out[j, a] = vs
+    lim_r, ramp = f32(spec.runtime_reference_limit), f32(rt.ramp_periods)
+    K, M = rt.hold_periods, rt.ramp_periods
+    r = r_hold = r_base = f32(0.0)
+    misses = blend = 0
+    out_r, out_m = [], []
+    for got, packet in zip(seq["link_received"], seq["link_r"]):
+        if not got:
+            if misses == 0:
+                r_hold = r
+            misses += 1
+            blend = 0
+            if misses <= K:
+                r = r_hold
+            elif misses < K + M:
+                r = f32(r_hold * f32(f32(1.0) - f32(f32(misses - K) / ramp)))
+            else:
+                r = f32(0.0)
+        else:
+            p = f32(packet)
+            r_new = -lim_r if p < -lim_r else p
+            r_new = lim_r if r_new > lim_r else r_new
+            if misses > 0:
+                misses, r_base, blend = 0, r, 1
+            if blend:
+                w = f32(f32(blend) / ramp)
+                r = f32(f32(f32(f32(1.0) - w) * r_base) + f32(w * r_new))
+                blend = 0 if blend >= M else blend + 1
+            else:
+                r = r_new
+        out_r.append(r)
+        out_m.append(misses)
+    return v_out, np.array(out_m), np.array(out_r, dtype=np.float32)
+
+
 def _c_float(x: float) -> str:
     return float(np.float32(x)).hex() + "f"
 
@@ -97,6 +206,7 @@ def prepare(design_path: str, gen: str, build: str) -> None:
     out = Path(build)
     out.mkdir(parents=True, exist_ok=True)
     rec = record(design)
+    rec.update(runtime_sequences(design, rec["e"]))
     np.savez(out / "record.npz", **rec)
     e, y, d = rec["e"], rec["y"], rec["d_prev"]
     n_act = e.shape[1]
@@ -110,7 +220,7 @@ def prepare(design_path: str, gen: str, build: str) -> None:
         f"static const float record_e[RECORD_N_FAST][RECORD_N_ACT] = {{\n{rows_e}\n}};\n\n"
         f"static const double record_y[RECORD_N_PERIODS][RECORD_N_Y] = {{\n{rows_y}\n}};\n\n"
         "static const int record_d_prev[RECORD_N_PERIODS] = { " + ", ".join(str(int(v)) for v in d) + " };\n\n"
-        "#endif /* RECORD_H */\n")
+        + _runtime_record(rec) + "#endif /* RECORD_H */\n")
     units = [(f"ctl_{form}_{a}", form, a) for a in range(n_act) for form in FORMS]
     decl = "".join(f"void {u}_init(void);\nfloat {u}_step(float e);\n" for u, _, _ in units)
     table = ",\n".join(f'    {{ {u}_init, {u}_step, {a}, "{u}" }}' for u, _, a in units)
@@ -118,7 +228,9 @@ def prepare(design_path: str, gen: str, build: str) -> None:
         "/* The controller units linked into the program (check.py prepare). */\n"
         "#ifndef UNITS_H\n#define UNITS_H\n\n"
         f"#define N_LOCAL_UNITS {len(units)}\n#define REMOTE_N_R {design.remote.F.shape[0]}\n\n"
-        f"{decl}void ctl_remote_init(void);\nint ctl_remote_step(const double *y, int d_prev, double *r);\n\n"
+        f"{decl}void ctl_remote_init(void);\nint ctl_remote_step(const double *y, int d_prev, double *r);\n"
+        "void ctl_runtime_init(void);\nfloat ctl_runtime_step(int a, int switch_request, float e);\n"
+        "float ctl_runtime_link(int received, float r, int *misses);\n\n"
         "typedef struct { void (*init)(void); float (*step)(float e); int actuator; const char *name; } local_unit_t;\n\n"
         f"static const local_unit_t local_units[N_LOCAL_UNITS] = {{\n{table}\n}};\n\n"
         "#define remote_unit_init ctl_remote_init\n#define remote_unit_step ctl_remote_step\n\n"
@@ -130,6 +242,32 @@ def prepare(design_path: str, gen: str, build: str) -> None:
     (out / "units.mk").write_text("\n".join(mk) + "\n")
     print(f"recorded {e.shape[0]} fast steps and {y.shape[0]} remote periods "
           f"(delays {sorted(set(int(v) for v in d))}) into {out / 'record.h'}")
+
+
+def _runtime_record(rec: dict[str, np.ndarray]) -> str:
+    """The runtime replay's sequences as C arrays (exact hex literals)."""
+    e, sw = rec["rt_e"], rec["rt_switch"]
+    rows = ",\n".join("    { " + ", ".join(_c_float(v) for v in row) + " }" for row in e)
+    return (f"#define RECORD_RT_N {e.shape[0]}\n#define RECORD_LINK_N {rec['link_r'].shape[0]}\n\n"
+            f"static const float record_rt_e[RECORD_RT_N][RECORD_N_ACT] = {{\n{rows}\n}};\n\n"
+            "static const int record_rt_switch[RECORD_RT_N] = { " + ", ".join(str(int(v)) for v in sw) + " };\n\n"
+            "static const int record_link_received[RECORD_LINK_N] = { "
+            + ", ".join(str(int(v)) for v in rec["link_received"]) + " };\n\n"
+            "static const float record_link_r[RECORD_LINK_N] = { "
+            + ", ".join(_c_float(v) for v in rec["link_r"]) + " };\n\n")
+
+
+def parse_runtime(text: str, n_act: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The runtime replay's lines: v per step (steps, n_act) as float32, the link's miss counter and r."""
+    v, misses, r = [], [], []
+    for line in text.splitlines():
+        f = line.split()
+        if f and f[0] == "S" and len(f) == 2 + n_act:
+            v.append([struct.unpack("<f", struct.pack("<I", int(h, 16)))[0] for h in f[2:]])
+        elif f and f[0] == "K" and len(f) == 4:
+            misses.append(int(f[2]))
+            r.append(struct.unpack("<f", struct.pack("<I", int(f[3], 16)))[0])
+    return np.array(v, dtype=np.float32), np.array(misses), np.array(r, dtype=np.float32)
 
 
 def parse_output(text: str, n_units: int, n_r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,8 +283,8 @@ def parse_output(text: str, n_units: int, n_r: int) -> tuple[np.ndarray, np.ndar
         elif f[0] == "R" and len(f) == 3 + n_r:
             status.append(int(f[2]))
             remote.append([struct.unpack("<d", struct.pack("<Q", int(h, 16)))[0] for h in f[3:]])
-        elif f[0] in ("C", "T"):
-            continue  # timing lines (resources.py)
+        elif f[0] in ("C", "T", "S", "K"):
+            continue  # timing lines (resources.py), the runtime replay (parse_runtime)
         elif f[0] == "END":
             ended = True
         else:
@@ -283,11 +421,32 @@ def compare(design_path: str, gen: str, build: str) -> int:
           f"largest ratio to the bound {float(np.max(err / r_bound)):.3g}: {'ok' if ok else 'MISMATCH'}")
     if not ok:
         failures.append("remote step")
+    v_t, m_t, r_t = parse_runtime((Path(build) / "qemu.out").read_text(), n_act)
+    v_p, m_p, r_p = runtime_references(design, {k: rec[k] for k in ("rt_e", "rt_switch", "link_received", "link_r")})
+    lims = np.array([a.voltage_limit for a in _spec(design).actuators], dtype=np.float32)
+    saturated = int(np.sum(np.abs(v_p) >= lims[None, :]))
+    ok = v_t.shape == v_p.shape and np.array_equal(v_t.view(np.uint32), v_p.view(np.uint32))
+    print(f"runtime local ({v_p.shape[0]} steps, {saturated} saturated outputs, switch requests at "
+          f"{list(np.flatnonzero(rec['rt_switch']))}): bit for bit with the float32 reference: "
+          f"{'ok' if ok else 'MISMATCH'}")
+    if not ok:
+        failures.append("runtime local")
+    ok = m_t.shape == m_p.shape and np.array_equal(m_t, m_p) and np.array_equal(r_t.view(np.uint32), r_p.view(np.uint32))
+    print(f"runtime link ({m_p.shape[0]} periods, longest loss {int(m_p.max()) if m_p.size else 0}): bit for bit "
+          f"with the float32 reference: {'ok' if ok else 'MISMATCH'}")
+    if not ok:
+        failures.append("runtime link")
     if failures:
         print("MISMATCH: " + ", ".join(failures))
         return 1
     print("target outputs agree with Python within float_safety.json's bounds")
     return 0
+
+
+def _spec(design):
+    from maglevctl.domain.embedded import spec_of_design
+
+    return spec_of_design(design)
 
 
 def main(argv: list[str]) -> int:

@@ -12,6 +12,9 @@
  * of its IEEE-754 bits (exact, and no printf: nothing here allocates):
  *   L <step> <v bits of each local unit, in units.h order>
  *   R <period> <status> <r bits, N_R doubles>
+ * then the runtime-safety replay (unit_runtime.c: saturation, anti-windup, switch requests, link loss):
+ *   S <step> <v bits of each actuator's float controller through _ss_f_step_sat>
+ *   K <period> <miss counter> <r bits of _link_f_update>
  * then the timing: the whole sequence again through each unit, timed with
  * SysTick.  Under QEMU with -icount the virtual clock advances by a fixed
  * amount per executed instruction, so SysTick counts instructions; a loop of
@@ -139,6 +142,25 @@ int main(void)
         for (u = 0; u < REMOTE_N_R; ++u) {
             p = put_hex(p, double_bits(r[u]), 16);
         }
+        emit(p);
+    }
+
+    ctl_runtime_init();
+    for (j = 0; j < RECORD_RT_N; ++j) {
+        char *p = put_text(line, "S");
+        p = put_int(p, j);
+        for (u = 0; u < RECORD_N_ACT; ++u) {
+            p = put_hex(p, float_bits(ctl_runtime_step(u, record_rt_switch[j], record_rt_e[j][u])), 8);
+        }
+        emit(p);
+    }
+    for (k = 0; k < RECORD_LINK_N; ++k) {
+        int misses = 0;
+        const float rl = ctl_runtime_link(record_link_received[k], record_link_r[k], &misses);
+        char *p = put_text(line, "K");
+        p = put_int(p, k);
+        p = put_int(p, misses);
+        p = put_hex(p, float_bits(rl), 8);
         emit(p);
     }
 
