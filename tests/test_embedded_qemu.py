@@ -123,7 +123,7 @@ def test_runtime_paths_agree_bit_for_bit(run):
     assert len(lines) == 2 and all(line.endswith(": ok") for line in lines), proc.stdout
     local = next(line for line in lines if line.startswith("runtime local"))
     saturated = int(re.search(r"(\d+) saturated outputs", local).group(1))
-    assert saturated > 100, local  # the amplifier limit was hit for about 100 steps per actuator
+    assert saturated > 30, local  # every edge of the error's square wave drives v beyond the limit
     assert "switch requests at [200, 201, 320]" in local
     link = next(line for line in lines if line.startswith("runtime link"))
     assert int(re.search(r"longest loss (\d+)", link).group(1)) > 15  # longer than hold + ramp

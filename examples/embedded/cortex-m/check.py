@@ -111,7 +111,9 @@ def runtime_sequences(design, e: np.ndarray) -> dict[str, np.ndarray]:
     D = max(abs(float(c.D[0, 0])) for c in design.local)
     n = min(RUNTIME_STEPS, e.shape[0])
     k = np.arange(n)[:, None]
-    kick = ((k >= RUNTIME_KICK[0]) & (k < RUNTIME_KICK[1])) * (2.0 * lim / max(D, 1e-12))
+    # a square wave of +-2 limit / |D| flipping every 8 T0: every edge drives v far beyond the limit
+    square = np.where((k // 8) % 2 == 0, 1.0, -1.0)
+    kick = ((k >= RUNTIME_KICK[0]) & (k < RUNTIME_KICK[1])) * square * (2.0 * lim / max(D, 1e-12))
     e_rt = (e[:n] + kick).astype(np.float32).astype(np.float64)
     switch = np.zeros(n, dtype=np.int64)
     switch[[s for s in RUNTIME_SWITCHES if s < n]] = 1
@@ -427,7 +429,7 @@ def compare(design_path: str, gen: str, build: str) -> int:
     saturated = int(np.sum(np.abs(v_p) >= lims[None, :]))
     ok = v_t.shape == v_p.shape and np.array_equal(v_t.view(np.uint32), v_p.view(np.uint32))
     print(f"runtime local ({v_p.shape[0]} steps, {saturated} saturated outputs, switch requests at "
-          f"{list(np.flatnonzero(rec['rt_switch']))}): bit for bit with the float32 reference: "
+          f"{[int(i) for i in np.flatnonzero(rec['rt_switch'])]}): bit for bit with the float32 reference: "
           f"{'ok' if ok else 'MISMATCH'}")
     if not ok:
         failures.append("runtime local")
