@@ -76,7 +76,11 @@ def fallback_check(A: dict[int, Array], B: dict[int, Array], F: Array, P: Array,
     n_xi = next(iter(A.values())).shape[0]
     n_chi, n = B0.shape
     P = 0.5 * (P + P.T)
-    R = scipy.linalg.cholesky(P)  # P = R'R
+    try:
+        R = scipy.linalg.cholesky(P)  # P = R'R
+    except (np.linalg.LinAlgError, ValueError):
+        return CheckResult(False, _METHOD, {}, {"problems": ["the hierarchical Lyapunov matrix P is not positive "
+                                                              "definite: no norm to measure the switched system in"]})
     R_inv = np.linalg.inv(R)
     Acl = {d: A[d] - B[d] @ F for d in delays}
     rho_h = max(_p_norm(Acl[d], R, R_inv) for d in delays)
