@@ -74,7 +74,7 @@ def test_a_state_feedback_certificate_no_longer_passes_the_gate(square, tmp_path
     assert _cli(["verify", design, "-o", narrow, "--require", ",".join(STATE_FEEDBACK_REQUIRED)]).exit_code == 0
     result = _cli(["codegen", design, "--target", "c", "-o", tmp_path / "out", "--certificate", narrow])
     assert result.exit_code == 1, result.output
-    assert "does not hold robust, attenuation, amplitude, observer as required and passed, which the deployed gate (" \
+    assert "does not hold robust, attenuation, amplitude, observer, fallback as required and passed, which the deployed gate (" \
         in result.stderr
     assert not (tmp_path / "out").exists()
 

@@ -167,3 +167,63 @@ def test_link_policy_matches_python(built, single_spec):
     j = 10 + K + M + 5  # reconnection: blended in over M packets, no step
     assert np.allclose(got[j:j + M], (np.arange(1, M + 1) / M) * r[j:j + M])
     assert abs(got[j] - got[j - 1]) <= abs(r[j]) / M + 1e-12
+
+
+def test_remote_clip_conditioning_and_reinit_match_python(tmp_path):
+    """The remote side: _remote_limit (clip, integrator conditioning) and _remote_reinit / _remote_output,
+    against RemoteControllerState (r_limit, anti_windup, reinitialise, output) on a synthetic integral design
+    with a tight reference clip, so that the clip and the conditioning act."""
+    import json
+
+    from maglevctl.domain.controllers import RemoteControllerState, most_probable_delay
+    from maglevctl.export.render import GateResult, render, write_output_files
+
+    from tests.test_codegen import full_design
+
+    d = full_design(True)
+    spec = json.loads(d.plant_json)
+    limit = 0.02
+    spec["runtime"] = {**spec.get("runtime", {}), "reference_limit": limit, "anti_windup": "observer"}
+    d = replace(d, plant_json=json.dumps(spec))
+    result = render(d, "c", "ab" * 32, GateResult(True, None, "0" * 64, "certified: test build"))
+    write_output_files(tmp_path, result.files)
+    p = result.prefix
+    exe = tmp_path / "runtime_harness"
+    subprocess.run([shutil.which("gcc"), *CFLAGS, f"-I{tmp_path}", f"-DHARNESS_PREFIX={p}",
+                    f"-DHARNESS_UPREFIX={p.upper()}", f'-DHARNESS_LOCAL_H="{p}_local.h"',
+                    f'-DHARNESS_REMOTE_H="{p}_remote.h"', str(HARNESS), "-o", str(exe)],
+                   check=True, capture_output=True, text=True)
+    r, k = d.remote, d.kalman
+    rng = np.random.default_rng(11)
+    n, n_y, n_r = 120, k.C.shape[0], r.F.shape[0]
+    delays = rng.choice(sorted(r.delays), size=n)
+    delays[0] = most_probable_delay(r)
+    y = 0.3 * np.sin(np.arange(n) / 7.0)[:, None] + 0.01 * rng.standard_normal((n, n_y))
+    ops = np.zeros(n, dtype=int)
+    ops[[40, 90]] = 1  # reconnections
+    ra = 0.5 * limit * rng.standard_normal((n, n_r))
+    text = f"{n}\n" + "".join(f"{o} {dd} " + " ".join(float(v).hex() for v in np.concatenate([yk, ak])) + "\n"
+                              for o, dd, yk, ak in zip(ops, delays, y, ra))
+    lines = [line.split() for line in _run(exe, "remote", text)]
+    assert all(int(s[0]) == 0 for s in lines)
+    out = np.array([[float.fromhex(v) for v in s[1:]] for s in lines])
+    st = RemoteControllerState(r, k, r_limit=limit, anti_windup=True)
+    ref = []
+    for o, dd, yk, ak in zip(ops, delays, y, ra):
+        if o:
+            st.reinitialise(yk, ak, int(dd))
+            ref.append(st.output(yk))
+        else:
+            ref.append(st.step(yk, int(dd)))
+    ref = np.array(ref)
+    assert np.sum(np.abs(ref) >= limit) > 50  # the clip acts (and with it the conditioning)
+    assert np.max(np.abs(out - ref)) <= DOUBLE_RTOL * np.max(np.abs(ref))
+    # without the conditioning the integrator winds: a different (larger) s
+    wound = RemoteControllerState(r, k, r_limit=limit, anti_windup=False)
+    for o, dd, yk, ak in zip(ops, delays, y, ra):
+        if o:
+            wound.reinitialise(yk, ak, int(dd))
+            wound.output(yk)
+        else:
+            wound.step(yk, int(dd))
+    assert np.linalg.norm(wound.s) > np.linalg.norm(st.s)

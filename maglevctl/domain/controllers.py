@@ -111,6 +111,12 @@ class RemoteControllerState:
         L = self.kalman.L[d_prev]
         psi_pred = A @ self.psi_hat + B @ self.r_prev
         self.psi_hat = psi_pred + L @ (np.asarray(y, dtype=float) - C @ psi_pred)
+        return self.output(y)
+
+    def output(self, y: Array) -> Array:
+        """The second half of a period (also after :meth:`reinitialise`): r_k from Psihat and s, clipped,
+        then the integrator's step and its conditioning; the predictor keeps the applied r."""
+        r = self.remote
         state = np.concatenate([self.psi_hat, self.s]) if r.integral else self.psi_hat
         r_k = -(r.F @ state)
         r_sat = np.clip(r_k, -self.r_limit, self.r_limit)
@@ -128,9 +134,8 @@ class RemoteControllerState:
         (``P C' (C P C' + W)^-1 y``), its reference part the slaves' applied reference, and the
         previous reference ``r_applied``; the integrator keeps its value (it was frozen during the loss).
         """
-        P, C, W = self.kalman.P[d], self.kalman.C, self.kalman.W
         y = np.asarray(y, dtype=float)
-        self.psi_hat = P @ C.T @ np.linalg.solve(C @ P @ C.T + W, y)
+        self.psi_hat = reinitialisation_gain(self.kalman, d) @ y
         n_r = self.r_prev.shape[0]
         self.psi_hat[-n_r:] = r_applied
         self.r_prev = np.asarray(r_applied, dtype=float).copy()
@@ -213,6 +218,14 @@ def anti_windup_gain(ctrl: LocalController) -> Array:
     except (ValueError, np.linalg.LinAlgError):
         return np.zeros(n)
     return np.asarray(L, dtype=float)
+
+
+def reinitialisation_gain(kalman: KalmanGains, d: int) -> Array:
+    """``P(d) C' (C P(d) C' + W)^-1`` (n_psi, n_y): the Kalman update of a zero prior with the stationary
+    covariance of mode d (the most probable delay's when the mode has none), applied to a fresh y."""
+    P = kalman.P[d] if d in kalman.P else next(iter(kalman.P.values()))
+    C = kalman.C
+    return P @ C.T @ np.linalg.inv(C @ P @ C.T + kalman.W)
 
 
 def integrator_conditioning_gain(remote: RemoteController) -> Array:

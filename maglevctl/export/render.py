@@ -388,7 +388,24 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
         "A_star": [_mat(r.mode_pair(d)[0]) for d in delays],
         "B_star": [_mat(r.mode_pair(d)[1]) for d in delays],
         "L": [_mat(k.L[d]) for d in delays],
+        "runtime": _remote_runtime_context(ctx, delays),
     }
+
+
+def _remote_runtime_context(ctx: _Context, delays: list[int]) -> dict[str, Any]:
+    """The remote side of the runtime layer (docs/method.md, section 9): reference clip, integrator
+    conditioning gain, predictor re-initialisation gains per mode."""
+    import json
+
+    from maglevctl.domain.controllers import integrator_conditioning_gain, reinitialisation_gain
+    from maglevctl.domain.spec import validate_spec
+
+    spec = validate_spec(json.loads(ctx.design.plant_json))
+    r, k = ctx.design.remote, ctx.design.kalman
+    aw = int(spec.runtime.anti_windup == "observer" and r.integral)
+    return {"reference_limit": format_double(spec.runtime_reference_limit), "anti_windup": aw,
+            "G": _mat(integrator_conditioning_gain(r)) if r.integral else None,
+            "reinit": [_mat(reinitialisation_gain(k, d)) for d in delays]}
 
 
 def _ini_array(M: Array) -> dict[str, Any]:

@@ -578,8 +578,9 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             raise ValueError("the runtime layer's missed-update policy is simulated for the gridded policy only")
         r_lim = spec.runtime_reference_limit
         hold, ramp = spec.runtime.hold_periods, spec.runtime.ramp_periods
-        reinit = np.stack([exp.kalman.P[d] @ Ck.T @ np.linalg.inv(Ck @ exp.kalman.P[d] @ Ck.T + exp.kalman.W)
-                           for d in ds])
+        from maglevctl.domain.controllers import reinitialisation_gain
+
+        reinit = np.stack([reinitialisation_gain(exp.kalman, d) for d in ds])
         if remote.integral and use_aw:
             from maglevctl.domain.controllers import integrator_conditioning_gain
 

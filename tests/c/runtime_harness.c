@@ -6,12 +6,19 @@
  *                           bumpless switch (to the same controllers) before the step; stdout per step
  *                           and actuator: v (double), v (float) of _ss_step_sat
  *   runtime_harness link    stdin: n_steps, then per step "received r"; stdout: r (double), r (float)
+ *   runtime_harness remote  (with -DHARNESS_REMOTE_H) stdin: n_periods, then per period
+ *                           "op d y_1 .. y_NY ra_1 .. ra_NR": op 0 = _remote_step then _remote_limit,
+ *                           op 1 = _remote_reinit(y, d, ra) then _remote_output and _remote_limit;
+ *                           stdout per period: status, r_1 .. r_NR
  */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include HARNESS_LOCAL_H
+#ifdef HARNESS_REMOTE_H
+#include HARNESS_REMOTE_H
+#endif
 
 #define CAT_(a, b) a##b
 #define CAT(a, b) CAT_(a, b)
@@ -75,6 +82,50 @@ static void run_link(void)
     }
 }
 
+#ifdef HARNESS_REMOTE_H
+#define NY U(_REMOTE_N_Y)
+#define NR U(_REMOTE_N_R)
+
+static void run_remote(void)
+{
+    P(_remote_state_t) st;
+    double y[NY];
+    double ra[NR];
+    double r[NR];
+    int k, i;
+    const int n = (int)read_number();
+    P(_remote_init)(&st);
+    for (k = 0; k < n; ++k) {
+        int status;
+        const int op = (int)read_number();
+        const int d = (int)read_number();
+        for (i = 0; i < NY; ++i) {
+            y[i] = read_number();
+        }
+        for (i = 0; i < NR; ++i) {
+            ra[i] = read_number();
+            r[i] = 0.0;
+        }
+        if (op == 0) {
+            status = P(_remote_step)(&st, y, d, r);
+        } else {
+            status = P(_remote_reinit)(&st, y, d, ra);
+            if (status == 0) {
+                P(_remote_output)(&st, y, r);
+            }
+        }
+        if (status == 0) {
+            P(_remote_limit)(&st, r);
+        }
+        printf("%d", status);
+        for (i = 0; i < NR; ++i) {
+            printf(" %a", r[i]);
+        }
+        printf("\n");
+    }
+}
+#endif
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -89,6 +140,12 @@ int main(int argc, char **argv)
         run_link();
         return 0;
     }
+#ifdef HARNESS_REMOTE_H
+    if (strcmp(argv[1], "remote") == 0) {
+        run_remote();
+        return 0;
+    }
+#endif
     fprintf(stderr, "runtime_harness: unknown mode %s\n", argv[1]);
     return 2;
 }
