@@ -315,6 +315,7 @@ def _local_context(ctx: _Context) -> dict[str, Any]:
     r = ctx.design.remote
     return {
         **_common(ctx),
+        "runtime": _runtime_context(ctx, acts),
         # buffered policy: each slave applies a new reference at the d_max-th T0 tick (docs/policies.md)
         "buffer": {"d_max": r.d_max, "N": int(r.N)} if r is not None and r.policy == "buffered" else None,
         "T0": format_double(local[0].T0),
@@ -345,6 +346,31 @@ def _cmsis_context(ctx: _Context) -> dict[str, Any]:
         rows = cmsis_coefficients(ctx.sos[c.name])
         acts.append({**a, "cmsis": _mat(rows, format_float32)})
     return {**base, "actuators": acts, "guard": f"MAGLEVCTL_{ctx.prefix.upper()}_CMSIS_H"}
+
+def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The spec's runtime section for the headers (docs/method.md §9); adds each actuator's amplifier limit,
+    anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
+    import json
+
+    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
+    from maglevctl.domain.spec import validate_spec
+
+    spec = validate_spec(json.loads(ctx.design.plant_json))
+    rt = spec.runtime
+    local = ctx.design.local
+    max_order = max(1, max(c.order for c in local))
+    for a, c, act in zip(acts, local, spec.actuators):
+        aw = anti_windup_gain(c) if rt.anti_windup == "observer" else np.zeros(c.order)
+        aw_p, gv_p, ge_p = np.zeros(max_order), np.zeros(max_order), np.zeros(max_order)
+        aw_p[:c.order] = aw
+        gv_p[:c.order], ge_p[:c.order] = bumpless_gains(c)
+        a.update({"limit": format_double(act.voltage_limit), "limit_f": format_float32(act.voltage_limit),
+                  "aw": _vec(aw_p), "aw_f": _vec(aw_p, format_float32),
+                  "g_v": _vec(gv_p), "g_v_f": _vec(gv_p, format_float32),
+                  "g_e": _vec(ge_p), "g_e_f": _vec(ge_p, format_float32)})
+    return {"anti_windup": int(rt.anti_windup == "observer"), "hold": rt.hold_periods, "ramp": rt.ramp_periods,
+            "reference_limit": format_double(spec.runtime_reference_limit),
+            "reference_limit_f": format_float32(spec.runtime_reference_limit)}
 
 
 def _modes(r: Any) -> tuple[list[int], list[float]]:
@@ -382,7 +408,24 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
         "A_star": [_mat(r.mode_pair(d)[0]) for d in delays],
         "B_star": [_mat(r.mode_pair(d)[1]) for d in delays],
         "L": [_mat(k.L[d]) for d in delays],
+        "runtime": _remote_runtime_context(ctx, delays),
     }
+
+
+def _remote_runtime_context(ctx: _Context, delays: list[int]) -> dict[str, Any]:
+    """The remote side of the runtime layer (docs/method.md, section 9): reference clip, integrator
+    conditioning gain, predictor re-initialisation gains per mode."""
+    import json
+
+    from maglevctl.domain.controllers import integrator_conditioning_gain, reinitialisation_gain
+    from maglevctl.domain.spec import validate_spec
+
+    spec = validate_spec(json.loads(ctx.design.plant_json))
+    r, k = ctx.design.remote, ctx.design.kalman
+    aw = int(spec.runtime.anti_windup == "observer" and r.integral)
+    return {"reference_limit": format_double(spec.runtime_reference_limit), "anti_windup": aw,
+            "G": _mat(integrator_conditioning_gain(r)) if r.integral else None,
+            "reinit": [_mat(reinitialisation_gain(k, d)) for d in delays]}
 
 
 def _ini_array(M: Array) -> dict[str, Any]:
@@ -413,6 +456,12 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             "arrays": {key.lower(): _ini_array(M) for key, M in mats.items() if key != "tf" and np.size(M)},
             "tf_num": ",".join(_vec(num)), "tf_den": ",".join(_vec(den)),
         })
+    runtime = _runtime_context(ctx, acts)
+    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 9)
+        a["runtime"] = {"voltage_limit": a.pop("limit"), "aw": ",".join(a.pop("aw")[:a["order"]]),
+                        "g_v": ",".join(a.pop("g_v")[:a["order"]]), "g_e": ",".join(a.pop("g_e")[:a["order"]])}
+        for key in ("limit_f", "aw_f", "g_v_f", "g_e_f"):
+            a.pop(key)
     remote: dict[str, Any] | None = None
     r, k = design.remote, design.kalman
     if r is not None and k is not None:
@@ -441,7 +490,7 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             files["remote_C_int.tsv"] = _tsv(r.integrator_map)
             remote["arrays"]["c_int"] = _ini_array(r.integrator_map)
     ini = env.get_template("labview.ini.j2").render(
-        **_common(ctx), T0=format_double(design.local[0].T0), actuators=acts, remote=remote,
+        **_common(ctx), T0=format_double(design.local[0].T0), actuators=acts, remote=remote, runtime=runtime,
         buffer=None if r is None or r.policy != "buffered" else {"d_max": r.d_max, "N": int(r.N)},
         actuator_ids=",".join(ctx.actuator_ids),
     )

@@ -55,6 +55,8 @@ foreach(u IN LISTS LOCAL_UNITS)
 endforeach()
 unit(ctl_remote unit_remote.c UNIT=ctl_remote)
 list(APPEND unit_names ctl_remote)
+unit(ctl_runtime unit_runtime.c UNIT=ctl_runtime)
+list(APPEND unit_names ctl_runtime)
 unit(main_obj main.c)
 unit(startup_obj startup.c)
 

@@ -66,6 +66,9 @@ $(foreach u,$(LOCAL_UNITS),$(eval $(call local_rule,$(u))))
 $(BUILD)/ctl_remote.o: $(HERE)unit_remote.c $(HEADERS) $(BUILD)/units.mk
 	$(CC) $(CFLAGS) -DPREFIX=$(PREFIX) -DUNIT=ctl_remote -c $< -o $@
 
+$(BUILD)/ctl_runtime.o: $(HERE)unit_runtime.c $(HEADERS) $(BUILD)/units.mk
+	$(CC) $(CFLAGS) -DPREFIX=$(PREFIX) -DUNIT=ctl_runtime -c $< -o $@
+
 $(BUILD)/main.o: $(HERE)main.c $(HERE)semihost.h $(BUILD)/record.h $(BUILD)/units.h
 	$(CC) $(CFLAGS) -c $< -o $@
 
@@ -80,7 +83,7 @@ $(BUILD)/program.elf: $(BUILD)/units.mk $(BUILD)/record.h $(BUILD)/units.h $(HEA
 	cmake --build $(BUILD)/cmake
 	$(SIZE) $@
 else
-$(BUILD)/program.elf: $(BUILD)/startup.o $(BUILD)/main.o $(LOCAL_OBJS) $(BUILD)/ctl_remote.o $(HERE)link.ld
+$(BUILD)/program.elf: $(BUILD)/startup.o $(BUILD)/main.o $(LOCAL_OBJS) $(BUILD)/ctl_remote.o $(BUILD)/ctl_runtime.o $(HERE)link.ld
 	$(CC) $(LDFLAGS) $(filter %.o,$^) -lc -lgcc -o $@
 	$(SIZE) $@
 endif
