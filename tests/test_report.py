@@ -300,7 +300,7 @@ def test_reproduction_doc_is_up_to_date(rig_build):
     import yaml
 
     from maglevctl.report.artefacts import ArtefactDir
-    from maglevctl.report.reproduction import NOT_AVAILABLE, reproduction_markdown
+    from maglevctl.report.reproduction import reproduction_markdown
 
     text = reproduction_markdown(ArtefactDir(rig_build))
     committed = (ROOT / "docs" / "reproduction.md").read_text()
@@ -309,11 +309,10 @@ def test_reproduction_doc_is_up_to_date(rig_build):
     values = yaml.safe_load((PLANTS / "reference" / "paper_values.yaml").read_text())
     for item in values["items"]:
         assert f"| {item['provenance']} |" in text, item["id"]
-        if item.get("coefficients", "x") is None:
-            assert NOT_AVAILABLE in text or item["unavailable"] in text
-    for label in ("(14)", "(31)", "(32)", "(33)", "Experiment 1", "Experiment 2", "Experiment 3", "Experiment 4",
-                  "delay measurement"):
+    for label in ("(14)", "(31)", "(32)", "(33)", "preliminary single-maglev experiment", "Experiment 1",
+                  "Experiment 2", "Experiment 3", "Experiment 4", "Table I", "Section VI", "Fig. 8"):
         assert label in text
+    assert "not available" not in text
     assert str(rig_build) not in text
 
 

@@ -14,8 +14,11 @@ from maglevctl.cli._common import FORCE_HELP, echo_json, run
 def simulate(
     plant: Path = typer.Argument(..., help="Plant spec (YAML) the design was made from."),
     design: Path = typer.Argument(..., help="Design file (design.h5)."),
-    scenario: str = typer.Option(..., "--scenario", help="single, local-only, local-only-integral, hierarchical "
-                                                         "or hierarchical-integral (docs/simulate.md)."),
+    scenario: str = typer.Option(..., "--scenario", help="The paper's experiment: preliminary, experiment-1, "
+                                                         "experiment-2, experiment-3 or experiment-4; the older names "
+                                                         "single, local-only, local-only-integral, hierarchical and "
+                                                         "hierarchical-integral are aliases for one release "
+                                                         "(docs/simulate.md)."),
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
     duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s."),
     seed: int = typer.Option(0, "--seed", help="Seed of delays, noise and parameter draws (an integer >= 0)."),

@@ -24,20 +24,17 @@ from maglevctl.report.artefacts import ArtefactDir
 from maglevctl.report.fmt import derived, flag, num, poles, text
 # An offset counts as removed below this fraction of the comparison's final
 # error (the simulator's threshold, applied here to the final errors).
-from maglevctl.simulate.scenarios import OFFSET_REMOVED_FRACTION
+from maglevctl.simulate.scenarios import OFFSET_REMOVED_FRACTION, scenario_of
 
 #: Where the paper's printed values are kept (a source checkout; a wheel has no plants/).
 PAPER_VALUES = Path(__file__).resolve().parents[2] / "plants" / "reference" / "paper_values.yaml"
-
-NOT_AVAILABLE = "printed value not available in our sources"
-
 
 def load_paper_values(path: Path = PAPER_VALUES) -> dict[str, Any]:
     """The paper's printed values (``items`` by id, plus ``source``)."""
     import yaml
 
     if not path.is_file():
-        raise InputFileError(f"{path}: the paper's values are not available (a source checkout has them)")
+        raise InputFileError(f"{path}: no such file (the paper's printed values ship in a source checkout's plants/reference/)")
     data = yaml.safe_load(path.read_text(encoding="utf-8"))
     return {"source": data["source"], "items": {it["id"]: it for it in data["items"]}, "path": path}
 
@@ -48,36 +45,127 @@ def _row(item: dict[str, Any], ours: Markup, paper: Markup, diff: Markup, reason
             "difference": diff, "reason": reason, "computation": computation}
 
 
-def _na(item: dict[str, Any]) -> Markup:
-    return Markup(f'<span class="na">{escape(item.get("unavailable") or NOT_AVAILABLE)}</span>')
-
-
 # --------------------------------------------------------------------------- rows
 
 
+def _design_and_spec(art: ArtefactDir, rel: str) -> tuple[Any, Any] | None:
+    """The design in ``rel`` and the spec it was made from (its resolved copy), or None when absent."""
+    if not art.exists(rel):
+        return None
+    from maglevctl.domain.spec.model import PlantSpec
+    from maglevctl.io.design_h5 import read_design
+
+    design = read_design(art.root / rel)
+    return design, PlantSpec.model_validate_json(design.plant_json)
+
+
+def _roots(values: Any, how: str) -> Markup:
+    """Roots (each conjugate pair once) as derived numbers."""
+    parts = []
+    for z in sorted((complex(v) for v in values), key=lambda c: (c.real, c.imag)):
+        if z.imag < -1e-12:
+            continue
+        parts.append(derived(z.real, how) if abs(z.imag) < 1e-12 else
+                     Markup(f"{derived(z.real, how)} &plusmn; {derived(abs(z.imag), how)}j"))
+    return Markup(", ").join(parts)
+
+
+def _printed_zpk(printed: dict[str, Any]) -> Markup:
+    from maglevctl.report.paper import roots
+
+    def show(vals: Any) -> str:
+        out = []
+        for v in roots(vals):
+            if v.imag < 0:
+                continue
+            out.append(f"{v.real:g}" if v.imag == 0 else f"{v.real:g} ± {v.imag:g}j")
+        return ", ".join(out)
+
+    return Markup(f"order {printed['order']}: gain {printed['gain']:g}, zeros {escape(show(printed['zeros']))}; "
+                  f"poles {escape(show(printed['poles']))}")
+
+
+def _nearest_distance(a: Any, b: Any) -> float:
+    """Largest distance from a root of ``a`` to its nearest root of ``b``."""
+    return max(min(abs(x - y) for y in b) for x in a)
+
+
+def _sign_text(c: Any) -> Markup:
+    return Markup(f"ρ = {derived(c.rho_minus, 'spectral radius of ' + c.actuator + chr(39) + 's ZOH model closed with v = -G_R e')}"
+                  f" with v = −G_R e, {derived(c.rho_plus, 'spectral radius with v = +G_R e')} with v = +G_R e")
+
+
 def _local_rows(art: ArtefactDir, item: dict[str, Any], build: str, label: str) -> list[dict[str, Any]]:
+    from maglevctl.report import paper as pv
+
     printed = item["printed"]
+    paper = _printed_zpk(printed)
+    got = _design_and_spec(art, f"{build}design.h5")
     summary = art.json(f"{build}design_local.json")
-    paper = Markup(f"order {printed['order']}; coefficients: ") + _na(item)
-    if summary is None:
-        return [_row(item, Markup(f'<span class="na">not in this build ({escape(build)}design_local.json absent)</span>'),
+    if got is None or summary is None:
+        return [_row(item, Markup(f'<span class="na">not in this build ({escape(build)}design.h5 absent)</span>'),
                      paper, Markup("&mdash;"), Markup("&mdash;"), "none")]
+    design, spec = got
+    checks = pv.sign_checks(spec, printed)
+    sign = pv.stabilising_sign(checks)
+    p_zeros, p_poles = pv.roots(printed["zeros"]), pv.roots(printed["poles"])
     rows = []
-    for a in summary["actuators"].elements():
-        order = a["order"]
-        ours = Markup(f"{text(a['actuator'])}: order {num(order)}, γ {num(a['gamma'])}; poles {poles(a['poles'])}")
-        d = order.value - printed["order"]
-        diff = Markup(f"order: ours − printed = {derived(d, 'our order minus the printed order')}; coefficients not "
-                      "comparable")
-        reason = Markup("orders agree" if d == 0 else "orders differ")
-        if "integrator_pole" in printed:
-            ps = [complex(*p) if isinstance(p, list) else complex(p) for p in a["poles"].value]
-            near = min(ps, key=lambda p: abs(p - printed["integrator_pole"]))
-            reason += Markup(f"; pole nearest z = 1 at distance {derived(abs(near - printed['integrator_pole']), '|p - 1| over the poles in ' + a['poles'].src)}"
-                             " (the integral weight's approximate integrator)")
-        rows.append(_row(item, ours, paper, diff, reason,
-                         f"order and poles from {a['order'].src.rsplit('/', 1)[0]} ({label})"))
+    for i, (c, chk) in enumerate(zip(design.local, checks)):
+        gain, zs, ps = pv.zpk_of((c.A, c.B, c.C, c.D), c.T0)
+        where = f"{build}design.h5 /local/{c.name}"
+        ours = Markup(f"{escape(c.name)}: order {c.order}, γ {derived(c.gamma, 'gamma attribute of ' + where)}; gain "
+                      f"{derived(gain, 'leading-coefficient ratio of the transfer function of ' + where)}, zeros "
+                      f"{_roots(zs, 'zeros of ' + where)}; poles {_roots(ps, 'poles of ' + where)}")
+        diffs = [Markup(f"gain: |ours| / printed = {derived(abs(gain) / printed['gain'], '|our gain| / printed gain')}, "
+                        f"opposite signs" if gain * printed["gain"] < 0 else "same sign"),
+                 Markup(f"largest distance of a printed zero to ours {derived(_nearest_distance(p_zeros, zs), 'max over printed zeros of the distance to the nearest zero of ' + where)}, "
+                        f"of a printed pole to ours {derived(_nearest_distance(p_poles, ps), 'max over printed poles of the distance to the nearest pole of ' + where)}")]
+        reasons = [Markup(f"sign convention: on {escape(chk.actuator)}'s ZOH model at T0 the printed G_R gives ")
+                   + _sign_text(chk)
+                   + Markup(("; so the printed G_R is stabilising as v = −G_R e, i.e. u = G_R (y − r) with e = y − r "
+                             "(ours: v = K e, e = r − y, K = −G_R)") if chk.stabilising_sign == -1 else
+                            "; v = +G_R e stabilises" if chk.stabilising_sign == 1 else "; neither sign alone stabilises"),
+                   Markup(f"printed zeros (other than −1) that are poles of {escape(chk.actuator)}'s model within "
+                          f"{pv.ZERO_MATCH:g}: {derived(chk.zeros_matched, 'count of printed zeros within ' + str(pv.ZERO_MATCH) + ' of an eigenvalue of the actuator model')} "
+                          f"of {chk.zeros_total} (the H-infinity controller cancels the stable plant poles, so the "
+                          "matching maglev is the one the printed controller was designed for)")]
+        if "integrator_pole" in printed or "transient_s" in printed:
+            reasons.extend(_integral_reasons(printed, spec, c, zs, ps, where))
+        rows.append(_row(item, ours, paper, Markup("; ").join(diffs), Markup("<br>").join(reasons),
+                         f"{where} ({label}); printed {item['provenance']} closed with each actuator's ZOH model"))
+    best = [c.actuator for c in checks if c.zeros_matched == max(k.zeros_matched for k in checks)]
+    if sign is not None and rows:
+        rows[0]["reason"] += Markup(f"<br>the printed controller's zeros match {escape(', '.join(best))} of this spec "
+                                    f"best; v = {'−' if sign < 0 else '+'}G_R e stabilises every actuator's model")
     return rows
+
+
+def _integral_reasons(printed: dict[str, Any], spec: Any, c: Any, zs: Any, ps: Any, where: str) -> list[Markup]:
+    from maglevctl.local.design import actuator_discrete_model
+    from maglevctl.report import paper as pv
+
+    num, den = pv.printed_tf(printed)
+    index = [a.name for a in spec.actuators].index(c.name)
+    G = actuator_discrete_model(spec, index)
+    ours = pv.slow_mode(G, (c.A, c.B, c.C, c.D))
+    theirs = pv.slow_mode(G, pv.canonical(num, den, -1.0))
+    near_pole = min(ps, key=lambda p: abs(p - 1))
+    near_zero = min((z for z in zs if abs(z.imag) < 1e-12), key=lambda z: abs(z - 1))
+    p_zero = min((z for z in pv.roots(printed["zeros"]) if abs(z.imag) < 1e-12), key=lambda z: abs(z - 1))
+    out = [Markup(f"integrator: printed pole at z = 1 exactly and zero at {p_zero.real:g}; ours pole at "
+                  f"{derived(near_pole.real, 'pole of ' + where + ' nearest 1', digits=6)} (the weight's pole) and zero at "
+                  f"{derived(near_zero.real, 'real zero of ' + where + ' nearest 1', digits=6)}")]
+    if "transient_s" in printed:
+        how = f"dominant eigenvalue of {c.name}'s ZOH model closed with"
+        out.append(Markup(
+            f"slow mode on {escape(c.name)}'s model: printed (32) (v = −G_R e) |p| = "
+            f"{derived(abs(theirs.pole), how + ' the printed (32)')}, τ = {derived(theirs.tau_s, '-T0 / ln|p|')} s, "
+            f"down to 2 % in {derived(theirs.settle_2pc_s, 'ln(50) tau')} s against the printed "
+            f"{printed['transient_s']:g}-s transient; ours |p| = {derived(abs(ours.pole), how + ' our controller', digits=6)}, "
+            f"τ = {derived(ours.tau_s, '-T0 / ln|p|')} s, 2 % in {derived(ours.settle_2pc_s, 'ln(50) tau')} s "
+            f"({derived(ours.tau_s / theirs.tau_s, 'our tau / printed tau')} × slower: our integrator's zero sits "
+            "nearer 1 than the printed 0.99)"))
+    return out
 
 
 def row_local_constant(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
@@ -85,7 +173,19 @@ def row_local_constant(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, An
 
 
 def row_local_integral(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    return _local_rows(art, item, "single/", "the single-maglev spec with the integral weight")
+    from maglevctl.report import paper as pv
+
+    rows = _local_rows(art, item, "single/", "the single-maglev spec with the integral weight")
+    rig = _design_and_spec(art, "design.h5")
+    if rig is not None and rows:
+        checks = pv.sign_checks(rig[1], item["printed"])
+        best = max(c.zeros_matched for c in checks)
+        names = ", ".join(c.actuator for c in checks if c.zeros_matched == best)
+        rows[0]["reason"] += Markup(
+            f"<br>on the rig's spec (design.h5) the printed zeros match {escape(names)} best "
+            f"({derived(best, 'count of printed zeros within ' + str(pv.ZERO_MATCH) + ' of a pole of the actuator model')} "
+            f"of {checks[0].zeros_total}): (32) is not maglev 1's controller, which the single-maglev spec designs")
+    return rows
 
 
 def _csv(path: Path) -> np.ndarray:
@@ -145,7 +245,9 @@ def row_coupled_model(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any
 
 def _trace(art: ArtefactDir, scenario: str) -> tuple[Any, str] | None:
     """The traces file of a scenario and the variant that is its subject; the local-only variant of the
-    hierarchical scenario stands in for a missing local-only run (same platform, load, noise)."""
+    hierarchical scenario stands in for a missing local-only run (same platform, load, noise).
+    ``scenario`` may be the paper's experiment name (:data:`maglevctl.simulate.scenarios.PAPER_NAMES`)."""
+    scenario = scenario_of(scenario)
     h = art.h5(f"traces/{scenario}.h5")
     if h is not None:
         return h, h.keys("variants")[0]
@@ -217,7 +319,7 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
         diffs.append(Markup(f"final error {derived(ratio, f'|final error| / |final error of {comp[0]}| in {h.rel}')} "
                             f"× that of “{escape(comp[0])}” (removed: below {OFFSET_REMOVED_FRACTION:g})"))
         removed = ratio < OFFSET_REMOVED_FRACTION
-        if removed != printed["offset_removed"] and item["scenario"] == "single":
+        if removed != printed["offset_removed"] and scenario_of(item["scenario"]) == "single":
             tc = _integrator_time_constant(art)
             cpred = h.attr(f"variants/{comp[0]}", "predicted_offset_m")
             pred = h.attr(g, "predicted_offset_m")
@@ -229,7 +331,7 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
                                 f"{derived(h.attr('', 'duration_s').value - t_load, 'duration_s - load time in ' + h.rel)} s "
                                 "simulated after the load: the removal is still under way when the run ends")
             reasons.append(text_)
-    if not same_up and not printed["stays_up"] and item["scenario"] == "local-only":
+    if not same_up and not printed["stays_up"] and scenario_of(item["scenario"]) == "local-only":
         lo = art.json("design_local.json")
         if lo is not None:
             reasons.append(Markup(
@@ -247,81 +349,176 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
                  f"simulation {h.rel} (seeded), variant {v}")]
 
 
+def _printed_matrix(F: list[list[float]]) -> Markup:
+    return Markup(" / ").join(Markup("row {}: {}".format(i + 1, escape(" ".join(f"{x:g}" for x in row))))
+                              for i, row in enumerate(F))
+
+
 def row_remote_gain(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    from maglevctl.report import paper as pv
+
     shape = item["printed"]["shape"]
-    paper = Markup(f"{shape[0]} × {shape[1]}; coefficients: ") + _na(item)
-    h = art.h5("design.h5")
+    paper = Markup(f"{shape[0]} × {shape[1]}: ") + _printed_matrix(item["printed"]["F"])
+    got = _design_and_spec(art, "design.h5")
     summary = art.json("design_remote.json")
-    if h is None or summary is None:
+    if got is None or summary is None or got[0].remote is None:
         return [_row(item, Markup('<span class="na">design.h5 / design_remote.json absent</span>'), paper,
                      Markup("&mdash;"), Markup("&mdash;"), "none")]
+    design, spec = got
     fs = summary["F_shape"]
     ours = Markup(f"{num(fs[0])} × {num(fs[1])}; ‖F‖₂ = {num(summary['gain_norm'])} at θ = "
-                  f"{num(h.data('remote/theta'))} 1/s")
-    same = list(fs.value) == list(shape)
-    return [_row(item, ours, paper, Markup("shape equal; coefficients not comparable" if same else "shape differs"),
-                 Markup("&mdash;" if same else "the lifted state differs in size"),
-                 f"{fs.src} (shape of design.h5 /remote/F)")]
+                  f"{num(art.h5('design.h5').data('remote/theta'))} 1/s")
+    if list(fs.value) != list(shape):
+        return [_row(item, ours, paper, Markup("shape differs"), Markup("the lifted state differs in size"),
+                     f"{fs.src} (shape of design.h5 /remote/F)")]
+    local_item = ctx["items"]["local_constant"]
+    sign = pv.stabilising_sign(pv.sign_checks(spec, local_item["printed"]))
+    if sign is None:
+        return [_row(item, ours, paper, Markup("&mdash;"),
+                     Markup("the printed (31) stabilises no actuator of this spec with one sign: (33) not applied"),
+                     "sign check of the printed (31)")]
+    chk = pv.remote_gain_check(spec, design, local_item["printed"], item["printed"], sign)
+    how = ("spectral radius of A*(d) - B*(d) F with the printed (33) (reading: " + pv.MAIN_READING +
+           ") on the lifted model of the rig's spec with the printed (31) on every maglev")
+    per_d = Markup(", ").join(Markup(f"d = {d}: {derived(r, how)}") for d, r in chk.rho.items())
+    pr = Markup(", ").join(Markup(f"d = {d}: {derived(r, 'the same with the controller-state columns set to 0')}")
+                           for d, r in chk.rho_plant_refs.items())
+    stable = all(r < 1 for r in chk.rho.values())
+    diff = Markup(
+        f"the printed gain on our lifted model (printed (31) on all three maglevs, v = {'−' if sign < 0 else '+'}G_R e, "
+        f"local-only ρ(A0) = {derived(chk.rho_local, 'spectral radius of the local loop with the printed (31)')}): "
+        f"ρ(A*(d) − B*(d) F) {per_d}: {'stabilising' if stable else 'not stabilising'}; best of "
+        f"{chk.n_readings} readings (2 plant-state orders × 2 signs × 2 controller realisations), worst delay: "
+        f"{derived(chk.rho_any_best, 'min over readings of max over delays of the spectral radius')}")
+    names = ("plant", "local controller", "held reference")
+    blocks = Markup("; ").join(Markup(
+        f"{n} columns ‖·‖₂ printed {derived(a, 'column block 2-norm of the printed (33)')}, ours "
+        f"{derived(b, 'column block 2-norm of our F, controller states in controller canonical form')}")
+        for n, a, b in zip(names, chk.blocks_printed, chk.blocks_ours))
+    reason = Markup(
+        f"reading: the printed columns 7–9 are diagonal (one coil current per maglev), so the plant states are "
+        f"listed rigid body first; {escape(pv.MAIN_READING)} puts the positions on the large columns 2, 4, 6, as our "
+        f"gain has them; the printed sign convention is read so that its heave column has our gain's sign "
+        f"(F = {'−' if chk.gain_sign < 0 else '+'}printed). Realisation: the printed controller states are MATLAB's, "
+        f"ours are put in each controller's own controller canonical form for the comparison: ") + blocks + Markup(
+        f". Only the plant and held-reference columns are realisation-independent; with the controller-state "
+        f"columns set to 0 the printed gain gives ρ {pr}. The printed gain was designed on the paper's model "
+        "(row “equation (14)”), whose coupling differs from ours")
+    return [_row(item, ours, paper, diff, reason,
+                 "lifted model of design.h5's spec (docs/method.md §4.1) with the printed (31) in controller "
+                 "canonical form; design.h5 /remote/F")]
 
 
 def row_delay_statistics(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    printed = item["printed"]["shares"]
-    h = art.h5("design.h5")
-    tr = _trace(art, "hierarchical")
-    rows = []
-    delays = probs = None
-    if h is not None:
-        delays, probs = h.data("remote/delays"), h.data("remote/probabilities")
-    sim = None
-    if tr is not None:
-        th, tv = tr
-        dv = th.data(f"variants/{tv}/delays")
-        d_arr = np.asarray(dv.value)
-        sim = (d_arr[d_arr > 0], dv.src)
-    for d, p in printed.items():
-        paper = Markup(f"{p * 100:g} % of {item['printed']['samples']:,} samples")
-        parts = []
-        if delays is not None:
-            idx = [i for i, x in enumerate(delays.value.tolist()) if x == int(d)]
-            if idx:
-                parts.append(Markup(f"design's probability {num(probs[idx[0]], scale=100.0)} %"))
-        reason = Markup("&mdash;")
-        diff = Markup("&mdash;")
-        comp = "spec probabilities in design.h5 /remote/probabilities"
-        if sim is not None and sim[0].size:
-            n = int(sim[0].size)
-            share = float(np.mean(sim[0] == int(d)))
-            se = math.sqrt(p * (1 - p) / n)
-            parts.append(Markup(f"simulated share {derived(share, 'share of periods with this delay in ' + sim[1], scale=100.0)} % "
-                                f"of {n} periods"))
-            diff = Markup(f"simulated − printed {derived(share - p, 'simulated share minus printed share', scale=100.0)} points")
-            reason = Markup(f"finite sample: binomial standard error √(p(1−p)/n) = "
-                            f"{derived(se, 'sqrt(p (1 - p) / n) with the printed p', scale=100.0)} points; the difference is "
-                            f"{derived(abs(share - p) / se if se else 0.0, '|difference| / standard error')} standard errors")
-            comp += f"; delays of {sim[1]} (seeded draw from those probabilities)"
-        rows.append(_row({**item, "result": f"{item['result']}: d = {d} ({int(d) * 5} ms at T0 = 5 ms)"},
-                         Markup("; ").join(parts) if parts else Markup("&mdash;"), paper, diff, reason, comp))
-    return rows
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.report import paper as pv
+
+    printed = item["printed"]
+    counts = {int(k): int(v) for k, v in printed["counts"].items()}
+    paper = Markup("; ").join(Markup(f"d = {d} ({d * 5} ms): {n:,} ({printed['shares'][d] * 100:g} %)")
+                              for d, n in counts.items()) + Markup(f"; total {printed['samples']:,}")
+    bus_path = (ctx["values_path"].parent / item["bus_spec"]).resolve()
+    bus_spec = load_spec_file(bus_path).spec
+    chk = pv.delay_table_check(bus_spec, counts)
+    rel = f"plants/{bus_path.name}"
+    how = f"closed-form delay distribution of the Profibus model of {rel} (maglevctl.network.delays)"
+    model = Markup(", ").join(Markup(f"d = {d}: {derived(q, how, scale=100.0)} %") for d, q in chk.model.items())
+    ours = Markup(f"bus model of {escape(rel)} ({chk.baud / 1000:g} kbit/s, {chk.n_slaves} slave(s), bus cycle "
+                  f"{derived(chk.cycle_s, 'bus cycle T_BC of the model', scale=1e3)} ms, master application cycle "
+                  f"{chk.master_cycle * 1e3:g} ± {chk.master_spread * 1e3:g} ms): ") + model
+    from scipy.stats import chi2 as chi2_dist
+
+    diff = Markup(
+        f"total variation distance ½ Σ|p − q| = {derived(chk.tv, 'half the sum of |printed share - model probability|', scale=100.0)} "
+        f"points; Pearson χ² of the printed counts against the model {derived(chk.chi2, 'sum (n_d - n q_d)^2 / (n q_d)')} "
+        f"on {chk.dof} degrees of freedom (p = {derived(float(chi2_dist.sf(chk.chi2, chk.dof)), 'chi-square survival function')}: "
+        f"with 1.5 million samples even a 1-point difference is significant)")
+    bus_only = ", ".join(str(d) for d in chk.bus_only)
+    reason = Markup(
+        f"the bus cycle alone (a master that writes its outputs at once) gives d = {escape(bus_only)} every period "
+        f"(total variation {derived(chk.tv_bus_only, 'total variation distance of the bus-only delays to the printed shares', scale=100.0)} points); "
+        f"the extra term is the master's application cycle (read, compute, write), uniform on "
+        f"{chk.master_cycle * 1e3:g} ± {chk.master_spread * 1e3:g} ms in {escape(rel)} (network.profibus.master), "
+        "which the configuration does not fix: its value is a calibration to Table I, so this agreement is a fit, "
+        "not a prediction")
+    return [_row(item, ours, paper, diff, reason,
+                 f"maglevctl.network.delays.delay_model of {rel} (closed form, no sampling); the printed counts")]
+
+
+def _period_checks(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any]] | None:
+    """The rig's maglev 1 designed and closed at T0 = 5 and 20 ms (cached per page)."""
+    if "periods" not in ctx:
+        from maglevctl.report import paper as pv
+
+        got = _design_and_spec(art, "design.h5")
+        ctx["periods"] = None if got is None else (got[1], [pv.period_check(got[1], 0, T) for T in (0.005, 0.020)])
+    return ctx["periods"]
+
+
+def row_remote_only(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    paper = Markup("on the rig: not stabilising even a single maglev at T = 20 ms; in simulation: stable")
+    got = _period_checks(art, ctx)
+    if got is None:
+        return [_row(item, Markup('<span class="na">design.h5 absent</span>'), paper, Markup("&mdash;"),
+                     Markup("&mdash;"), "none")]
+    spec, (fast, slow) = got
+    name = spec.actuators[0].name
+    ours = Markup(f"{escape(name)} alone, the spec's weights, designed and closed at T = 20 ms: spectral radius "
+                  f"{derived(slow.rho, 'closed loop of the 20-ms design with the 20-ms ZOH model')} "
+                  f"({'stable' if slow.rho < 1 else 'unstable'}); at 5 ms: {derived(fast.rho, 'the same at 5 ms')}")
+    diff = Markup("stable in simulation in both (the paper's simulations agree)" if slow.rho < 1 else
+                  "unstable in our nominal model, where the paper's simulations were stable")
+    reason = Markup(
+        f"the nominal model cannot show the rig's failure; the additive-uncertainty margin 1 / max|K/(1+KG)| shrinks "
+        f"from {derived(fast.additive_margin, '1 / peak of |K S| at 5 ms')} to "
+        f"{derived(slow.additive_margin, '1 / peak of |K S| at 20 ms')} (row “Fig. 8”): less model error is tolerated "
+        "at 20 ms (the scenario `remote-only` simulates it)")
+    return [_row(item, ours, paper, diff, reason,
+                 f"mixed-sensitivity design of {name} at 20 ms (maglevctl.local.hinf) and its closed loop")]
+
+
+def row_sampling_sensitivity(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    paper = Markup("|K/(1+KG)| larger at 20 ms than at 5 ms; 5 ms the greatest usable period")
+    got = _period_checks(art, ctx)
+    if got is None:
+        return [_row(item, Markup('<span class="na">design.h5 absent</span>'), paper, Markup("&mdash;"),
+                     Markup("&mdash;"), "none")]
+    spec, (fast, slow) = got
+    parts = [Markup(f"T0 = {c.T * 1e3:g} ms: peak |K/(1+KG)| {derived(c.ks_peak, 'max over a 2000-point frequency grid of |K/(1+KG)|')} "
+                    f"at {derived(c.ks_peak_hz, 'frequency of that peak')} Hz") for c in (fast, slow)]
+    larger = slow.ks_peak > fast.ks_peak
+    diff = Markup(f"ratio 20 ms / 5 ms {derived(slow.ks_peak / fast.ks_peak, 'peak at 20 ms / peak at 5 ms')}: "
+                  + ("larger at 20 ms, as printed" if larger else "not larger at 20 ms"))
+    reason = Markup("both curves are plotted below the table in the report's section “Reproduction of the "
+                    "paper” (the figure “Fig. 8 on our model”)")
+    return [_row(item, Markup(f"{escape(spec.actuators[0].name)}, the spec's weights, designed at each period: ")
+                 + Markup("; ").join(parts), paper, diff, reason,
+                 "mixed-sensitivity designs at 5 and 20 ms; |K/(1+KG)| on the unit circle")]
 
 
 ROW_BUILDERS: dict[str, Callable[[ArtefactDir, dict[str, Any], dict[str, Any]], list[dict[str, Any]]]] = {
     "local_constant": row_local_constant,
     "local_integral": row_local_integral,
     "coupled_model": row_coupled_model,
+    "remote_gain": row_remote_gain,
+    "delay_statistics": row_delay_statistics,
+    "remote_only": row_remote_only,
+    "sampling_sensitivity": row_sampling_sensitivity,
+    "preliminary": _experiment_rows,
     "experiment_1": _experiment_rows,
     "experiment_2": _experiment_rows,
     "experiment_3": _experiment_rows,
     "experiment_4": _experiment_rows,
-    "experiment_4_integral": _experiment_rows,
-    "remote_gain": row_remote_gain,
-    "delay_statistics": row_delay_statistics,
 }
 
 
-def reproduction_rows(art: ArtefactDir, values: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """One row (or more) per printed result, in the order of the values file."""
+def reproduction_rows(art: ArtefactDir, values: dict[str, Any] | None = None,
+                      ctx: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row (or more) per printed result, in the order of the values file (``ctx``: the builders'
+    shared cache, e.g. the designs at 5 and 20 ms the Fig. 8 figure reuses)."""
     values = values if values is not None else load_paper_values()
-    ctx = {"values_path": values["path"]}
+    ctx = ctx if ctx is not None else {}
+    ctx.update({"values_path": values["path"], "items": values["items"]})
     rows = []
     for item_id, item in values["items"].items():
         builder = ROW_BUILDERS.get(item_id)
@@ -345,7 +542,8 @@ def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, An
     if not include:
         return None
     values = load_paper_values()
-    rows = reproduction_rows(art, values)
+    ctx: dict[str, Any] = {}
+    rows = reproduction_rows(art, values, ctx)
     body = [[Markup(f"<strong>{escape(r['result'])}</strong><br><span class='src'>{escape(r['provenance'])}</span>"),
              r["paper"], r["ours"], r["difference"], r["reason"], Markup(f"<span class='src'>{escape(r['computation'])}</span>")]
             for r in rows]
@@ -355,7 +553,22 @@ def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, An
     return {"id": "reproduction", "title": "Reproduction of the paper",
             "blocks": [{"kind": "text", "html": intro},
                        table(None, ["result", "paper", "ours", "difference", "reason", "computation"], body,
-                             cls="repro")]}
+                             cls="repro")] + _fig8(ctx)}
+
+
+def _fig8(ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    """The Fig. 8 comparison as a figure (from the designs the rows made)."""
+    from maglevctl.report.page import fig
+    from maglevctl.report.paper import sensitivity_figure
+
+    got = ctx.get("periods")
+    if got is None:
+        return []
+    spec, checks = got
+    name = spec.actuators[0].name
+    return [fig(sensitivity_figure(checks, name, "fig8-sensitivity"),
+                Markup(f"Fig. 8 on our model: |K/(1+KG)| of {escape(name)} with plant and controller sampled at "
+                       "5 and 20 ms (each controller designed at its own period with the spec's weights)"))]
 
 
 def _plain(m: Markup) -> str:
@@ -377,8 +590,8 @@ def reproduction_markdown(art: ArtefactDir, values: dict[str, Any] | None = None
         "that backs it. The printed values, with their equation or experiment number, are in "
         "`plants/reference/paper_values.yaml`; ours are read from the artefacts under `build/` (the report's "
         "\"Reproduction of the paper\" section shows the same rows, from the same code: "
-        "`maglevctl.report.reproduction`). A printed value our sources do not state is marked "
-        f"\"{NOT_AVAILABLE}\" rather than guessed.",
+        "`maglevctl.report.reproduction`). Where the printed text leaves something open (a sign convention, "
+        "a state order, a realisation), the row says which reading it takes and why.",
         "",
         "| result | provenance | paper | ours | difference | reason | computation |",
         "|---|---|---|---|---|---|---|",

@@ -32,6 +32,21 @@ from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
 
 SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral")
 
+#: The paper's own names of its experiments (Section VI), each with the scenario that simulates it.
+#: ``--scenario`` takes either; the names in SCENARIOS stay as aliases for one release.
+PAPER_NAMES: dict[str, str] = {
+    "preliminary": "single",               # preliminary single-maglev experiment (Fig. 9)
+    "experiment-1": "local-only",          # Fig. 10, local (31) only
+    "experiment-2": "local-only-integral",  # Fig. 10, local (32) only
+    "experiment-3": "hierarchical",        # Fig. 11, local (31) + remote (33)
+    "experiment-4": "hierarchical-integral",  # Fig. 11, with the remote integrator (34)
+}
+
+
+def scenario_of(name: str) -> str:
+    """The scenario a name (the paper's experiment name or a scenario name) stands for."""
+    return PAPER_NAMES.get(name, name)
+
 #: The paper's integral weight, Tustin-discretised at T0 = 5 ms (docs/method.md §3).
 PAPER_INTEGRAL_W1 = DiscreteTF(num=[1.001, -0.9982], den=[1.0, -0.9997])
 
@@ -95,7 +110,11 @@ def local_with_weight(spec: PlantSpec, W1: float | DiscreteTF) -> tuple[LocalCon
     """Local controllers designed on a copy of ``spec`` whose W1 is ``W1``."""
     from maglevctl.local.design import design_local_controllers, to_local_controller
 
-    swapped = spec.model_copy(update={"local_design": spec.local_design.model_copy(update={"W1": W1})})
+    ld = spec.local_design
+    given = ld.integral_controllers if _is_integral(W1) else ld.controllers if not _is_integral(ld.W1) else None
+    # The spec's given controllers stand for the weight they were made with; another weight is designed.
+    swapped = spec.model_copy(update={"local_design": ld.model_copy(
+        update={"W1": W1, "controllers": given, "integral_controllers": None})})
     syn = design_local_controllers(swapped)
     return tuple(to_local_controller(a.name, d, swapped) for a, d in zip(swapped.actuators, syn))
 
@@ -109,8 +128,10 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         Unknown scenario, a scenario for the other plant kind, or a design
         without the remote level the scenario needs.
     """
+    name = scenario_of(name)
     if name not in SCENARIOS:
-        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS)}")
+        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(PAPER_NAMES)} (the paper's "
+                             f"experiments) or their older names {', '.join(SCENARIOS)}")
     single = spec.platform.kind == "single"
     if (name == "single") != single:
         need = "a single-maglev spec (platform.kind: single)" if name == "single" else "a platform spec (kind: rigid)"
@@ -123,8 +144,11 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
                      "simulate it with --plant linear to see what that model predicts")
 
     def other(W1: float | DiscreteTF, what: str) -> tuple[LocalController, ...]:
-        notes.append(f"{what} local controllers designed by the simulator on a copy of the spec with "
-                     f"W1 = {W1 if not isinstance(W1, DiscreteTF) else f'({W1.num})/({W1.den})'}")
+        if _is_integral(W1) and spec.local_design.integral_controllers:
+            notes.append(f"{what} local controllers: the spec's local_design.integral_controllers (given, not designed)")
+        else:
+            notes.append(f"{what} local controllers designed by the simulator on a copy of the spec with "
+                         f"W1 = {W1 if not isinstance(W1, DiscreteTF) else f'({W1.num})/({W1.den})'}")
         return local_with_weight(spec, W1)
 
     if name == "single":
