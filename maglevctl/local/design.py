@@ -11,7 +11,7 @@ import numpy as np
 from maglevctl.domain.design import Array, Design, LocalController
 from maglevctl.domain.errors import DesignError, InputFileError
 from maglevctl.domain.spec import PlantSpec
-from maglevctl.domain.spec.model import DiscreteTF
+from maglevctl.domain.spec.model import DiscreteTF, GivenController
 from maglevctl.local.closed_loop import (
     LocalClosedLoop,
     decay_rate,
@@ -19,7 +19,7 @@ from maglevctl.local.closed_loop import (
     spectral_radius,
     static_offset,
 )
-from maglevctl.local.hinf import MixsynDesign, mixsyn_discrete
+from maglevctl.local.hinf import MixsynDesign, assess_given, mixsyn_discrete
 from maglevctl.plant.model import (
     actuator_model,
     discretise,
@@ -47,15 +47,51 @@ def actuator_discrete_model(spec: PlantSpec, index: int, T0: float | None = None
     return discretise(actuator_model(act, local_design_mass(spec)), T0 if T0 is not None else spec.sampling.T0)
 
 
+def given_matrices(c: GivenController) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C, D) of a spec's given controller, e = r - y -> v (a ``y-r`` controller's sign flipped)."""
+    import scipy.signal
+
+    if c.ss is not None:
+        A, B, C, D = (np.array(M, dtype=float) for M in (c.ss.A, c.ss.B, c.ss.C, c.ss.D))
+        n = A.shape[0] if A.size else 0
+        A, B, C = A.reshape(n, n), B.reshape(n, 1), C.reshape(1, n)
+    else:
+        if c.zpk is not None:
+            def roots(rs: list) -> np.ndarray:
+                return np.array([complex(r[0], r[1]) if isinstance(r, list) else complex(r) for r in rs])
+
+            num = c.zpk.gain * np.real(np.poly(roots(c.zpk.zeros)))
+            den = np.real(np.poly(roots(c.zpk.poles)))
+        else:
+            num, den = np.asarray(c.tf.num, dtype=float), np.asarray(c.tf.den, dtype=float)
+        if len(den) == 1:
+            A, B, C, D = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[-1] / den[0]]])
+        else:
+            A, B, C, D = scipy.signal.tf2ss(num, den)
+    if c.error == "y-r":
+        C, D = -C, -D
+    return A, B, C, np.asarray(D, dtype=float).reshape(1, 1)
+
+
 def design_local_controllers(spec: PlantSpec, T0: float | None = None) -> list[MixsynDesign]:
-    """Mixed-sensitivity H-infinity controller per actuator (docs/method.md §3), at T0 by default."""
+    """Mixed-sensitivity H-infinity controller per actuator (docs/method.md §3), at T0 by default.
+
+    With ``local_design.controllers`` in the spec, those are used at the spec's T0 instead of designing
+    (:func:`maglevctl.local.hinf.assess_given` measures their weighted norm); at another period the
+    weights are designed for.
+    """
     period = T0 if T0 is not None else spec.sampling.T0
     ld = spec.local_design
     weights = [spec_weight(w, period) for w in (ld.W1, ld.W2, ld.W3)]
+    given = {c.actuator: c for c in ld.controllers} if ld.controllers and period == spec.sampling.T0 else None
     out = []
     for i, act in enumerate(spec.actuators):
         try:
-            out.append(mixsyn_discrete(actuator_discrete_model(spec, i, period), *weights, backoff=ld.gamma_backoff))
+            G = actuator_discrete_model(spec, i, period)
+            if given is not None:
+                out.append(assess_given(G, given_matrices(given[act.name]), *weights, backoff=ld.gamma_backoff))
+            else:
+                out.append(mixsyn_discrete(G, *weights, backoff=ld.gamma_backoff))
         except DesignError as exc:
             raise DesignError(f"actuator {act.name}: {exc}") from None
     return out

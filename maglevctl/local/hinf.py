@@ -724,6 +724,30 @@ def hinf_norm_discrete(sys: control.StateSpace | control.TransferFunction, *,
 # --- the public synthesis ---------------------------------------------------------
 
 
+def _margins(Gss: control.StateSpace, K: control.StateSpace) -> tuple[float, float, float, float]:
+    """Gain margins (reduction, increase), smallest phase margin [deg] and its crossover [rad/s] of G K."""
+    with warnings.catch_warnings():
+        # python-control announces its fallback from the polynomial to the
+        # frequency-response method for this (unstable-plant) loop; the
+        # fallback is what we want, the message is noise for a core module.
+        warnings.filterwarnings("ignore", message="stability_margins",
+                                category=UserWarning)
+        gms, pms, _sms, _wpc, wgc, _wms = control.stability_margins(
+            Gss * K, returnall=True)
+    gms = np.atleast_1d(np.asarray(gms, float))
+    pms = np.atleast_1d(np.asarray(pms, float))
+    wgc = np.atleast_1d(np.asarray(wgc, float))
+    below, above = gms[gms < 1.0], gms[gms > 1.0]
+    gm_low = float(below.max()) if below.size else 0.0
+    gm_high = float(above.min()) if above.size else math.inf
+    if pms.size:
+        j = int(np.argmin(np.abs(pms)))
+        pm, w_c = float(pms[j]), float(wgc[j])
+    else:
+        pm, w_c = math.inf, math.nan
+    return gm_low, gm_high, pm, w_c
+
+
 def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
                     W1: Weight | None, W2: Weight | None, W3: Weight | None, *,
                     backoff: float = DEFAULT_BACKOFF,
@@ -803,25 +827,7 @@ def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
     if achieved > gamma * (1.0 + ACHIEVED_GAMMA_RTOL):
         raise DesignError(f"{method} design: measured weighted norm "
                           f"{achieved:.6g} exceeds the design gamma {gamma:.6g}")
-    with warnings.catch_warnings():
-        # python-control announces its fallback from the polynomial to the
-        # frequency-response method for this (unstable-plant) loop; the
-        # fallback is what we want, the message is noise for a core module.
-        warnings.filterwarnings("ignore", message="stability_margins",
-                                category=UserWarning)
-        gms, pms, _sms, _wpc, wgc, _wms = control.stability_margins(
-            Gss * K, returnall=True)
-    gms = np.atleast_1d(np.asarray(gms, float))
-    pms = np.atleast_1d(np.asarray(pms, float))
-    wgc = np.atleast_1d(np.asarray(wgc, float))
-    below, above = gms[gms < 1.0], gms[gms > 1.0]
-    gm_low = float(below.max()) if below.size else 0.0
-    gm_high = float(above.min()) if above.size else math.inf
-    if pms.size:
-        j = int(np.argmin(np.abs(pms)))
-        pm, w_c = float(pms[j]), float(wgc[j])
-    else:
-        pm, w_c = math.inf, math.nan
+    gm_low, gm_high, pm, w_c = _margins(Gss, K)
 
     def _ro(M: NDArray) -> NDArray:
         M = np.array(M, copy=True)
@@ -833,6 +839,54 @@ def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
             name="", A=_ro(AK), B=_ro(BK), C=_ro(CK), D=_ro(DK), T0=dt,
             gamma_opt=gopt, gamma=gamma, gamma_achieved=float(achieved),
             backoff=float(backoff), method=method,
+        ),
+        closed_loop_poles=_ro(cl_poles), closed_loop_spectral_radius=rho,
+        gain_margin_low=gm_low, gain_margin_high=gm_high,
+        phase_margin_deg=pm, crossover_frequency_rad_s=w_c,
+    )
+
+
+def assess_given(G: control.StateSpace | control.TransferFunction, ctrl: tuple[NDArray, NDArray, NDArray, NDArray],
+                 W1: Weight | None, W2: Weight | None, W3: Weight | None, *,
+                 backoff: float = DEFAULT_BACKOFF) -> MixsynDesign:
+    """A controller given by the user (not designed here), assessed like a design.
+
+    Its weighted norm under the spec's weights is measured by
+    :func:`hinf_norm_discrete` (``gamma`` and ``gamma_achieved``), the optimum
+    of the same problem by a synthesis (``gamma_opt``, for comparison only),
+    and ``backoff`` is how far above the optimum the given controller sits.
+
+    Raises
+    ------
+    DesignError
+        If the controller does not stabilise the plant (closed-loop spectral radius >= 1).
+    """
+    Gss = _check_plant(G)
+    dt = float(Gss.dt)
+    AK, BK, CK, DK = (np.atleast_2d(np.asarray(M, dtype=float)) for M in ctrl)
+    n = AK.shape[0] if AK.size else 0
+    AK, BK, CK, DK = AK.reshape(n, n), BK.reshape(n, 1), CK.reshape(1, n), DK.reshape(1, 1)
+    K = control.ss(AK, BK, CK, DK, dt)
+    cl_poles = np.linalg.eigvals(_loop_matrices(Gss, K)[0])
+    rho = float(np.max(np.abs(cl_poles)))
+    if not rho < 1.0:
+        raise DesignError(f"the given controller does not stabilise the actuator's model (closed-loop spectral "
+                          f"radius {rho:.6g} with e = r - y, v = K e; check the controller's sign convention)")
+    Ws = [_weight_ss(W, nm, dt) for W, nm in zip((W1, W2, W3), ("W1", "W2", "W3"))]
+    achieved, _ = hinf_norm_discrete(weighted_closed_loop(Gss, K, *Ws))
+    gopt = mixsyn_discrete(Gss, W1, W2, W3, backoff=backoff).local.gamma_opt
+    gm_low, gm_high, pm, w_c = _margins(Gss, K)
+
+    def _ro(M: NDArray) -> NDArray:
+        M = np.array(M, copy=True)
+        M.setflags(write=False)
+        return M
+
+    return MixsynDesign(
+        local=LocalController(
+            name="", A=_ro(AK), B=_ro(BK), C=_ro(CK), D=_ro(DK), T0=dt,
+            gamma_opt=float(gopt), gamma=float(achieved), gamma_achieved=float(achieved),
+            backoff=float(achieved / gopt - 1.0), method="given",
         ),
         closed_loop_poles=_ro(cl_poles), closed_loop_spectral_radius=rho,
         gain_margin_low=gm_low, gain_margin_high=gm_high,

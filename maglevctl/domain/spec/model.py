@@ -396,6 +396,88 @@ def _strip_leading_zeros(coeffs: list[float]) -> list[float]:
 
 Weight = float | DiscreteTF
 
+#: A root of a given controller: a real number, or [re, im] (its conjugate listed too).
+Root = float | Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class GivenZPK(_Frozen):
+    """``gain (z - zeros...) / (z - poles...)``, discrete at T0."""
+
+    gain: float
+    zeros: list[Root] = Field(default_factory=list)
+    poles: list[Root] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _real(self) -> GivenZPK:
+        if len(self.zeros) > len(self.poles):
+            raise ValueError("improper controller: more zeros than poles")
+        for what, rs in (("zeros", self.zeros), ("poles", self.poles)):
+            cs = [complex(r[0], r[1]) if isinstance(r, list) else complex(r) for r in rs]
+            for c in cs:
+                if c.imag and not any(abs(d - c.conjugate()) <= 1e-12 * max(1.0, abs(c)) for d in cs):
+                    raise ValueError(f"{what}: the complex root {c.real:g}{c.imag:+g}j needs its conjugate too")
+        return self
+
+
+class GivenTF(_Frozen):
+    """``num(z) / den(z)`` in descending powers of z, discrete at T0 (a controller may have a pole at 1)."""
+
+    num: list[float] = Field(min_length=1)
+    den: list[float] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _proper(self) -> GivenTF:
+        if self.den[0] == 0:
+            raise ValueError("den: leading coefficient must be non-zero")
+        if len(_strip_leading_zeros(self.num)) > len(self.den):
+            raise ValueError("improper controller: numerator degree exceeds denominator degree")
+        return self
+
+
+class GivenSS(_Frozen):
+    """A state-space realisation ``X+ = A X + B e, v = C X + D e``, discrete at T0."""
+
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    D: Matrix
+
+    @model_validator(mode="after")
+    def _shapes(self) -> GivenSS:
+        n = len(self.A)
+        if any(len(row) != n for row in self.A):
+            raise ValueError("A must be square")
+        if len(self.B) != n or any(len(row) != 1 for row in self.B):
+            raise ValueError(f"B must be {n} x 1 (a SISO controller)")
+        if len(self.C) != 1 or len(self.C[0]) != n:
+            raise ValueError(f"C must be 1 x {n}")
+        if len(self.D) != 1 or len(self.D[0]) != 1:
+            raise ValueError("D must be 1 x 1")
+        return self
+
+
+class GivenController(_Frozen):
+    """An existing local controller for one actuator, used as given instead of designed (docs/method.md §3).
+
+    Exactly one of ``zpk``, ``tf`` or ``ss``, discrete at the spec's T0.
+    ``error`` is the controller's input: ``r-y`` (our convention, v = K (r - y)),
+    or ``y-r`` (v = K (y - r), e.g. a controller printed with the opposite sign).
+    """
+
+    actuator: str = Field(min_length=1, description="Name of the actuator this controller drives.")
+    zpk: GivenZPK | None = None
+    tf: GivenTF | None = Field(None, description="Numerator and denominator in descending powers of z.")
+    ss: GivenSS | None = None
+    error: Literal["r-y", "y-r"] = Field("r-y", description="The controller's input: r - y (default) or y - r.")
+    source: str = Field("", description="Where the controller comes from (free text).")
+
+    @model_validator(mode="after")
+    def _one(self) -> GivenController:
+        given = [k for k in ("zpk", "tf", "ss") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of zpk, tf or ss (got {', '.join(given) or 'none'})")
+        return self
+
 
 class LocalDesign(_Frozen):
     """Mixed-sensitivity H-infinity weights for every local controller (docs/method.md §3)."""
@@ -409,6 +491,12 @@ class LocalDesign(_Frozen):
     model_mass: PositiveFloat | None = Field(
         None, description="Levitated mass of the single-maglev design model [kg]; default platform mass / n."
     )
+    controllers: list[GivenController] | None = Field(
+        None, description="Existing controllers, one per actuator, used instead of designing them; the weights "
+                          "then state what they were made with (design-local reports their weighted norm).")
+    integral_controllers: list[GivenController] | None = Field(
+        None, description="Existing integral-action controllers, one per actuator, for the integral scenarios "
+                          "(experiment-2, the preliminary experiment's second controller).")
 
 
 class RemoteDesign(_Frozen):
@@ -609,6 +697,19 @@ class PlantSpec(_Frozen):
                     f"would carry {share[i]:.3g} of the weight; the nonlinear force law needs every share > 0)")
         elif len(self.actuators) != 1:
             raise _FieldError("actuators", f"a single maglev has exactly 1 actuator (got {len(self.actuators)})")
+        for key in ("controllers", "integral_controllers"):
+            given = getattr(self.local_design, key)
+            if given is None:
+                continue
+            have = [c.actuator for c in given]
+            for i, a in enumerate(have):
+                if a not in names:
+                    raise _FieldError(f"local_design.{key}[{i}].actuator", f"no actuator named {a!r}")
+                if have.index(a) != i:
+                    raise _FieldError(f"local_design.{key}[{i}].actuator", f"a second controller for {a!r}")
+            missing = [a for a in names if a not in have]
+            if missing:
+                raise _FieldError(f"local_design.{key}", f"no controller for {', '.join(missing)} (give one per actuator)")
         N = self.sampling.N
         for i, d in enumerate(self.network.delays or ()):
             if not 1 <= d <= N - 1:
