@@ -1,8 +1,11 @@
-# The paper's triple-maglev platform (Piza, Salt, Sala, Cuenca, IEEE TCST,
-# DOI 10.1109/TCST.2012.2222883), as plants/triple_maglev.yaml, with its
-# network described by its Profibus-DP configuration instead of the measured
-# delays: `maglevctl bus` derives the delay set and probabilities, and every
-# stage designs from them (docs/bus.md).
+# WHAT-IF, not the paper's configuration: the paper's triple-maglev platform
+# (Piza, Salt, Sala, Cuenca, IEEE TCST, DOI 10.1109/TCST.2012.2222883), as
+# plants/triple_maglev.yaml, with a Profibus-DP network at 1.5 Mbit/s and one
+# DP slave per maglev board instead of the measured delays: `maglevctl bus`
+# derives the delay set and probabilities, and every stage designs from them
+# (docs/bus.md).  The paper ran 187.5 kbit/s with the cRIO PB module as master
+# and the PC's DFProfi-II card as the one slave:
+# plants/triple_maglev_profibus_paper.yaml.
 # SI units throughout.  The platform's linear model is derived from the
 # geometry of the actuators.
 name: triple_maglev_profibus
@@ -67,8 +70,8 @@ network:
     # slave response 32 t_bit); override any of them for another master.
     master:
       # The PC master's read-compute-write time: 1.1 .. 8.1 ms, uniform.  The
-      # only quantity not fixed by the configuration; chosen so that the model
-      # reproduces the paper's Table I (docs/bus.md, "The rig").
+      # only quantity not fixed by the configuration: a CALIBRATION, chosen so
+      # that the model reproduces the paper's Table I (docs/bus.md, "The rig").
       cycle: 0.0046        # s
       spread: 0.0035       # s, half-width
 

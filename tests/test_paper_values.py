@@ -119,7 +119,7 @@ def test_delay_table_distance_against_scipy():
     from maglevctl.domain.spec import load_spec_file
 
     item = VALUES["delay_statistics"]
-    spec = load_spec_file((ROOT / "plants" / "reference" / item["bus_spec"]).resolve()).spec
+    spec = load_spec_file((ROOT / "plants" / "reference" / item["whatif_spec"]).resolve()).spec
     counts = {int(k): v for k, v in item["printed"]["counts"].items()}
     chk = pv.delay_table_check(spec, counts)
     total = sum(counts.values())
@@ -130,6 +130,42 @@ def test_delay_table_distance_against_scipy():
     stat = chisquare([counts[k] for k in ks], [total * chk.model[k] for k in ks]).statistic
     assert chk.chi2 == pytest.approx(stat, rel=1e-9)
     assert chk.dof == 2
+
+
+def test_table_I_cannot_be_reached_at_the_papers_rate():
+    """At 187.5 kbit/s with the paper's two nodes the bus alone gives d = 3 every period: the total variation
+    to Table I is then 1 - P(d = 3) by hand, and a calibration of the extra term finds nothing better."""
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.network.calibrate import calibrate_master
+
+    item = VALUES["delay_statistics"]
+    spec = load_spec_file((ROOT / "plants" / "reference" / item["bus_spec"]).resolve()).spec
+    assert spec.network.profibus.baud == 187_500 and len(spec.network.profibus.slaves) == 1
+    counts = {int(k): v for k, v in item["printed"]["counts"].items()}
+    chk = pv.delay_table_check(spec, counts)
+    assert chk.model == {3: 1.0} and chk.bus_only == (3,)
+    assert chk.tv == pytest.approx(1 - counts[3] / sum(counts.values()))
+    assert chk.chi2 == math.inf
+    assert chk.D_min > 0.005  # FREEZE -> UNSYNC longer than Table I's shortest delay
+    shares = {k: v / sum(counts.values()) for k, v in counts.items()}
+    cal = calibrate_master(spec.network.profibus, spec.sampling.T0, shares, step=1e-3)
+    assert cal.tv == pytest.approx(chk.tv) and cal.cycle == 0.0
+
+
+def test_calibration_of_the_what_if_reaches_table_I():
+    """The 1.5 Mbit/s what-if: a calibration on a 0.25 ms grid finds a master term within 2.5 points of Table I."""
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.network.calibrate import calibrate_master, total_variation
+    from maglevctl.network.delays import delay_model
+
+    spec = load_spec_file((ROOT / "plants" / "reference" / VALUES["delay_statistics"]["whatif_spec"]).resolve()).spec
+    shares = VALUES["delay_statistics"]["printed"]["shares"]
+    cal = calibrate_master(spec.network.profibus, spec.sampling.T0, shares, step=2.5e-4, cycle_max=0.008)
+    assert cal.tv < 0.025  # against 91.8 points for the bus alone
+    pb = spec.network.profibus
+    got = delay_model(pb.model_copy(update={"master": pb.master.model_copy(update={"cycle": cal.cycle,
+                                                                                   "spread": cal.spread})}), 0.005)
+    assert total_variation(shares, got.distribution) == pytest.approx(cal.tv)
 
 
 def test_period_checks_of_fig8(triple_spec):

@@ -33,6 +33,7 @@ import scipy.signal
 from maglevctl.domain.design import Design
 from maglevctl.domain.linalg import spectral_radius
 from maglevctl.domain.spec import PlantSpec
+from maglevctl.domain.spec.model import DiscreteTF
 from maglevctl.local.closed_loop import local_closed_loop
 from maglevctl.local.design import actuator_discrete_model, spec_weight
 from maglevctl.local.hinf import mixsyn_discrete
@@ -260,6 +261,7 @@ class DelayTableCheck:
     cycle_s: float                 # the bus cycle T_BC
     master_cycle: float
     master_spread: float
+    D_min: float                   # the shortest FREEZE -> UNSYNC time [s]
 
 
 def _tv(p: dict[int, float], q: dict[int, float]) -> float:
@@ -277,11 +279,12 @@ def delay_table_check(profibus_spec: PlantSpec, counts: dict[int, int]) -> Delay
     p = {int(k): v / total for k, v in counts.items()}
     bus_only = model.bus_only_delays
     q_bus = {d: 1.0 / len(bus_only) for d in bus_only}
-    chi2 = math.fsum((counts[k] - total * q.get(int(k), 0.0)) ** 2 / (total * q[int(k)]) if q.get(int(k), 0.0) > 0
+    chi2 = math.fsum((counts[k] - total * q[int(k)]) ** 2 / (total * q[int(k)]) if q.get(int(k), 0.0) > 0
                      else math.inf for k in counts)
+    chi2 += math.fsum(total * v for k, v in q.items() if k not in counts)  # model mass on unseen delays
     prof = profibus_spec.network.profibus
     return DelayTableCheck(q, bus_only, _tv(p, q), _tv(p, q_bus), chi2, len(counts) - 1, prof.baud,
-                           model.bus.n_slaves, model.bus.cycle_s, model.cycle, model.spread)
+                           model.bus.n_slaves, model.bus.cycle_s, model.cycle, model.spread, model.D_min)
 
 
 @dataclass(frozen=True)
@@ -333,3 +336,29 @@ def sensitivity_figure(checks: Sequence[PeriodCheck], name: str, label: str) -> 
     ax.legend(loc="lower left", fontsize=7)
     fig.tight_layout()
     return to_svg(fig, label)
+
+
+def margin_tables(spec: PlantSpec, own: Sequence[Any], reference: Any = None) -> list[Any]:
+    """The destabilising-margin tables of the local-only loop (maglevctl.local.margins) without and
+    with the integral weight: the spec's own controllers, and the other weight's (given in the spec, or
+    designed on a copy of it with W1 swapped, as the simulator's scenarios do)."""
+    from maglevctl.local.margins import margin_table
+    from maglevctl.simulate.scenarios import CONSTANT_W1, PAPER_INTEGRAL_W1, local_with_weight
+
+    integral = isinstance(spec.local_design.W1, DiscreteTF)
+    other = local_with_weight(spec, CONSTANT_W1 if integral else PAPER_INTEGRAL_W1)
+    plain, integ = (other, own) if integral else (own, other)
+    return [margin_table(spec, plain, "without integral weight (W1 = 1)", reference),
+            margin_table(spec, integ, "with the integral weight", reference)]
+
+
+def printed_on_printed_model(spec: PlantSpec, printed_31: dict[str, Any], reference: Any) -> float:
+    """Spectral radius of the local-only loop of the printed (31) on every maglev (v = -G_R e) with the
+    paper's printed model (14) (plants/reference/paper_printed_14_*.csv), at the spec's T0."""
+    from pathlib import Path
+
+    ref = Path(reference)
+    A, B, C = (np.loadtxt(ref / f"paper_printed_14_{k}.csv", delimiter=",", ndmin=2) for k in "ABC")
+    sysd = discretise(control.ss(A, B, C, 0), spec.sampling.T0)
+    num, den = printed_tf(printed_31)
+    return spectral_radius(local_closed_loop(sysd.A, sysd.B, sysd.C, [canonical(num, den, -1.0)] * C.shape[0]).A0)

@@ -337,6 +337,10 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
             reasons.append(Markup(
                 f"the consistent model's local-only loop is stable: ρ(A0) = {num(lo['local_only']['spectral_radius'])} "
                 "&lt; 1 at T0 (design_local.json); the rig's coupling differs from the model (row “equation (14)”)"))
+    if not same_up and not printed["stays_up"] and scenario_of(item["scenario"]) in ("local-only", "local-only-integral"):
+        reason = _margin_reason(art, ctx, integral=scenario_of(item["scenario"]) == "local-only-integral")
+        if reason is not None:
+            reasons.append(reason)
     # A plant other than the paper's rig has no comparison with the published outcome (the attribute is absent).
     agrees = h.attr("", "agrees_with_paper")
     if subject and (not same_up or (agrees is not None and not agrees.value)):
@@ -347,6 +351,79 @@ def _experiment_rows(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]
     return [_row(item, ours, paper, Markup("; ").join(diffs),
                  Markup("<br>").join(reasons) if reasons else Markup("&mdash;"),
                  f"simulation {h.rel} (seeded), variant {v}")]
+
+
+MARGINS_TITLE = "Destabilising margins of the local-only loop"
+
+
+def _margins(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any], float | None] | None:
+    """The margin tables of the rig's local-only loop (without, with the integral weight), and the printed
+    (31)'s spectral radius on the printed model (14); cached per page."""
+    if "margins" not in ctx:
+        got = _design_and_spec(art, "design.h5")
+        if got is None:
+            ctx["margins"] = None
+        else:
+            from maglevctl.report import paper as pv
+
+            design, spec = got
+            ref = ctx["values_path"].parent
+            tables = pv.margin_tables(spec, design.local, ref)
+            rho14 = None
+            item = ctx["items"].get("local_constant")
+            if item is not None and spec.n_actuators == 3:
+                rho14 = pv.printed_on_printed_model(spec, item["printed"], ref)
+            ctx["margins"] = (spec, tables, rho14)
+    return ctx["margins"]
+
+
+def _margin_reason(art: ArtefactDir, ctx: dict[str, Any], integral: bool) -> Markup | None:
+    got = _margins(art, ctx)
+    if got is None:
+        return None
+    _, tables, rho14 = got
+    t = tables[1 if integral else 0]
+    how = f"maglevctl.local.margins ({t.controllers}), table “{MARGINS_TITLE}”"
+    parts = []
+    small = t.smallest_parameter
+    if small is not None:
+        ties = [m for m in t.margins if m.kind == "relative" and m.value is not None
+                and abs(abs(math.log1p(m.value)) - abs(math.log1p(small.value))) < 1e-3]
+        parts.append(Markup("the smallest single parameter change that makes the local-only loop unstable with the "
+                            "coin on: ") + Markup(" or ").join(
+            Markup(f"{escape(m.candidate)} {derived(m.value * 100, how, digits=3)} %") for m in ties)
+            + Markup(" (equal within the search's tolerance)" if len(ties) > 1 else ""))
+    by = {m.candidate: m for m in t.margins}
+    d = by.get("computation delay in the local loop")
+    if d is not None:
+        parts.append(Markup("a computation delay of up to one T0: " + ("stable" if d.value is None else "unstable from ")
+                            + ("" if d.value is None else str(derived(d.value, how))) + (" T0" if d.value is not None else "")))
+    b = by.get("sensor bandwidth (first-order lag)")
+    if b is not None and b.value is not None:
+        parts.append(Markup(f"a first-order sensor or amplifier lag with its corner below {derived(b.value, how)} Hz"))
+    p = by.get("the printed model (14) instead of ours")
+    if p is not None:
+        parts.append(Markup(f"the printed model (14): ρ = {derived(p.value, how)} with our controllers"))
+    if rho14 is not None and not integral:
+        parts.append(Markup(f"the printed (31) on every maglev with the printed model (14): ρ = "
+                            f"{derived(rho14, 'spectral radius of the local-only loop of the printed (31) (v = -G_R e) with the printed model (14)')}"
+                            f" ({'unstable: the fall' if rho14 >= 1 else 'stable'})"))
+    return Markup("destabilising margins (table “" + MARGINS_TITLE + "”, `maglevctl analyze local-only`): ") + \
+        Markup("; ").join(parts)
+
+
+def margin_rows(ctx: dict[str, Any]) -> list[list[str]]:
+    """The margin tables as rows (controllers, candidate, smallest destabilising change), plain text."""
+    got = ctx.get("margins")
+    if got is None:
+        return []
+    rows = []
+    for t in got[1]:
+        rows.append([f"{t.controllers} (ρ = {t.rho_nominal:.4g} with the coin on)", "nominal", "stable" if t.rho_nominal < 1
+                     else "unstable"])
+        for m in t.margins:
+            rows.append([t.controllers, f"{m.candidate} {m.direction}".strip(), m.text])
+    return rows
 
 
 def _printed_matrix(F: list[list[float]]) -> Markup:
@@ -409,40 +486,58 @@ def row_remote_gain(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any])
                  "canonical form; design.h5 /remote/F")]
 
 
-def row_delay_statistics(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
+def _table_i_side(ctx: dict[str, Any], spec_rel: str, counts: dict[int, int]) -> tuple[str, Any]:
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.report import paper as pv
+
+    path = (ctx["values_path"].parent / spec_rel).resolve()
+    return f"plants/{path.name}", pv.delay_table_check(load_spec_file(path).spec, counts)
+
+
+def row_delay_statistics(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    from scipy.stats import chi2 as chi2_dist
 
     printed = item["printed"]
     counts = {int(k): int(v) for k, v in printed["counts"].items()}
     paper = Markup("; ").join(Markup(f"d = {d} ({d * 5} ms): {n:,} ({printed['shares'][d] * 100:g} %)")
                               for d, n in counts.items()) + Markup(f"; total {printed['samples']:,}")
-    bus_path = (ctx["values_path"].parent / item["bus_spec"]).resolve()
-    bus_spec = load_spec_file(bus_path).spec
-    chk = pv.delay_table_check(bus_spec, counts)
-    rel = f"plants/{bus_path.name}"
-    how = f"closed-form delay distribution of the Profibus model of {rel} (maglevctl.network.delays)"
-    model = Markup(", ").join(Markup(f"d = {d}: {derived(q, how, scale=100.0)} %") for d, q in chk.model.items())
-    ours = Markup(f"bus model of {escape(rel)} ({chk.baud / 1000:g} kbit/s, {chk.n_slaves} slave(s), bus cycle "
-                  f"{derived(chk.cycle_s, 'bus cycle T_BC of the model', scale=1e3)} ms, master application cycle "
-                  f"{chk.master_cycle * 1e3:g} ± {chk.master_spread * 1e3:g} ms): ") + model
-    from scipy.stats import chi2 as chi2_dist
-
-    diff = Markup(
-        f"total variation distance ½ Σ|p − q| = {derived(chk.tv, 'half the sum of |printed share - model probability|', scale=100.0)} "
-        f"points; Pearson χ² of the printed counts against the model {derived(chk.chi2, 'sum (n_d - n q_d)^2 / (n q_d)')} "
-        f"on {chk.dof} degrees of freedom (p = {derived(float(chi2_dist.sf(chk.chi2, chk.dof)), 'chi-square survival function')}: "
-        f"with 1.5 million samples even a 1-point difference is significant)")
-    bus_only = ", ".join(str(d) for d in chk.bus_only)
-    reason = Markup(
-        f"the bus cycle alone (a master that writes its outputs at once) gives d = {escape(bus_only)} every period "
-        f"(total variation {derived(chk.tv_bus_only, 'total variation distance of the bus-only delays to the printed shares', scale=100.0)} points); "
-        f"the extra term is the master's application cycle (read, compute, write), uniform on "
-        f"{chk.master_cycle * 1e3:g} ± {chk.master_spread * 1e3:g} ms in {escape(rel)} (network.profibus.master), "
-        "which the configuration does not fix: its value is a calibration to Table I, so this agreement is a fit, "
-        "not a prediction")
-    return [_row(item, ours, paper, diff, reason,
-                 f"maglevctl.network.delays.delay_model of {rel} (closed form, no sampling); the printed counts")]
+    rows = []
+    for key, label in (("bus_spec", "as the paper configured it"), ("whatif_spec", "what-if")):
+        if key not in item:
+            continue
+        rel, chk = _table_i_side(ctx, item[key], counts)
+        how = f"closed-form delay distribution of the Profibus model of {rel} (maglevctl.network.delays)"
+        model = Markup(", ").join(Markup(f"d = {d}: {derived(q, how, scale=100.0)} %") for d, q in chk.model.items())
+        ours = Markup(f"{label}: bus model of {escape(rel)} ({chk.baud / 1000:g} kbit/s, {chk.n_slaves} slave(s), bus "
+                      f"cycle {derived(chk.cycle_s, 'bus cycle T_BC of the model', scale=1e3)} ms, master term "
+                      f"{chk.master_cycle * 1e3:g} ± {chk.master_spread * 1e3:g} ms): ") + model
+        p = float(chi2_dist.sf(chk.chi2, chk.dof)) if math.isfinite(chk.chi2) else 0.0
+        diff = Markup(
+            f"total variation distance ½ Σ|p − q| = {derived(chk.tv, 'half the sum of |printed share - model probability|', scale=100.0)} "
+            f"points; Pearson χ² of the printed counts against the model "
+            + (f"{derived(chk.chi2, 'sum (n_d - n q_d)^2 / (n q_d)')} on {chk.dof} degrees of freedom "
+               f"(p = {derived(p, 'chi-square survival function')}; with 1.5 million samples even a 1-point "
+               "difference is significant)" if math.isfinite(chk.chi2) else
+               "infinite (the model gives some printed delays probability 0)"))
+        bus_only = ", ".join(str(d) for d in chk.bus_only)
+        reason = Markup(
+            f"the bus cycle alone (master term 0) gives d = {escape(bus_only)} every period (total variation "
+            f"{derived(chk.tv_bus_only, 'total variation distance of the bus-only delays to the printed shares', scale=100.0)} points)")
+        if chk.master_cycle > 0:
+            reason += Markup(
+                f"; the extra term is the time from the bus cycle that delivers the inputs to the write of the outputs "
+                f"(the model's master application cycle), uniform on {chk.master_cycle * 1e3:g} ± "
+                f"{chk.master_spread * 1e3:g} ms in {escape(rel)}: the configuration does not fix it, its value is a "
+                "calibration to Table I, so this agreement is a fit, not a prediction")
+        else:
+            reason += Markup(
+                f"; FREEZE → UNSYNC alone costs {derived(chk.D_min, 'shortest FREEZE-to-UNSYNC time of the model', scale=1e3)} ms "
+                "on this bus, longer than Table I's shortest delay (5 ms), so no non-negative extra term (the time "
+                "between the bus cycle that carries y and the write of r) can reach Table I: the model's cycle "
+                "structure (a whole bus cycle per Global_Control) does not describe the rig at this rate")
+        rows.append(_row(item, ours, paper, diff, reason,
+                         f"maglevctl.network.delays.delay_model of {rel} (closed form, no sampling); the printed counts"))
+    return rows
 
 
 def _period_checks(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any]] | None:
@@ -553,7 +648,21 @@ def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, An
     return {"id": "reproduction", "title": "Reproduction of the paper",
             "blocks": [{"kind": "text", "html": intro},
                        table(None, ["result", "paper", "ours", "difference", "reason", "computation"], body,
-                             cls="repro")] + _fig8(ctx)}
+                             cls="repro")] + _fig8(ctx) + _margin_block(art, ctx)}
+
+
+def _margin_block(art: ArtefactDir, ctx: dict[str, Any]) -> list[dict[str, Any]]:
+    from maglevctl.report.page import table
+
+    _margins(art, ctx)
+    rows = margin_rows(ctx)
+    if not rows:
+        return []
+    return [table(MARGINS_TITLE, ["local controllers", "candidate change (alone)", "smallest change that destabilises"],
+                  [[Markup(escape(c)) for c in r] for r in rows],
+                  note=Markup("Linear local-only loop with the coin's mass on the platform, nominal, the controllers "
+                              "fixed; each parameter on every maglev at once, searched up to a factor of 10 either "
+                              "way (maglevctl.local.margins; `maglevctl analyze local-only`)."))]
 
 
 def _fig8(ctx: dict[str, Any]) -> list[dict[str, Any]]:
@@ -580,7 +689,9 @@ def _plain(m: Markup) -> str:
 def reproduction_markdown(art: ArtefactDir, values: dict[str, Any] | None = None) -> str:
     """docs/reproduction.md: the same rows as the report's section, as a Markdown document."""
     values = values if values is not None else load_paper_values()
-    rows = reproduction_rows(art, values)
+    ctx: dict[str, Any] = {}
+    rows = reproduction_rows(art, values, ctx)
+    _margins(art, ctx)
     out = [
         "<!-- generated by `maglevctl report build --reproduction docs/reproduction.md`; do not edit -->",
         "# Reproduction of the paper",
@@ -601,5 +712,15 @@ def reproduction_markdown(art: ArtefactDir, values: dict[str, Any] | None = None
                                       _plain(Markup(escape(r[k]))) if k in ("provenance", "computation") else
                                       _plain(r[k]) for k in ("result", "provenance", "paper", "ours", "difference",
                                                              "reason", "computation")) + " |")
+    margins = margin_rows(ctx)
+    if margins:
+        out += ["", f"## {MARGINS_TITLE}", "",
+                "The smallest single change of the plant that makes the linear local-only loop unstable with the "
+                "coin's mass on the platform (nominal, the controllers fixed; each parameter on every maglev at once, "
+                "searched up to a factor of 10 either way; `maglevctl analyze local-only`, "
+                "`maglevctl.local.margins`). The rows of Experiments 1 and 2 cite it.", "",
+                "| local controllers | candidate change (alone) | smallest change that destabilises |",
+                "|---|---|---|"]
+        out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in margins]
     out.append("")
     return "\n".join(out)

@@ -70,7 +70,8 @@ items:
       counts: {1: 123154, 2: 1084502, 3: 292357}
       shares: {1: 0.0821, 2: 0.723, 3: 0.1949}
     unit: "occurrences (share of remote periods)"
-    bus_spec: ../triple_maglev_profibus.yaml
+    bus_spec: ../triple_maglev_profibus_paper.yaml     # 187.5 kbit/s, cRIO PB master, the PC's DFProfi-II card
+    whatif_spec: ../triple_maglev_profibus.yaml       # what-if: 1.5 Mbit/s, one slave per maglev, calibrated master
   - id: remote_only
     result: "H-infinity controllers designed for T = 20 ms \"were, in actual experiments, not able to stabilize even a single maglev in a local configuration with no network delay, even though they were of course stable in the simulations\""
     provenance: "Section VI"
