@@ -84,6 +84,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("new_plant", "new-plant"),
     ("bus", "bus"),
     ("report", "report"),
+    ("analyze", "analyze"),
 ]
 
 _register()

@@ -32,9 +32,9 @@ TARGETS = ("c", "labview")
 #: table (design-remote --tradeoff; one LMI solve each).
 PIPELINE_TRADEOFF_POINTS = 6
 
-#: The paper's Experiment 3 (local integral controllers alone), simulated for
+#: The paper's Experiment 2 (local integral controllers alone), simulated for
 #: the review's reproduction section on platforms (not on a single maglev).
-EXPERIMENT_3 = "local-only-integral"
+EXPERIMENT_2 = "local-only-integral"
 
 
 def pipeline(
@@ -74,7 +74,7 @@ def planned_outputs(out: Path, integral: bool) -> list[Path]:
             paths += [out / f"{stem}.h5", out / f"{stem}.certificate.json", out / "codegen" / tag,
                       out / "traces" / f"{SCENARIOS[tag]}.h5", out / "plots" / SCENARIOS[tag],
                       out / f"{stem.replace('design', 'design_remote')}.json"]
-    paths += [out / "traces" / f"{EXPERIMENT_3}.h5", out / "plots" / EXPERIMENT_3, out / "report.html"]
+    paths += [out / "traces" / f"{EXPERIMENT_2}.h5", out / "plots" / EXPERIMENT_2, out / "report.html"]
     return paths
 
 
@@ -186,10 +186,10 @@ def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool 
                 True, out / "plots" / scenario, force=True, loaded=loaded)
             show(print_summary, stages[f"simulate_{tag}"])
         if loaded.spec.platform.kind != "single":
-            say(f"== simulate --scenario {EXPERIMENT_3} (the paper's Experiment 3, for the report)")
+            say(f"== simulate --scenario {EXPERIMENT_2} (the paper's Experiment 2, for the report)")
             stages["simulate_experiment_3"] = simulate_command(
-                plant, local_path, EXPERIMENT_3, out / "traces" / f"{EXPERIMENT_3}.h5", None, 0, 0, None,
-                "nonlinear", None, True, out / "plots" / EXPERIMENT_3, force=True, loaded=loaded)
+                plant, local_path, EXPERIMENT_2, out / "traces" / f"{EXPERIMENT_2}.h5", None, 0, 0, None,
+                "nonlinear", None, True, out / "plots" / EXPERIMENT_2, force=True, loaded=loaded)
             show(print_summary, stages["simulate_experiment_3"])
 
         say("== report")
