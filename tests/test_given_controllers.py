@@ -127,3 +127,10 @@ def test_printed_controllers_spec_closes_the_platform(tmp_path):
     rho = max(abs(np.linalg.eigvals(loop.A0)))
     assert summary["local_only"]["spectral_radius"] == pytest.approx(rho, rel=1e-9)
     assert [c.name for c in read_design(out).local] == ["maglev1", "maglev2", "maglev3"]
+    # docs/method.md states maglev 1's figure: keep it what the build says.
+    backoff = summary["actuators"][0]["backoff"]
+    assert 0 < backoff < 0.01  # within MATLAB's default 1 % gamma tolerance
+    from tests.conftest import PLANTS as _P
+
+    method = (_P.parent / "docs" / "method.md").read_text()
+    assert f"sits {backoff * 100:.1f} % above γ_opt" in method

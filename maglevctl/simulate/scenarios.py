@@ -30,7 +30,8 @@ from maglevctl.simulate.engine import DelaySampler
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
 
-SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral")
+SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral",
+                              "remote-only")
 
 #: The paper's own names of its experiments (Section VI), each with the scenario that simulates it.
 #: ``--scenario`` takes either; the names in SCENARIOS stay as aliases for one release.
@@ -41,6 +42,9 @@ PAPER_NAMES: dict[str, str] = {
     "experiment-3": "hierarchical",        # Fig. 11, local (31) + remote (33)
     "experiment-4": "hierarchical-integral",  # Fig. 11, with the remote integrator (34)
 }
+
+#: Scenarios for either plant kind (the others are for a platform, or 'single' for one maglev).
+ANY_KIND = ("remote-only",)
 
 
 def scenario_of(name: str) -> str:
@@ -91,6 +95,8 @@ class Variant:
     local: tuple[LocalController, ...]
     remote: RemoteController | None = None
     kalman: KalmanGains | None = None
+    #: The spec this variant runs on when not the scenario's (remote-only: a copy with T0 = N T0).
+    spec: PlantSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +125,26 @@ def local_with_weight(spec: PlantSpec, W1: float | DiscreteTF) -> tuple[LocalCon
     return tuple(to_local_controller(a.name, d, swapped) for a, d in zip(swapped.actuators, syn))
 
 
+def remote_only_controllers(spec: PlantSpec, notes: list[str]) -> tuple[PlantSpec, tuple[LocalController, ...]]:
+    """The paper's remote-only option: every maglev's H-infinity controller designed and run at the remote
+    period T = N T0, with no fast local loop (a copy of the spec sampled at T; constant weights, W1 = 1 when
+    the spec's W1 is a discrete TF tied to its T0)."""
+    from maglevctl.local.design import design_local_controllers, to_local_controller
+
+    T = spec.remote_period
+    ld = spec.local_design
+    update: dict[str, object] = {"controllers": None, "integral_controllers": None}
+    if _is_integral(ld.W1):
+        update["W1"] = CONSTANT_W1
+    slow = spec.model_copy(update={"sampling": spec.sampling.model_copy(update={"T0": T, "N": 2}),
+                                   "local_design": ld.model_copy(update=update)})
+    syn = design_local_controllers(slow)
+    notes.append(f"remote-only: H-infinity controllers designed by the simulator at T = {T * 1e3:g} ms "
+                 f"(W1 = {slow.local_design.W1 if not _is_integral(slow.local_design.W1) else 'as the spec'}, "
+                 f"W2 = {ld.W2}, W3 = {ld.W3}) and run at T with no local loop and no network delay")
+    return slow, tuple(to_local_controller(a.name, d, slow) for a, d in zip(slow.actuators, syn))
+
+
 def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
     """The variants of scenario ``name`` for a spec and its design.
 
@@ -133,7 +159,7 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(PAPER_NAMES)} (the paper's "
                              f"experiments) or their older names {', '.join(SCENARIOS)}")
     single = spec.platform.kind == "single"
-    if (name == "single") != single:
+    if name not in ANY_KIND and (name == "single") != single:
         need = "a single-maglev spec (platform.kind: single)" if name == "single" else "a platform spec (kind: rigid)"
         raise InputFileError(f"scenario '{name}' needs {need}; {spec.name} is kind '{spec.platform.kind}'")
     notes: list[str] = []
@@ -157,6 +183,11 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         variants = (Variant("integral W1", integ), Variant("W1 = 1", const))
     elif name == "local-only":
         variants = (Variant("local-only", own),)
+    elif name == "remote-only":
+        slow_spec, slow = remote_only_controllers(spec, notes)
+        T = slow_spec.sampling.T0
+        variants = (Variant(f"remote-only (T = {T * 1e3:g} ms)", slow, spec=slow_spec),
+                    Variant(f"local (T0 = {spec.sampling.T0 * 1e3:g} ms)", own))
     elif name == "local-only-integral":
         integ = own if own_integral else other(PAPER_INTEGRAL_W1, "integral-weight")
         variants = (Variant("local-only integral", integ),)
@@ -207,8 +238,11 @@ class ScenarioResult:
 def covers_paper_experiment(name: str, spec: PlantSpec, duration: float) -> bool:
     """True when ``spec`` is the paper's rig (its maglevs and mass) and ``duration`` spans the published experiment.
 
-    Only then is a scenario compared with the published outcome.
+    Only then is a scenario compared with the published outcome (and only a scenario the paper reports
+    an outcome of on the rig: not remote-only, whose rig outcome the simulator cannot show).
     """
+    if name not in PAPER_OUTCOME:
+        return False
     def close(a: float, b: float) -> bool:
         return math.isclose(a, b, rel_tol=PAPER_RIG_RTOL)
 
@@ -240,16 +274,17 @@ def run_scenario(
     The published outcome is compared (``agrees_with_paper``, and a note)
     only when :func:`covers_paper_experiment`; otherwise ``agrees_with_paper`` is None.
     """
-    sub = rk4_substeps(spec)
     out = []
     for v in scenario.variants:
-        exp = Experiment(spec=spec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
+        vspec = v.spec if v.spec is not None else spec
+        sub = rk4_substeps(vspec)
+        exp = Experiment(spec=vspec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
                          plant_model=plant_model, noise=noise,
                          delay_trace=tuple(delay_trace) if delay_trace is not None and v.remote is not None else None,
                          delay_sampler=delay_sampler if v.remote is not None else None,
                          substeps=sub, label=v.label)
         res = run_batch(exp, [0], seed, keep_traces=True)
-        out.append(VariantResult(v, exp, res, static_prediction(spec, v.local, v.remote, v.kalman)))
+        out.append(VariantResult(v, exp, res, static_prediction(vspec, v.local, v.remote, v.kalman)))
     notes = list(scenario.notes)
     agrees = _verdict(scenario.name, out, notes, plant_model) if covers_paper_experiment(
         scenario.name, spec, duration) else None
