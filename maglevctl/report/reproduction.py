@@ -48,6 +48,23 @@ def _row(item: dict[str, Any], ours: Markup, paper: Markup, diff: Markup, reason
 # --------------------------------------------------------------------------- rows
 
 
+#: Results of the rows' heavier computations (the margin tables, the designs at 5 and 20 ms), by what they
+#: depend on: the design file's bytes.  A page and docs/reproduction.md of one build reuse them; bounded.
+_COMPUTED: dict[tuple[str, str], Any] = {}
+_COMPUTED_MAX = 16
+
+
+def _computed(art: ArtefactDir, rel: str, kind: str, make: Callable[[], Any]) -> Any:
+    import hashlib
+
+    key = (kind, hashlib.sha256((art.root / rel).read_bytes()).hexdigest())
+    if key not in _COMPUTED:
+        if len(_COMPUTED) >= _COMPUTED_MAX:
+            _COMPUTED.pop(next(iter(_COMPUTED)))
+        _COMPUTED[key] = make()
+    return _COMPUTED[key]
+
+
 def _design_and_spec(art: ArtefactDir, rel: str) -> tuple[Any, Any] | None:
     """The design in ``rel`` and the spec it was made from (its resolved copy), or None when absent."""
     if not art.exists(rel):
@@ -55,8 +72,11 @@ def _design_and_spec(art: ArtefactDir, rel: str) -> tuple[Any, Any] | None:
     from maglevctl.domain.spec.model import PlantSpec
     from maglevctl.io.design_h5 import read_design
 
-    design = read_design(art.root / rel)
-    return design, PlantSpec.model_validate_json(design.plant_json)
+    def make() -> tuple[Any, Any]:
+        design = read_design(art.root / rel)
+        return design, PlantSpec.model_validate_json(design.plant_json)
+
+    return _computed(art, rel, "design", make)
 
 
 def _roots(values: Any, how: str) -> Markup:
@@ -368,12 +388,16 @@ def _margins(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any], flo
 
             design, spec = got
             ref = ctx["values_path"].parent
-            tables = pv.margin_tables(spec, design.local, ref)
-            rho14 = None
             item = ctx["items"].get("local_constant")
-            if item is not None and spec.n_actuators == 3:
-                rho14 = pv.printed_on_printed_model(spec, item["printed"], ref)
-            ctx["margins"] = (spec, tables, rho14)
+
+            def make() -> tuple[Any, list[Any], float | None]:
+                tables = pv.margin_tables(spec, design.local, ref)
+                rho14 = None
+                if item is not None and spec.n_actuators == 3:
+                    rho14 = pv.printed_on_printed_model(spec, item["printed"], ref)
+                return spec, tables, rho14
+
+            ctx["margins"] = _computed(art, "design.h5", f"margins {ref}", make)
     return ctx["margins"]
 
 
@@ -546,7 +570,8 @@ def _period_checks(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any
         from maglevctl.report import paper as pv
 
         got = _design_and_spec(art, "design.h5")
-        ctx["periods"] = None if got is None else (got[1], [pv.period_check(got[1], 0, T) for T in (0.005, 0.020)])
+        ctx["periods"] = None if got is None else _computed(
+            art, "design.h5", "periods", lambda: (got[1], [pv.period_check(got[1], 0, T) for T in (0.005, 0.020)]))
     return ctx["periods"]
 
 
