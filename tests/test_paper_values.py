@@ -147,6 +147,9 @@ def test_table_I_cannot_be_reached_at_the_papers_rate():
     assert chk.tv == pytest.approx(1 - counts[3] / sum(counts.values()))
     assert chk.chi2 == math.inf
     assert chk.D_min > 0.005  # FREEZE -> UNSYNC longer than Table I's shortest delay
+    for doc in ("bus.md", "method.md"):  # the docs state this build's figures
+        text = (ROOT / "docs" / doc).read_text()
+        assert f"about {chk.D_min * 1e3:.1f} ms" in text and f"about {chk.cycle_s * 1e3:.0f} ms" in text, doc
     shares = {k: v / sum(counts.values()) for k, v in counts.items()}
     cal = calibrate_master(spec.network.profibus, spec.sampling.T0, shares, step=1e-3)
     assert cal.tv == pytest.approx(chk.tv) and cal.cycle == 0.0
