@@ -230,8 +230,10 @@ def test_cli_json_summary_and_byte_reproducible_traces(design_files, tmp_path):
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--scenario", "bogus"], "Error: unknown scenario 'bogus'; choose one of single, local-only, "
-                              "local-only-integral, hierarchical, hierarchical-integral\n"),
+    (["--scenario", "bogus"], "Error: unknown scenario 'bogus'; choose one of preliminary, experiment-1, "
+                              "experiment-2, experiment-3, experiment-4, remote-only (older names, aliases for one "
+                              "release: single, local-only, local-only-integral, hierarchical, "
+                              "hierarchical-integral)\n"),
     (["--scenario", "single"], "Error: scenario 'single' needs a single-maglev spec (platform.kind: single); "
                                "triple_maglev is kind 'rigid'\n"),
     (["--scenario", "hierarchical", "--plant", "exact"], "Error: --plant must be 'nonlinear' or 'linear', got 'exact'\n"),

@@ -156,8 +156,9 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
     """
     name = scenario_of(name)
     if name not in SCENARIOS:
-        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(PAPER_NAMES)} (the paper's "
-                             f"experiments) or their older names {', '.join(SCENARIOS)}")
+        new = [*PAPER_NAMES, *(n for n in SCENARIOS if n not in PAPER_NAMES.values())]
+        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(new)} (older names, aliases for "
+                             f"one release: {', '.join(PAPER_NAMES.values())})")
     single = spec.platform.kind == "single"
     if name not in ANY_KIND and (name == "single") != single:
         need = "a single-maglev spec (platform.kind: single)" if name == "single" else "a platform spec (kind: rigid)"
