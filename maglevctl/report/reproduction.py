@@ -431,7 +431,7 @@ def _margin_reason(art: ArtefactDir, ctx: dict[str, Any], integral: bool) -> Mar
     if rho14 is not None and not integral:
         parts.append(Markup(f"the printed (31) on every maglev with the printed model (14): ρ = "
                             f"{derived(rho14, 'spectral radius of the local-only loop of the printed (31) (v = -G_R e) with the printed model (14)')}"
-                            f" ({'unstable: the fall' if rho14 >= 1 else 'stable'})"))
+                            f" ({'unstable: with these the local level alone would fall, as the rig did' if rho14 >= 1 else 'stable'})"))
     return Markup("destabilising margins (table “" + MARGINS_TITLE + "”, `maglevctl analyze local-only`): ") + \
         Markup("; ").join(parts)
 
