@@ -30,7 +30,26 @@ from maglevctl.simulate.engine import DelaySampler
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
 
-SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral")
+SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral",
+                              "remote-only")
+
+#: The paper's own names of its experiments (Section VI), each with the scenario that simulates it.
+#: ``--scenario`` takes either; the names in SCENARIOS stay as aliases for one release.
+PAPER_NAMES: dict[str, str] = {
+    "preliminary": "single",               # preliminary single-maglev experiment (Fig. 9)
+    "experiment-1": "local-only",          # Fig. 10, local (31) only
+    "experiment-2": "local-only-integral",  # Fig. 10, local (32) only
+    "experiment-3": "hierarchical",        # Fig. 11, local (31) + remote (33)
+    "experiment-4": "hierarchical-integral",  # Fig. 11, with the remote integrator (34)
+}
+
+#: Scenarios for either plant kind (the others are for a platform, or 'single' for one maglev).
+ANY_KIND = ("remote-only",)
+
+
+def scenario_of(name: str) -> str:
+    """The scenario a name (the paper's experiment name or a scenario name) stands for."""
+    return PAPER_NAMES.get(name, name)
 
 #: The runtime-safety scenarios (docs/method.md, section 9; :func:`build_runtime_scenario`).
 RUNTIME_SCENARIOS: tuple[str, ...] = ("switch", "saturation", "link-loss", "late-packets")
@@ -79,7 +98,7 @@ class Variant:
     local: tuple[LocalController, ...]
     remote: RemoteController | None = None
     kalman: KalmanGains | None = None
-    #: The variant's own copy of the spec (None: the scenario's).
+    #: The spec this variant runs on when not the scenario's (remote-only: a copy with T0 = N T0).
     spec: PlantSpec | None = None
     #: Further Experiment fields (the runtime layer's: runtime, anti_windup, link_loss, switch_*, ...).
     settings: tuple[tuple[str, object], ...] = ()
@@ -104,9 +123,33 @@ def local_with_weight(spec: PlantSpec, W1: float | DiscreteTF) -> tuple[LocalCon
     """Local controllers designed on a copy of ``spec`` whose W1 is ``W1``."""
     from maglevctl.local.design import design_local_controllers, to_local_controller
 
-    swapped = spec.model_copy(update={"local_design": spec.local_design.model_copy(update={"W1": W1})})
+    ld = spec.local_design
+    given = ld.integral_controllers if _is_integral(W1) else ld.controllers if not _is_integral(ld.W1) else None
+    # The spec's given controllers stand for the weight they were made with; another weight is designed.
+    swapped = spec.model_copy(update={"local_design": ld.model_copy(
+        update={"W1": W1, "controllers": given, "integral_controllers": None})})
     syn = design_local_controllers(swapped)
     return tuple(to_local_controller(a.name, d, swapped) for a, d in zip(swapped.actuators, syn))
+
+
+def remote_only_controllers(spec: PlantSpec, notes: list[str]) -> tuple[PlantSpec, tuple[LocalController, ...]]:
+    """The paper's remote-only option: every maglev's H-infinity controller designed and run at the remote
+    period T = N T0, with no fast local loop (a copy of the spec sampled at T; constant weights, W1 = 1 when
+    the spec's W1 is a discrete TF tied to its T0)."""
+    from maglevctl.local.design import design_local_controllers, to_local_controller
+
+    T = spec.remote_period
+    ld = spec.local_design
+    update: dict[str, object] = {"controllers": None, "integral_controllers": None}
+    if _is_integral(ld.W1):
+        update["W1"] = CONSTANT_W1
+    slow = spec.model_copy(update={"sampling": spec.sampling.model_copy(update={"T0": T, "N": 2}),
+                                   "local_design": ld.model_copy(update=update)})
+    syn = design_local_controllers(slow)
+    notes.append(f"remote-only: H-infinity controllers designed by the simulator at T = {T * 1e3:g} ms "
+                 f"(W1 = {slow.local_design.W1 if not _is_integral(slow.local_design.W1) else 'as the spec'}, "
+                 f"W2 = {ld.W2}, W3 = {ld.W3}) and run at T with no local loop and no network delay")
+    return slow, tuple(to_local_controller(a.name, d, slow) for a, d in zip(slow.actuators, syn))
 
 
 def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
@@ -118,16 +161,18 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         Unknown scenario, a scenario for the other plant kind, or a design
         without the remote level the scenario needs.
     """
+    name = scenario_of(name)
     if name in RUNTIME_SCENARIOS:
         from maglevctl.simulate.runtime_scenarios import build_runtime_scenario
 
         return build_runtime_scenario(name, spec, design)
     if name not in SCENARIOS:
-        # the paper's experiments; `simulate --help` lists the runtime scenarios too (kept out of this line,
-        # which tests/test_simulate.py pins)
-        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(SCENARIOS)}")
+        # the paper's experiments; `simulate --help` lists the runtime scenarios too
+        new = [*PAPER_NAMES, *(n for n in SCENARIOS if n not in PAPER_NAMES.values())]
+        raise InputFileError(f"unknown scenario '{name}'; choose one of {', '.join(new)} (older names, aliases for "
+                             f"one release: {', '.join(PAPER_NAMES.values())})")
     single = spec.platform.kind == "single"
-    if (name == "single") != single:
+    if name not in ANY_KIND and (name == "single") != single:
         need = "a single-maglev spec (platform.kind: single)" if name == "single" else "a platform spec (kind: rigid)"
         raise InputFileError(f"scenario '{name}' needs {need}; {spec.name} is kind '{spec.platform.kind}'")
     notes: list[str] = []
@@ -138,8 +183,11 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
                      "simulate it with --plant linear to see what that model predicts")
 
     def other(W1: float | DiscreteTF, what: str) -> tuple[LocalController, ...]:
-        notes.append(f"{what} local controllers designed by the simulator on a copy of the spec with "
-                     f"W1 = {W1 if not isinstance(W1, DiscreteTF) else f'({W1.num})/({W1.den})'}")
+        if _is_integral(W1) and spec.local_design.integral_controllers:
+            notes.append(f"{what} local controllers: the spec's local_design.integral_controllers (given, not designed)")
+        else:
+            notes.append(f"{what} local controllers designed by the simulator on a copy of the spec with "
+                         f"W1 = {W1 if not isinstance(W1, DiscreteTF) else f'({W1.num})/({W1.den})'}")
         return local_with_weight(spec, W1)
 
     if name == "single":
@@ -148,6 +196,11 @@ def build_scenario(name: str, spec: PlantSpec, design: Design) -> Scenario:
         variants = (Variant("integral W1", integ), Variant("W1 = 1", const))
     elif name == "local-only":
         variants = (Variant("local-only", own),)
+    elif name == "remote-only":
+        slow_spec, slow = remote_only_controllers(spec, notes)
+        T = slow_spec.sampling.T0
+        variants = (Variant(f"remote-only (T = {T * 1e3:g} ms)", slow, spec=slow_spec),
+                    Variant(f"local (T0 = {spec.sampling.T0 * 1e3:g} ms)", own))
     elif name == "local-only-integral":
         integ = own if own_integral else other(PAPER_INTEGRAL_W1, "integral-weight")
         variants = (Variant("local-only integral", integ),)
@@ -198,8 +251,11 @@ class ScenarioResult:
 def covers_paper_experiment(name: str, spec: PlantSpec, duration: float) -> bool:
     """True when ``spec`` is the paper's rig (its maglevs and mass) and ``duration`` spans the published experiment.
 
-    Only then is a scenario compared with the published outcome.
+    Only then is a scenario compared with the published outcome (and only a scenario the paper reports
+    an outcome of on the rig: not remote-only, whose rig outcome the simulator cannot show).
     """
+    if name not in PAPER_OUTCOME:
+        return False
     def close(a: float, b: float) -> bool:
         return math.isclose(a, b, rel_tol=PAPER_RIG_RTOL)
 
@@ -231,16 +287,17 @@ def run_scenario(
     The published outcome is compared (``agrees_with_paper``, and a note)
     only when :func:`covers_paper_experiment`; otherwise ``agrees_with_paper`` is None.
     """
-    sub = rk4_substeps(spec)
     out = []
     for v in scenario.variants:
-        exp = Experiment(spec=v.spec or spec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
+        vspec = v.spec if v.spec is not None else spec
+        sub = rk4_substeps(vspec)
+        exp = Experiment(spec=vspec, local=v.local, remote=v.remote, kalman=v.kalman, duration=duration,
                          plant_model=plant_model, noise=noise,
                          delay_trace=tuple(delay_trace) if delay_trace is not None and v.remote is not None else None,
                          delay_sampler=delay_sampler if v.remote is not None else None,
                          substeps=sub, label=v.label, **dict(v.settings))
         res = run_batch(exp, [0], seed, keep_traces=True)
-        out.append(VariantResult(v, exp, res, static_prediction(spec, v.local, v.remote, v.kalman)))
+        out.append(VariantResult(v, exp, res, static_prediction(vspec, v.local, v.remote, v.kalman)))
     notes = list(scenario.notes)
     if scenario.name in RUNTIME_SCENARIOS:
         from maglevctl.simulate.runtime_scenarios import runtime_notes
