@@ -542,6 +542,10 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes
             cands.append((np.linalg.cholesky(0.5 * (P + P.T)).T, f"sum of discrete Lyapunov equations at {rho}"))
         except (np.linalg.LinAlgError, ValueError):
             continue
+    if not cands:
+        # no candidate exists when some delay's loop is not Schur stable on its own (a mean-square or
+        # delay-dependent design may have one): the identity, whose contraction then proves nothing
+        return np.eye(dim), "the identity (no Lyapunov candidate: some delay's loop is not stable on its own)"
     best, score = 0, -np.inf
     nominal = [_max_norm(W, mats) for W, _ in cands]
     # the probes only for the candidates that contract best at nominal

@@ -60,8 +60,10 @@ list(APPEND unit_names ctl_runtime)
 unit(main_obj main.c)
 unit(startup_obj startup.c)
 
+# In the Makefile's link order (startup, main, the units), so that both builds lay out the same program.
 set(objects)
-foreach(name IN LISTS unit_names ITEMS main_obj startup_obj)
+set(link_order startup_obj main_obj ${unit_names})
+foreach(name IN LISTS link_order)
   list(APPEND objects $<TARGET_OBJECTS:${name}>)
 endforeach()
 add_executable(program ${objects})
