@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__version__ = "0.1.0"
+from maglevctl._version import __version__
 
 _API = ("load_spec", "design_local", "design_remote", "design_sha256", "verify", "codegen")
 _ERRORS = ("MaglevError", "SpecError", "InputFileError", "DesignError", "InfeasibleError", "ArgumentError",

@@ -174,7 +174,7 @@ def rig_lifted_pairs(integral: bool):
     A, B : dict[int, ndarray]
     """
     from maglevctl.local.closed_loop import local_closed_loop
-    from maglevctl.remote.lifting import augment_integral, lift_all, output_map
+    from maglevctl.lifted.lifting import augment_integral, lift_all, output_map
 
     rig = paper_rig()
     loop = local_closed_loop(rig.Ad, rig.Bd, rig.C, rig.controllers)

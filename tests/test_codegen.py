@@ -3,7 +3,7 @@
 Test designs are built here directly (the design-remote stage is not needed):
 real local H-infinity controllers from ``run_design_local`` on
 plants/triple_maglev.yaml, the lifted models from
-``maglevctl.remote.lifting.lift_dual_rate`` on the design's own local closed
+``maglevctl.lifted.lifting.lift_dual_rate`` on the design's own local closed
 loop, a remote gain F from an LQR on the d = 2 lifted pair (checked
 stabilising at every delay below; not an LMI design, which does not matter
 for rendering), and the Kalman gains from ``maglevctl.remote.kalman.design_kalman``
@@ -50,7 +50,7 @@ def full_design(integral: bool = False, c_int: tuple[tuple[float, ...], ...] | N
     from maglevctl.local.closed_loop import spectral_radius
     from maglevctl.domain.design import KalmanGains, RemoteController
     from maglevctl.remote.kalman import design_kalman
-    from maglevctl.remote.lifting import augment_integral, lift_dual_rate, output_map
+    from maglevctl.lifted.lifting import augment_integral, lift_dual_rate, output_map
 
     d = local_design()
     A0, B0, C0 = (d.local_closed_loop[k] for k in ("A0", "B0", "C0"))
@@ -471,7 +471,7 @@ def test_float_safety_numbers_match_an_independent_rebuild_from_the_spec():
     from maglevctl.export.render import controller_sos
     from maglevctl.local.closed_loop import spectral_radius
     from maglevctl.certify.float_safety import analyse_float_safety, round_float32
-    from maglevctl.remote.lifting import lift_dual_rate
+    from maglevctl.lifted.lifting import lift_dual_rate
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.local.design import local_only_analysis
 

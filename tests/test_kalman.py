@@ -18,7 +18,7 @@ from maglevctl.remote.kalman import (
     steady_state_kalman,
     steady_state_kalman_iterative,
 )
-from maglevctl.remote.lifting import lift_all, output_map
+from maglevctl.lifted.lifting import lift_all, output_map
 from maglevctl.domain.errors import DesignError
 from tests._rig import DELAYS, N, paper_rig
 

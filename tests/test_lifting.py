@@ -7,7 +7,7 @@ import pytest
 
 from tests._rig import DELAYS, N, paper_rig
 from maglevctl.local.closed_loop import local_closed_loop
-from maglevctl.remote.lifting import augment_integral, lift_all, lift_dual_rate, output_map
+from maglevctl.lifted.lifting import augment_integral, lift_all, lift_dual_rate, output_map
 from maglevctl.domain.errors import DesignError
 
 #: Lifting and simulation sum the same terms in another order; A0^N B0 entries

@@ -57,8 +57,8 @@ def _gcc() -> str:
 
 def test_dropout_mode_is_the_reference_held_for_a_whole_period():
     """late_pair against N fast steps of x+ = A0 x + B0 r with r held, for every delay's lifted pair."""
-    from maglevctl.remote.lifting import lift_dual_rate
-    from maglevctl.remote.policies import late_pair
+    from maglevctl.lifted.lifting import lift_dual_rate
+    from maglevctl.lifted.modes import late_pair
 
     rng = np.random.default_rng(16)
     n_chi, n, N = 7, 2, 4
@@ -74,6 +74,35 @@ def test_dropout_mode_is_the_reference_held_for_a_whole_period():
         A_late, B_late = late_pair(*lift_dual_rate(A0, B0, N, d))
         got = A_late @ np.concatenate([chi, r_held]) + B_late @ r_new  # r_new is never applied
         assert np.max(np.abs(got - expected)) <= LIFT_RTOL * np.max(np.abs(expected))
+
+
+def test_verify_and_design_remote_build_the_same_dropout_mode_as_a_held_reference(triple_spec, buffered_design):
+    """verify builds the dropout mode with the lifted layer's late_pair, but from its own lifted pairs
+    (the fast-rate simulation of certify.rebuild), design-remote from its closed-form lifting: both
+    against N steps of the stored fast loop chi+ = A0 chi + B0 r with r held, from every unit state."""
+    from maglevctl.certify.gates import MODEL_MATCH_RTOL
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.io.design_h5 import read_design
+    from maglevctl.lifted.modes import late_pair
+
+    design = read_design(buffered_design)
+    r = design.remote
+    A0, B0 = design.local_closed_loop["A0"], design.local_closed_loop["B0"]
+    n_chi, n = B0.shape
+    chi, held = np.eye(n_chi + n)[:, :n_chi].T, np.eye(n_chi + n)[:, n_chi:].T  # unit states, column blocks
+    X = np.zeros((n_chi, n_chi + n))
+    for j in range(n_chi + n):  # one period of the fast loop from each unit (chi, r_held)
+        x, u = chi[:, j].copy(), held[:, j]
+        for _ in range(r.N):
+            x = A0 @ x + B0 @ u
+        X[:, j] = x
+    expected = np.vstack([X, np.hstack([np.zeros((n, n_chi)), np.eye(n)])])
+    (d,) = r.delays
+    fam = simulate_lifted(triple_spec, design.local, [d])
+    A_verify, B_verify = late_pair(fam.A_star[d], fam.B_star[d])
+    scale = np.max(np.abs(expected))
+    assert np.max(np.abs(A_verify - expected)) <= MODEL_MATCH_RTOL * scale and not np.any(B_verify)
+    assert np.max(np.abs(r.A_late - expected)) <= MODEL_MATCH_RTOL * scale and not np.any(r.B_late)
 
 
 # ---------------------------------------------------------------------------- the slaves' buffer

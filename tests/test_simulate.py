@@ -23,8 +23,8 @@ from maglevctl.simulate.engine import (
     rk4_substeps,
     run_batch,
     run_generator,
-    static_prediction,
 )
+from maglevctl.lifted.prediction import static_prediction
 from tests.conftest import PLANTS
 
 #: Reference controller classes (BLAS dot products) against the batched

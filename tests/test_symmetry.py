@@ -148,7 +148,7 @@ def test_integral_action_on_an_over_actuated_platform_integrates_what_moves(four
     """n = 4: the gaps y = K3 J q span 3 dimensions, so with one integrator per gap (s+ = s - y)
     one integrator never moves: the augmented pair has an eigenvalue 1 no gain can shift (PBH
     rank test).  The integrators accumulate the 3 orthonormal combinations that move instead."""
-    from maglevctl.remote.lifting import augment_integral
+    from maglevctl.lifted.lifting import augment_integral
 
     spec, design, loop, fam = four
     n_psi = fam.A_star[1].shape[0]

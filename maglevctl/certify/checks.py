@@ -18,6 +18,10 @@ Conventions
   diagonal congruences, which are exact in floating point, so scaling never
   adds rounding error of its own.
 
+The floating-point Lyapunov check, the product-norm bound and mean-square
+stability are the shared stability mathematics of :mod:`maglevctl.lifted.stability`
+(design-remote uses them too), re-exported here.
+
 Which checks are proofs: :func:`lyapunov_check_exact` is (exact rational
 arithmetic on the stored doubles).  The others are floating-point estimates
 with explicit margins; their ``method`` says so.
@@ -30,18 +34,31 @@ from fractions import Fraction
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.sparse.linalg as spla
 
 from maglevctl.certify import exact
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.errors import ArgumentError, MaglevError
-from maglevctl.domain.linalg import balancing_scale, pow2, spectral_radius
+from maglevctl.domain.linalg import balancing_scale, spectral_radius
 from maglevctl.domain.linalg import spectral_radii as linalg_spectral_radii
 from maglevctl.domain.solvers import DEFAULT_GENERAL_SOLVERS
+from maglevctl.lifted.stability import (
+    FLOAT_LYAPUNOV_MARGIN,
+    PRODUCT_NORM_MARGIN,
+    lyapunov_check_float,
+    mean_square_stability,
+    product_norm_bound,
+)
+from maglevctl.lifted.stability import check_P as _check_P
+from maglevctl.lifted.stability import check_result as _result
+from maglevctl.lifted.stability import p_norm as _p_norm
+from maglevctl.lifted.stability import square_family as _square_family
+from maglevctl.lifted.stability import sym as _sym
 
 __all__ = [
     "FLOAT_LYAPUNOV_MARGIN",
+    "PRODUCT_NORM_MARGIN",
     "LMI_SOLVERS",
+    "product_norm_bound",
     "spectral_radii",
     "spectral_radius_check",
     "lyapunov_check_float",
@@ -51,41 +68,6 @@ __all__ = [
     "jsr_bounds",
     "out_of_grid_radii",
 ]
-
-#: Relative margin of the floating-point Lyapunov check: the smallest
-#: eigenvalue of ``P`` and of ``lam P - Acl' P Acl`` (after exact power-of-two
-#: Jacobi scaling) must exceed this times ``||P||_2``.  Reason: the computed
-#: eigenvalues of a symmetric matrix carry an absolute error of order
-#: ``n eps ||M||`` and forming ``Acl' P Acl`` adds ``n eps ||Acl||^2 ||P||``;
-#: with ``n <= ~100`` and scaled ``||Acl|| <= ~10`` that is below ``1e-11``, so
-#: ``1e-9`` leaves two decades of headroom while still accepting designs whose
-#: LMI was solved to the usual interior-point accuracy (~1e-8).
-FLOAT_LYAPUNOV_MARGIN = 1e-9
-
-#: Safety factor applied to the a-priori rounding bound ``n eps (lam + ||Acl||^2) ||P||``
-#: of the float check; the bound is a first-order estimate, the factor covers
-#: the constants dropped from it.
-ROUNDING_BOUND_FACTOR = 10.0
-
-#: A probability vector must sum to one within this: probabilities read from
-#: a spec with a few decimal digits (8.21 %, 72.3 %, 19.49 %) sum to one only
-#: to ~1e-12 in binary.
-PROBABILITY_SUM_TOLERANCE = 1e-9
-
-#: Largest state dimension for which mean-square stability uses the dense
-#: ``n^2 x n^2`` Kronecker matrix.  Dense ``eigvals`` costs ``O(n^6)``: 3 s at
-#: n = 21 and 7.5 s at n = 24 on the shared 2-core machine, against 0.03 s for
-#: ARPACK at n = 66, so only tiny systems (100 x 100 Kronecker) go dense.
-MSS_DENSE_MAX_DIM = 10
-
-#: Krylov subspace size for ARPACK in the mean-square check, and the larger
-#: one of the single retry when ARPACK does not converge.
-MSS_ARPACK_NCV = (20, 60)
-
-#: Relative tolerance requested from ARPACK for the dominant eigenvalue in the
-#: mean-square check; the verdict compares ``rho`` with 1, so 1e-10 is far
-#: below any margin that matters.
-MSS_ARPACK_TOL = 1e-10
 
 #: Interior-point solvers accepted by :func:`find_common_lyapunov`.
 LMI_SOLVERS = DEFAULT_GENERAL_SOLVERS
@@ -98,75 +80,6 @@ JSR_MAX_WORDS = 20000
 
 # --------------------------------------------------------------------------
 # helpers
-
-
-def _square_family(Acls: Mapping[int, np.ndarray]) -> dict[int, np.ndarray]:
-    if len(Acls) == 0:
-        raise ArgumentError("no closed-loop matrices given")
-    out: dict[int, np.ndarray] = {}
-    n: int | None = None
-    for d in sorted(Acls):
-        A = np.asarray(Acls[d], dtype=np.float64)
-        if A.ndim != 2 or A.shape[0] != A.shape[1]:
-            raise ArgumentError(f"Acl({d}) must be square, got shape {A.shape}")
-        if n is None:
-            n = A.shape[0]
-        elif A.shape[0] != n:
-            raise ArgumentError(f"Acl({d}) is {A.shape[0]}x{A.shape[0]}, expected {n}x{n}")
-        if not np.all(np.isfinite(A)):
-            raise ArgumentError(f"Acl({d}) has non-finite entries")
-        out[int(d)] = A
-    return out
-
-
-def _check_P(P: np.ndarray, n: int) -> np.ndarray:
-    P = np.asarray(P, dtype=np.float64)
-    if P.shape != (n, n):
-        raise ArgumentError(f"P must be {n}x{n}, got shape {P.shape}")
-    if not np.all(np.isfinite(P)):
-        raise ArgumentError("P has non-finite entries")
-    return P
-
-
-def _result(*, passed: bool, method: str, tolerances: Mapping[str, float] | None = None, **numbers: object) -> CheckResult:
-    """A :class:`CheckResult` from keyword numbers (what every check below returns)."""
-    return CheckResult(passed=bool(passed), method=method, tolerances=dict(tolerances or {}), numbers=numbers)
-
-
-def _sym(M: np.ndarray) -> np.ndarray:
-    return 0.5 * (M + M.T)
-
-
-def _p_norm(A: np.ndarray, P: np.ndarray) -> float:
-    """``||A||_P = sqrt(lambda_max(A' P A, P))`` (generalised symmetric eigenproblem)."""
-    w = sla.eigh(_sym(A.T @ P @ A), _sym(P), eigvals_only=True)
-    return float(np.sqrt(max(w[-1], 0.0)))
-
-
-#: A product-norm certificate (:func:`product_norm_bound`) must stay this far below 1 (relative):
-#: a 2-norm of a ~20 x 20 matrix is accurate to ~1e-15, so 1e-9 is rounding with room.
-PRODUCT_NORM_MARGIN = 1e-9
-
-
-def product_norm_bound(Acls: Mapping[int, np.ndarray], P: np.ndarray, length: int) -> float:
-    """``max_W ||W||_P^(1/length)`` over every product ``W`` of ``length`` members (an upper JSR bound).
-
-    Below 1, every switching sequence converges: an infinite product is a
-    product of length-``length`` blocks, each contracting the ``P``-norm by
-    this factor (to the power ``length``), times a bounded remainder.  It
-    certifies stability under arbitrary switching where ``P`` itself does not
-    decrease on every member (``length = 1``).  ``||W||_P = ||L' W L^-T||_2``
-    with ``P = L L'``.
-    """
-    mats = [np.asarray(A, dtype=np.float64) for _, A in sorted(Acls.items())]
-    L = np.linalg.cholesky(_sym(P))
-    tr = np.stack([sla.solve_triangular(L, (L.T @ A).T, lower=True).T for A in mats])  # L' A L^-T
-    level = tr
-    for _ in range(length - 1):
-        # every member times every product so far, as one stack (p^k matrices at length k)
-        level = np.matmul(tr[None, :], level[:, None]).reshape(-1, *tr.shape[1:])
-    # one batched SVD for the whole level instead of a 2-norm call per product
-    return float(np.max(np.linalg.svd(level, compute_uv=False)[:, 0])) ** (1.0 / length)
 
 
 # --------------------------------------------------------------------------
@@ -215,80 +128,6 @@ def spectral_radius_check(Acls: Mapping[int, np.ndarray], lam: float | None = No
         bound=bound,
         passed=all(r < bound for r in radii.values()),
         method="numpy.linalg.eigvals (LAPACK geev, balanced); strict comparison with bound",
-    )
-
-
-def lyapunov_check_float(
-    Acls: Mapping[int, np.ndarray],
-    P: np.ndarray,
-    lam: float,
-    margin: float = FLOAT_LYAPUNOV_MARGIN,
-) -> CheckResult:
-    """Floating-point check that ``P > 0`` and ``lam P - Acl' P Acl > 0`` for every delay.
-
-    The state is first scaled by ``D = diag(2^round(-log2(P_ii)/2))``: the
-    congruence ``D P D`` and the similarity ``D^-1 Acl D`` are exact in
-    binary floating point and do not change definiteness, and they bring the
-    diagonal of ``P`` to about 1 so that eigenvalues relative to ``||P||`` mean
-    something for amps-metres-volts states.
-
-    Parameters
-    ----------
-    Acls : Mapping[int, ndarray]
-    P : ndarray, shape (n, n)
-        Candidate Lyapunov matrix (symmetrised here).
-    lam : float
-        Decrease factor.
-    margin : float
-        Relative margin; see :data:`FLOAT_LYAPUNOV_MARGIN`.
-
-    Returns
-    -------
-    CheckResult
-        ``lam``; ``p_min_eig_rel`` (``lambda_min(P~)/||P~||_2``, ``P~`` the scaled
-        ``P``); ``decrease_min_eig_rel`` (d -> ``lambda_min(lam P~ - Acl~' P~ Acl~)/||P~||_2``);
-        ``rounding_bound_rel`` (d -> the a-priori rounding bound of that eigenvalue);
-        ``contraction`` (d -> ``||Acl(d)||_P``, below ``sqrt(lam)`` when the decrease holds).
-    """
-    fam = _square_family(Acls)
-    n = next(iter(fam.values())).shape[0]
-    P = _sym(_check_P(P, n))
-    eps = float(np.finfo(np.float64).eps)
-    diag = np.diag(P)
-    if np.any(diag <= 0):
-        # Not positive definite; no scaling is meaningful.
-        D = np.ones(n)
-    else:
-        D = pow2(1.0 / np.sqrt(diag))
-    Ps = P * D[:, None] * D[None, :]
-    norm_P = float(np.linalg.norm(Ps, 2))
-    if norm_P == 0.0:
-        raise ArgumentError("P is zero")
-    p_min = float(np.linalg.eigvalsh(Ps)[0]) / norm_P
-    p_bound = ROUNDING_BOUND_FACTOR * n * eps
-    ok = p_min > max(margin, p_bound)
-    dec: dict[int, float] = {}
-    bounds: dict[int, float] = {}
-    contraction: dict[int, float] = {}
-    for d, A in fam.items():
-        As = A / D[:, None] * D[None, :]
-        M = _sym(lam * Ps - As.T @ Ps @ As)
-        dec[d] = float(np.linalg.eigvalsh(M)[0]) / norm_P
-        bounds[d] = ROUNDING_BOUND_FACTOR * n * eps * (lam + float(np.linalg.norm(As, 2)) ** 2)
-        ok = ok and dec[d] > max(margin, bounds[d])
-        contraction[d] = _p_norm(As, Ps) if p_min > 0 else float("nan")
-    return _result(
-        lam=float(lam),
-        p_min_eig_rel=p_min,
-        decrease_min_eig_rel=dec,
-        rounding_bound_rel=bounds,
-        contraction=contraction,
-        passed=bool(ok),
-        method=(
-            "eigvalsh of P and of lam*P - Acl'*P*Acl after exact power-of-two Jacobi scaling of the "
-            "state, relative to ||P||_2; pass iff each exceeds max(margin, rounding bound)"
-        ),
-        tolerances={"margin_rel": float(margin), "rounding_bound_factor": ROUNDING_BOUND_FACTOR},
     )
 
 
@@ -443,85 +282,6 @@ def find_common_lyapunov(
     if not lyapunov_check_float(fam, P, lam).passed:
         return None
     return P
-
-
-def mean_square_stability(Acls: Mapping[int, np.ndarray], probs: Mapping[int, float]) -> CheckResult:
-    """Mean-square stability of ``x+ = Acl(d_k) x`` with ``d_k`` i.i.d., ``P(d_k = d) = p_d``.
-
-    ``E[x x']`` evolves by the linear map ``L(X) = sum_d p_d Acl(d) X Acl(d)'``,
-    whose matrix is ``sum_d p_d Acl(d) (x) Acl(d)``; the system is
-    mean-square stable iff its spectral radius is below 1.  For
-    ``n <= MSS_DENSE_MAX_DIM`` the Kronecker sum is formed and ``eigvals``
-    used; above, ARPACK (``scipy.sparse.linalg.eigs``, largest magnitude) runs
-    on the operator ``L`` applied to ``n x n`` matrices, ``O(|D| n^3)`` per
-    application and ``O(n^2)`` memory.  ``L`` maps the PSD cone into itself,
-    so its spectral radius is itself an eigenvalue (Krein-Rutman) and the
-    largest-magnitude eigenvalue is the right one to ask for.
-
-    Parameters
-    ----------
-    Acls : Mapping[int, ndarray]
-    probs : Mapping[int, float]
-        Probability of each delay; the keys must equal those of ``Acls``.
-
-    Returns
-    -------
-    CheckResult
-        ``probabilities`` (as given: they sum to 1 within
-        :data:`PROBABILITY_SUM_TOLERANCE` and ``rho`` is linear in their scale, so
-        they are not renormalised), ``spectral_radius``
-        (``rho(sum_d p_d Acl(d) (x) Acl(d))``); passed iff it is below 1.
-    """
-    fam = _square_family(Acls)
-    if set(probs) != set(fam):
-        raise ArgumentError(f"probabilities given for delays {sorted(probs)}, matrices for {sorted(fam)}")
-    p = {int(d): float(probs[d]) for d in sorted(probs)}
-    if any(not np.isfinite(v) or v < 0 for v in p.values()):
-        raise ArgumentError(f"probabilities must be finite and non-negative, got {p}")
-    total = sum(p.values())
-    if abs(total - 1.0) > PROBABILITY_SUM_TOLERANCE:
-        raise ArgumentError(f"probabilities sum to {total!r}, not 1")
-    n = next(iter(fam.values())).shape[0]
-    if n <= MSS_DENSE_MAX_DIM:
-        K = sum(p[d] * np.kron(A, A) for d, A in fam.items())
-        rho = spectral_radius(K)
-        method = "dense eigvals of sum_d p_d kron(Acl(d), Acl(d))"
-        tol: dict[str, float] = {}
-    else:
-        mats = [(p[d], A) for d, A in fam.items() if p[d] > 0]
-
-        def apply(v: np.ndarray) -> np.ndarray:
-            X = np.asarray(v).reshape(n, n)
-            Y = sum(w * (A @ X @ A.T) for w, A in mats)
-            return np.asarray(Y).ravel()
-
-        op = spla.LinearOperator((n * n, n * n), matvec=apply, dtype=np.float64)
-        v0 = np.eye(n).ravel()  # interior of the PSD cone: no component is missed
-        vals = None
-        for ncv in MSS_ARPACK_NCV:
-            try:
-                vals = spla.eigs(
-                    op,
-                    k=1,
-                    which="LM",
-                    v0=v0,
-                    ncv=min(ncv, n * n - 1),
-                    tol=MSS_ARPACK_TOL,
-                    maxiter=100 * n * n,
-                    return_eigenvectors=False,
-                )
-                break
-            except spla.ArpackNoConvergence:
-                continue
-        if vals is None:
-            raise MaglevError(
-                f"mean-square check: ARPACK did not converge on the {n * n}-dimensional second-moment operator"
-            )
-        rho = float(np.max(np.abs(vals)))
-        method = "ARPACK eigs (largest magnitude) on the operator X -> sum_d p_d Acl(d) X Acl(d)'"
-        tol = {"arpack_rel_tol": MSS_ARPACK_TOL}
-    tol["probability_sum"] = PROBABILITY_SUM_TOLERANCE
-    return _result(probabilities=p, spectral_radius=rho, passed=rho < 1.0, method=method, tolerances=tol)
 
 
 def _lyndon_words(k: int, n: int) -> Iterator[tuple[int, ...]]:

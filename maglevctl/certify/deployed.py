@@ -25,18 +25,19 @@ from maglevctl.certify import exact
 from maglevctl.certify.checks import (
     FLOAT_LYAPUNOV_MARGIN,
     HOW_EQUATION,
-    PRODUCT_NORM_MARGIN,
     common_lyapunov_cheap_first,
     lmi_would_run,
     lyapunov_check_float,
-    product_norm_bound,
     lyapunov_from_equations,
 )
+from maglevctl.certify.gates import MODEL_MATCH_RTOL, rel_diff
 from maglevctl.certify.rebuild import SimulatedFamily, simulate_lifted
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design, KalmanGains, RemoteController
 from maglevctl.domain.linalg import SWEEP_POINTS, frequency_peak, spectral_radius
 from maglevctl.domain.spec import PlantSpec
+from maglevctl.lifted import stability
+from maglevctl.lifted.stability import PRODUCT_LENGTHS, SwitchingStability
 
 __all__ = [
     "ROBUST_SEED",
@@ -164,81 +165,25 @@ def _scaled_identity(k: int, value: fmpq) -> fmpq_mat:
 #: the rig's deployable designs need an own P on 0 and 1 of 96 scenarios).
 ROBUST_OWN_P_BUDGET = 3
 
-#: Longest switching products whose P-norms :func:`switching_stability` tries (3^4 = 81 products of
-#: 21 x 21 matrices on the rig: milliseconds, against half a second for an LMI).
-PRODUCT_LENGTHS = 4
+def _own_lyapunov(lmi: bool) -> stability.OwnSearch:
+    """verify's own-P search: discrete Lyapunov equations, else an independent LMI (if ``lmi``)."""
 
-
-@dataclasses.dataclass(frozen=True)
-class SwitchingStability:
-    """Stability of one plant's closed loops under arbitrary delay switching (:func:`switching_stability`)."""
-
-    radii: dict[int, float]
-    pairs: dict[tuple[int, int], float]
-    lyapunov: CheckResult
-    own_P: Array | None
-    #: Shortest product length whose P-norms all contract (1: P decreases on every member;
-    #: None: no length up to PRODUCT_LENGTHS[-1] does).
-    product_length: int | None = None
-    #: Contraction per step asked for (1: stability).
-    rate: float = 1.0
-    #: Whether the own-P search went as far as the LMI (the Lyapunov equations gave no P).
-    own_lmi_tried: bool = False
-
-    @property
-    def passed(self) -> bool:
-        return (max(self.radii.values()) < self.rate and all(v < self.rate ** 2 for v in self.pairs.values())
-                and (self.product_length is not None or self.own_P is not None))
-
-    @property
-    def worst(self) -> float:
-        """Largest spectral radius of a closed loop or a delay-pair product."""
-        return max([*self.radii.values(), *self.pairs.values()])
-
-
-def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
-                        rate: float = 1.0, lmi: bool = True) -> SwitchingStability:
-    """rho(A_cl(d)) per delay, rho(A_cl(i) A_cl(j)) per pair, and a Lyapunov function decreasing on all.
-
-    The candidate is ``P`` (the design's ``X^-1``).  Where it does not
-    decrease on every closed loop, the ``P``-norms of every product of 2 to
-    :data:`PRODUCT_LENGTHS` closed loops (:func:`product_norm_bound`: an upper
-    bound of the joint spectral radius, so a proof); where they do not all
-    contract, the plant's own P from discrete Lyapunov equations or an
-    independent LMI (:func:`common_lyapunov_cheap_first`), accepted only if it
-    passes the same float check (``own=False``: only ``P`` and its products).
-    ``rate`` < 1 asks for more than stability: the radii and the products'
-    P-norm contraction per step below ``rate`` (the own-P search keeps 1).
-    """
-    delays = sorted(Acl)
-    radii = {d: spectral_radius(Acl[d]) for d in delays}
-    pairs = {(i, j): spectral_radius(Acl[i] @ Acl[j]) for i in delays for j in delays if i < j}
-    lyap = lyapunov_check_float(Acl, P, 1.0)
-    search_own, own, lmi_tried = own, None, False
-    length = 1 if lyap.passed else None
-    if rate < 1.0:
-        length = 1 if product_norm_bound(Acl, P, 1) < rate * (1.0 - PRODUCT_NORM_MARGIN) else None
-    if length is None and max(radii.values()) < rate:
-        for k in range(2, PRODUCT_LENGTHS + 1):
-            try:
-                if product_norm_bound(Acl, P, k) < rate * (1.0 - PRODUCT_NORM_MARGIN):
-                    length = k
-                    break
-            except np.linalg.LinAlgError:
-                break
-    if length is None and search_own and max(radii.values()) < 1.0 and all(v < 1.0 for v in pairs.values()):
-        # The design's common P need not be this plant's certificate: switching stability of the
-        # plant holds if any P decreases on all its closed loops (Lyapunov equations, float-checked).
+    def search(Acl: Mapping[int, Array], P: Array) -> tuple[Array | None, bool]:
         try:
             own, how = common_lyapunov_cheap_first(Acl, 1.0, lmi=lmi)
         except Exception:  # noqa: BLE001 - a solver failure means "no certificate found"
             own, how = None, ""
         # the LMI ran unless the equations gave a P first (or it was not allowed, or the family is too large)
-        lmi_tried = how != HOW_EQUATION and lmi_would_run(P.shape[0], lmi)
-        if own is not None and not lyapunov_check_float(Acl, own, 1.0).passed:
-            own = None
-    return SwitchingStability(radii=radii, pairs=pairs, lyapunov=lyap, own_P=own, product_length=length,
-                              rate=rate, own_lmi_tried=lmi_tried)
+        return own, how != HOW_EQUATION and lmi_would_run(P.shape[0], lmi)
+
+    return search
+
+
+def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
+                        rate: float = 1.0, lmi: bool = True) -> SwitchingStability:
+    """:func:`maglevctl.lifted.stability.switching_stability` with verify's own-P search
+    (:func:`common_lyapunov_cheap_first`; ``own=False``: only ``P`` and its products)."""
+    return stability.switching_stability(Acl, P, rate=rate, own_search=_own_lyapunov(lmi) if own else None)
 
 
 def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPLES,
@@ -439,7 +384,6 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
         of the BRL matrix, worst delay); ``static_offset_bound_m`` (= gamma: the
         offset under the spec's load, in metres, per gap).
     """
-    from maglevctl.certify.stage import MODEL_MATCH_RTOL, _rel_diff
 
     r = design.remote
     assert r is not None
@@ -454,7 +398,7 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
     if k is None:
         problems.append("E_w has no channel named 'load'")
     else:
-        load_diff = _rel_diff(E[:, k], fam.load_input(_gain_map(r)))
+        load_diff = rel_diff(E[:, k], fam.load_input(_gain_map(r)))
         if not load_diff <= MODEL_MATCH_RTOL:
             problems.append(f"E_w's load column differs from the rebuilt one (relative difference {load_diff:.3g})")
     A, B = fam.pairs(_gain_map(r))

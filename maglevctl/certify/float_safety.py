@@ -24,7 +24,7 @@ from scipy.optimize import linear_sum_assignment
 
 from maglevctl.local.closed_loop import local_closed_loop, spectral_radius
 from maglevctl.domain.design import Array, LocalController, RemoteController
-from maglevctl.remote.lifting import augment_integral, lift_dual_rate
+from maglevctl.lifted.lifting import augment_integral, lift_dual_rate
 from maglevctl.domain.errors import DesignError
 
 __all__ = [

@@ -24,16 +24,26 @@ proposal of a Lyapunov matrix (docs/policies.md).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import fields, replace
 from fractions import Fraction
 from typing import Any
 
 import numpy as np
 
+from maglevctl.certify import exact
+from maglevctl.certify.gates import DEFAULT_REQUIRED, STATE_FEEDBACK_REQUIRED
+from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, RemoteController
+from maglevctl.lifted.modes import (
+    checked_late_probability,
+    design_modes,
+    late_key,
+    late_pair,
+    late_pair_augmented,
+)
+from maglevctl.lifted.stability import mean_square_stability
 
 #: Stored and rebuilt dropout modes must agree to this relative tolerance (same formula, same doubles
-#: up to rounding; as certify.stage.MODEL_MATCH_RTOL).
+#: up to rounding; as certify.gates.MODEL_MATCH_RTOL).
 LATE_MATCH_RTOL = 1e-9
 
 #: The tolerated late probability is bisected to this absolute resolution.
@@ -44,30 +54,10 @@ LATE_TOLERANCE_RESOLUTION = 1e-3
 MS_EQUATION_MAX_STATES = 40
 
 
-def restrict_family(fam: Any, r: RemoteController) -> tuple[Any, list[str]]:
-    """A lifted family (rebuilt, :class:`maglevctl.certify.rebuild.SimulatedFamily`, or design-side,
-    :class:`maglevctl.remote.family.LiftedFamily`) restricted to the design's delays: all of them
-    (gridded) or d_max (buffered)."""
-    if r.policy != "buffered":
-        return fam, []
-    d = max(fam.A_star)
-    problems = [] if tuple(r.delays) == (d,) else [
-        f"a buffered design must hold the largest delay {d} alone, it holds {list(r.delays)}"]
-
-    def keep(m: Mapping[int, Array]) -> dict[int, Array]:
-        return {k: v for k, v in m.items() if k == d}
-
-    # per-delay maps of either family: rebuilt (G, H: voltage maps) or design-side (A_aug, B_aug)
-    per_delay = {f.name for f in fields(fam)} & {"A_star", "B_star", "A_aug", "B_aug", "G", "H"}
-    return replace(fam, **{name: keep(getattr(fam, name)) for name in per_delay}), problems
-
-
 def required_for(r: RemoteController, required: tuple[str, ...]) -> tuple[str, ...]:
     """The gate of this design: a named gate (the deployed default or the state-feedback one) with the
     checks its policy, objective and certificate need instead of the worst-case common-P ones; any other
     ``--require`` is kept as given."""
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, STATE_FEEDBACK_REQUIRED
-
     if tuple(required) not in (tuple(DEFAULT_REQUIRED), tuple(STATE_FEEDBACK_REQUIRED)):
         return tuple(required)
     out = list(required)
@@ -105,8 +95,6 @@ def mean_square_equation(Acls: Mapping[int, Array], probs: Mapping[int, float], 
 def mean_square_exact(Acls_exact: Mapping[int, Any], probs: Mapping[int, float], P: Array,
                       lam: Fraction | float) -> dict[str, Any]:
     """Exactly decide ``P > 0`` and ``lam P - sum_m p_m Acl_m' P Acl_m > 0`` (p_m the exact values of the doubles)."""
-    from maglevctl.certify import exact
-
     Pq = exact.prepare_lyapunov_matrix(np.asarray(P, dtype=np.float64))
     p_res = exact.is_positive_definite_exact(Pq)
     lam_q = exact.to_fmpq(lam)
@@ -124,17 +112,12 @@ def mean_square_exact(Acls_exact: Mapping[int, Any], probs: Mapping[int, float],
 
 
 def _second_moment_radius(Acls: Mapping[int, Array], probs: Mapping[int, float]) -> float:
-    from maglevctl.certify.checks import mean_square_stability
-
     return float(mean_square_stability(Acls, probs)["spectral_radius"])
 
 
 def late_packet_check(r: RemoteController, fam: Any, Acl_on_time: Array, Acl_on_time_exact: Any,
                       late_probability: float) -> dict[str, Any]:
     """The buffered policy's dropout mode: rebuilt, mean-square stable with the on-time mode, exactly."""
-    from maglevctl.certify import exact
-    from maglevctl.remote.policies import checked_late_probability, late_key, late_pair, late_pair_augmented
-
     d = max(fam.A_star)
     problems: list[str] = []
     A_late, B_late = late_pair(fam.A_star[d], fam.B_star[d])
@@ -185,8 +168,6 @@ def late_packet_check(r: RemoteController, fam: Any, Acl_on_time: Array, Acl_on_
 def mean_square_exact_check(r: RemoteController, modes: Mapping[int, Array], modes_exact: Mapping[int, Any],
                             probs: Mapping[int, float], T: float) -> dict[str, Any]:
     """The mean-square objective's claim: decay of E[Psi' P Psi] by exp(-2 theta T), exactly."""
-    from maglevctl.certify import exact
-
     lam_q = exact.decay_factor_lower_bound(r.theta, T)
     rho = _second_moment_radius(modes, probs)
     P = _sym(np.linalg.inv(r.X))
@@ -213,8 +194,6 @@ def mean_square_exact_check(r: RemoteController, modes: Mapping[int, Array], mod
 def delay_dependent_check(r: RemoteController, Acls: Mapping[int, Array], Acls_exact: Mapping[int, Any],
                           T: float) -> dict[str, Any]:
     """The delay-dependent certificate: P_i > 0 and lam P_i - Acl(i)' P_j Acl(i) > 0 for every pair, exactly."""
-    from maglevctl.certify import exact
-
     lam_q = exact.to_fmpq(exact.decay_factor_lower_bound(r.theta, T))
     problems: list[str] = []
     if set(r.X_delay) != set(Acls):
@@ -253,9 +232,6 @@ def delay_dependent_check(r: RemoteController, Acls: Mapping[int, Array], Acls_e
 def policy_checks(r: RemoteController, fam: Any, Acls: Mapping[int, Array], Acls_exact: Mapping[int, Any],
                   T: float, spec: Any) -> dict[str, Any]:
     """Every check this design's policy, objective and certificate call for (empty for the defaults)."""
-    from maglevctl.certify import exact
-    from maglevctl.remote.policies import design_modes
-
     out: dict[str, Any] = {}
     if r.policy == "buffered":
         d = max(Acls)
@@ -270,6 +246,4 @@ def policy_checks(r: RemoteController, fam: Any, Acls: Mapping[int, Array], Acls
         out["mean_square_exact"] = mean_square_exact_check(r, modes, modes_exact, pm, T)
     if r.certificate == "delay-dependent":
         out["lyapunov_delay_dependent"] = delay_dependent_check(r, Acls, Acls_exact, T)
-    from maglevctl.domain.checks import CheckResult
-
     return {name: CheckResult(**entry) for name, entry in out.items()}

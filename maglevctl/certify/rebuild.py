@@ -1,7 +1,7 @@
 """The lifted model rebuilt by a fast-rate simulation, independently of design-remote's lifting code.
 
 design-remote lifts the local closed loop with closed formulas (powers and
-sums of A0, :mod:`maglevctl.remote.lifting`).  verify does not reuse them: it
+sums of A0, :mod:`maglevctl.lifted.lifting`).  verify does not reuse them: it
 simulates one slow period of the *fast-rate* loop, step by step, as the rig
 runs it (the method: ``docs/verify.md``):
 

@@ -25,45 +25,21 @@ import numpy as np
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.certify.rebuild import SimulatedFamily
+from maglevctl.lifted.lifting import integrator_map
+from maglevctl.lifted.modes import restrict_family
 from maglevctl.network.grid import design_grid
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec import LoadedSpec, PlantSpec, sha256_text, validate_spec
-
-#: Stored and recomputed model matrices must agree entry by entry to this
-#: relative tolerance.  The two come from different computations (design-remote's
-#: lifting formulas, verify's fast-rate simulation), each within a few hundred
-#: eps of the exact matrix, so anything above 1e-9 means the file or the spec
-#: changed.
-MODEL_MATCH_RTOL = 1e-9
-
-#: Entries below this fraction of a matrix's largest entry are compared
-#: against that floor instead of their own magnitude: such entries come out of
-#: cancellations (sums of terms near the largest ones), whose rounding is of
-#: order eps times the largest entry, not eps times their own size (measured:
-#: 3e-16 of the largest entry on a 4-maglev rig, 1e-3 relative to the entry
-#: itself).  At 1e-4 the absolute tolerance there is 1e-13 of the largest
-#: entry, 300 times the rounding.
-MODEL_MATCH_FLOOR = 1e-4
-
-#: Longest switching products enumerated for the JSR lower bound.
-JSR_MAX_LENGTH = 6
-
-#: Checks that gate the verdict unless --require says otherwise.  What they
-#: prove (docs/verify.md): model_match, spectral_radius, lyapunov_exact and
-#: mean_square the nominal state-feedback loop (lyapunov_exact in exact
-#: arithmetic); attenuation and amplitude exact certificates of the nominal
-#: state-feedback loop; observer the nominal output-feedback loop (runtime
-#: predictor, switching delays: stability only); robust a *sample* of the
-#: uncertainty set (seeded draws and one-at-a-time face points), state
-#: feedback, in floating point.  Not a proof over the whole uncertainty box.
-DEFAULT_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square",
-                    "robust", "attenuation", "amplitude", "observer")
-
-#: The schema-1 gate: the state-feedback certificate alone (for designs made before schema 2).
-STATE_FEEDBACK_REQUIRED = ("model_match", "spectral_radius", "lyapunov_exact", "mean_square")
-
+from maglevctl.certify.gates import (
+    DEFAULT_REQUIRED,
+    JSR_MAX_LENGTH,
+    MODEL_MATCH_FLOOR,
+    MODEL_MATCH_RTOL,
+    STATE_FEEDBACK_REQUIRED,
+    rel_diff,
+)
 
 @dataclass(frozen=True)
 class Verification:
@@ -77,17 +53,6 @@ class Verification:
     def checks(self) -> dict[str, SimpleNamespace]:
         """Check name -> its certificate entry with attribute access (``.passed``, ``.numbers``, ...)."""
         return {c["name"]: SimpleNamespace(**c) for c in self.certificate["checks"]}
-
-
-def _rel_diff(a: Array, b: Array) -> float:
-    """Largest entrywise difference relative to each recomputed entry (floored, see MODEL_MATCH_FLOOR)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if a.shape != b.shape:
-        return float("inf")
-    if b.size == 0:
-        return 0.0
-    floor = MODEL_MATCH_FLOOR * max(float(np.max(np.abs(b))), 1e-300)
-    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), floor)))
 
 
 def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> tuple[CheckResult, SimulatedFamily]:
@@ -105,40 +70,36 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
         raise InputFileError("design file has no /local controllers; run design-local first")
     r = design.remote
     assert r is not None
-    from maglevctl.certify.policies import restrict_family
-
     # buffered: the d_max pair alone
     fam, policy_problems = restrict_family(simulate_lifted(spec, design.local, design_grid(spec).delays), r)
     problems += policy_problems
     diffs: dict[str, float] = {}
     if design.local_closed_loop is not None:
-        diffs["local/closed_loop/A0"] = _rel_diff(design.local_closed_loop["A0"], fam.A0)
+        diffs["local/closed_loop/A0"] = rel_diff(design.local_closed_loop["A0"], fam.A0)
         if "C0" in design.local_closed_loop:
-            diffs["local/closed_loop/C0"] = _rel_diff(design.local_closed_loop["C0"], fam.C_star[:, :fam.A0.shape[0]])
+            diffs["local/closed_loop/C0"] = rel_diff(design.local_closed_loop["C0"], fam.C_star[:, :fam.A0.shape[0]])
         if "B0" in design.local_closed_loop:
             # One fast step from rest with a unit reference: the B* of d = 0 over one step.
-            diffs["local/closed_loop/B0"] = _rel_diff(design.local_closed_loop["B0"], fam.B0)
+            diffs["local/closed_loop/B0"] = rel_diff(design.local_closed_loop["B0"], fam.B0)
     if set(r.A_star) != set(fam.A_star):
         problems.append(f"stored delays {sorted(r.A_star)} differ from the spec's {sorted(fam.A_star)}")
     aug_A, aug_B = fam.pairs(r.integrator_map) if r.integral else ({}, {})
     for d in sorted(set(r.A_star) & set(fam.A_star)):
-        diffs[f"remote/A_star/{d}"] = _rel_diff(r.A_star[d], fam.A_star[d])
-        diffs[f"remote/B_star/{d}"] = _rel_diff(r.B_star[d], fam.B_star[d])
+        diffs[f"remote/A_star/{d}"] = rel_diff(r.A_star[d], fam.A_star[d])
+        diffs[f"remote/B_star/{d}"] = rel_diff(r.B_star[d], fam.B_star[d])
         if r.integral:
-            diffs[f"remote/A_aug/{d}"] = _rel_diff(r.A_aug[d], aug_A[d])
-            diffs[f"remote/B_aug/{d}"] = _rel_diff(r.B_aug[d], aug_B[d])
-    diffs["remote/C_star"] = _rel_diff(r.C_star, fam.C_star)
+            diffs[f"remote/A_aug/{d}"] = rel_diff(r.A_aug[d], aug_A[d])
+            diffs[f"remote/B_aug/{d}"] = rel_diff(r.B_aug[d], aug_B[d])
+    diffs["remote/C_star"] = rel_diff(r.C_star, fam.C_star)
     if r.integral:
         # Which gap combinations to integrate is a definition (the outputs' range), not a lifting: the
         # one definition is lifting.integrator_map, applied to the rebuilt output map.
-        from maglevctl.remote.lifting import integrator_map
-
         got = integrator_map(fam.C_star)
         mine = np.eye(fam.C_star.shape[0]) if got is None else got
         if r.integrator_map.shape != mine.shape:
             problems.append(f"remote/C_int has shape {r.integrator_map.shape}, the spec needs {mine.shape}")
         else:
-            diffs["remote/C_int"] = _rel_diff(r.integrator_map, mine)
+            diffs["remote/C_int"] = rel_diff(r.integrator_map, mine)
     for name, v in sorted(diffs.items()):
         if not v <= MODEL_MATCH_RTOL:
             problems.append(f"{name} differs from the recomputed matrix (relative difference {v:.3g})")
@@ -178,7 +139,7 @@ def verify_design(
     -------
     Verification
     """
-    from maglevctl import __version__
+    from maglevctl._version import __version__
     from maglevctl.certify import checks as certify
     from maglevctl.certify import deployed, exact
     from maglevctl.certify.rebuild import simulate_lifted

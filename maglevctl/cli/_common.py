@@ -43,7 +43,7 @@ EXIT_INTERRUPTED = 130
 
 def stamped(payload: Any) -> Any:
     """``payload`` (a JSON object) with ``maglevctl_version`` and ``schema`` added; other values as they are."""
-    from maglevctl import __version__
+    from maglevctl._version import __version__
 
     if not isinstance(payload, dict):
         return payload

@@ -32,7 +32,7 @@ def check_command(plant: Path, loaded: Any = None) -> dict[str, Any]:
     ``pipeline`` writes this document as check.json (``maglevctl_version``
     marks it as maglevctl's).
     """
-    from maglevctl import __version__
+    from maglevctl._version import __version__
     from maglevctl.cli.format import complex_list
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.plant.analysis import summarise

@@ -224,7 +224,7 @@ def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
     """Centre-of-mass gap offset [m] the linear model predicts under the spec's load, per delay."""
     if spec.disturbances.load is None:
         return None
-    from maglevctl.simulate.engine import static_prediction
+    from maglevctl.lifted.prediction import static_prediction
 
     p = static_prediction(spec, design.local, design.remote, design.kalman)
     return {"local_only": p.local_only_z, "hierarchical": {str(d): z for d, z in sorted(p.hierarchical_z.items())}}

@@ -12,7 +12,7 @@ import os
 # environment variable set here: the Python API gets the same limit.
 import typer
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.cli._common import STATE, OneLineGroup
 
 app = typer.Typer(

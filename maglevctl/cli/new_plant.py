@@ -86,7 +86,7 @@ def new_plant(
     def body() -> None:
         import shlex
 
-        from maglevctl import __version__
+        from maglevctl._version import __version__
         from maglevctl.io.atomic import atomic_write_text
         from maglevctl.plant.generator import PolygonOptions, polygon_plant, render_plant_yaml
         from maglevctl.domain.errors import OutputError

@@ -121,7 +121,7 @@ class RemoteController:
     #: Decay rate [1/s] the written (F, X) certifies by design-remote's own check.
     theta_certified: float = float("nan")
     #: Integrated output combinations, s_{k+1} = s_k - C_int y_k (None: every output,
-    #: C_int = I); see :func:`maglevctl.remote.lifting.integrator_map`.
+    #: C_int = I); see :func:`maglevctl.lifted.lifting.integrator_map`.
     C_int: Array | None = None
     # -- deployable design (docs/remote-design.md); None in designs made before it --
     #: Bound on ||T_zw(d)||_inf [m per unit w] of the lifted closed loop, every delay and design scenario.
@@ -154,7 +154,7 @@ class RemoteController:
     #: per delay, checked on every delay pair; ``X`` then holds X_delay of the most probable delay).
     certificate: str = "common"
     X_delay: dict[int, Array] = field(default_factory=dict)
-    #: Buffered policy: the dropout mode on Psi (remote/policies.late_pair), keyed N among the modes.
+    #: Buffered policy: the dropout mode on Psi (lifted/modes.late_pair), keyed N among the modes.
     A_late: Array | None = None
     B_late: Array | None = None
 
@@ -165,7 +165,7 @@ class RemoteController:
 
     def mode_pair(self, d: int) -> tuple[Array, Array]:
         """(A*(d), B*(d)) of a period with delay d; under the buffered policy d = N is the dropout mode
-        (previous reference held for the period, remote/policies.late_pair)."""
+        (previous reference held for the period, lifted/modes.late_pair)."""
         if self.policy == "buffered" and d == self.N and self.A_late is not None and self.B_late is not None:
             return self.A_late, self.B_late
         return self.A_star[d], self.B_star[d]

@@ -38,8 +38,7 @@ from typing import Any
 
 import numpy as np
 
-import maglevctl
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.domain.design import Array, Design, LocalController
 from maglevctl.certify.float_safety import FloatSafetyReport, analyse_float_safety
 from maglevctl.domain.errors import DesignError, GateError, InputFileError
@@ -91,7 +90,7 @@ def template_dir() -> Path:
     package-dir mapping); a source checkout or an editable install reads it
     where it lives, beside the package.
     """
-    package = Path(maglevctl.__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     for candidate in (package / "templates", package.parent / "templates"):
         if (candidate / "c_local.h.j2").is_file():
             return candidate

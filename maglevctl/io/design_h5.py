@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.io.atomic import atomic_path
 from maglevctl.domain.design import Design, KalmanGains, LocalController, RemoteController
 from maglevctl.domain.errors import InputFileError

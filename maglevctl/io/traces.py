@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.io.atomic import atomic_path
 from maglevctl.plant.model import state_names
 from maglevctl.simulate.scenarios import ScenarioResult

@@ -36,6 +36,8 @@ import numpy as np
 
 from maglevctl.domain.design import Design
 from maglevctl.domain.spec import PlantSpec
+from maglevctl.lifted.modes import design_modes, restrict_family
+from maglevctl.lifted.stability import mean_square_stability
 
 #: Rows of the comparison: (policy, objective, certificate).  The delay-dependent certificate is left
 #: out: its LMIs go through a general conic solver, minutes per solve on the rig, and on the rig it did
@@ -63,9 +65,6 @@ SETTLE_SEED = 0
 
 def _modes(spec: PlantSpec, r: Any, fam: Any) -> tuple[dict, dict]:
     """Closed loops of the row's i.i.d. modes and their probabilities, on the spec's (or a scenario's) family."""
-    from maglevctl.certify.policies import restrict_family
-    from maglevctl.remote.policies import design_modes
-
     fam, _ = restrict_family(fam, r)
     A, B = fam.pairs(r.integral)
     C_s = (fam.integrator_map @ fam.C_star) if r.integral else None
@@ -75,7 +74,6 @@ def _modes(spec: PlantSpec, r: Any, fam: Any) -> tuple[dict, dict]:
 
 def mean_square_rate(spec: PlantSpec, design: Design) -> float:
     """Mean-square decay rate [1/s] of the design's gain under its policy's modes."""
-    from maglevctl.certify.checks import mean_square_stability
     from maglevctl.local.design import local_loop_of
     from maglevctl.remote.family import lift_design
 
@@ -87,7 +85,6 @@ def mean_square_rate(spec: PlantSpec, design: Design) -> float:
 
 def robust_share(spec: PlantSpec, design: Design, samples: int = ROBUST_SAMPLES, seed: int = ROBUST_SEED) -> float:
     """Fraction of sampled plants whose closed loops are stable at every mode and every pair of modes."""
-    from maglevctl.certify.checks import mean_square_stability
     from maglevctl.local.design import local_loop_of
     from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
     from maglevctl.remote.family import lift_design
@@ -136,7 +133,7 @@ def compare_policies(spec: PlantSpec, design: Design, *, integral: bool | None =
     """Design every row of ``rows`` and measure it (see the module docstring); JSON-ready dicts."""
     from maglevctl.domain.controllers import most_probable_delay
     from maglevctl.remote.stage import run_design_remote
-    from maglevctl.simulate.engine import static_prediction
+    from maglevctl.lifted.prediction import static_prediction
 
     out = []
     for policy, objective, certificate in rows:

@@ -34,8 +34,9 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import DesignError
-from maglevctl.remote.lmi import CHECK_REL_MARGIN, X_COND_FLOOR
+from maglevctl.remote.lmi import CHECK_REL_MARGIN, THETA_CAP_CONTRACTION, X_COND_FLOOR, balance_scale, design_rate
 from maglevctl.remote.mean_square import CLARABEL_OPTIONS
+from maglevctl.remote.rate_search import search_rate
 
 Array = np.ndarray
 
@@ -171,16 +172,12 @@ def design_delay_dependent_gain(
     InfeasibleError
         If nothing is certified at ``start`` (nor at 0).
     """
-    from maglevctl.remote.lmi import THETA_CAP_CONTRACTION, design_rate
-    from maglevctl.remote.mean_square import _balance
-    from maglevctl.remote.policies import search_rate
-
     ds = sorted(A_stars)
     if set(B_stars) != set(ds):
         raise DesignError(f"A_stars and B_stars have different delays: {ds} vs {sorted(B_stars)}")
     A_list = [np.asarray(A_stars[d], dtype=float) for d in ds]
     B_list = [np.asarray(B_stars[d], dtype=float) for d in ds]
-    D = _balance(A_list, B_list)
+    D = balance_scale(A_list, B_list)
     As = [A / D[:, None] * D[None, :] for A in A_list]
     Bs = [B / D[:, None] for B in B_list]
     lmis = _PairLMIs(As, Bs)

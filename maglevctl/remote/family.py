@@ -35,7 +35,7 @@ class LiftedFamily:
 
 def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     """A*(d), B*(d) for every delay of the spec (docs/method.md §4.1) and the integral augmentation."""
-    from maglevctl.remote.lifting import (
+    from maglevctl.lifted.lifting import (
         augment_integral,
         integrator_map,
         lift_dual_rate,

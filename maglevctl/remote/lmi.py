@@ -305,7 +305,7 @@ def certified_decay(
 # --------------------------------------------------------------------------
 
 
-def _balance(A_list: list[np.ndarray], B_list: list[np.ndarray]) -> np.ndarray:
+def balance_scale(A_list: list[np.ndarray], B_list: list[np.ndarray]) -> np.ndarray:
     S = sum(np.abs(A) for A in A_list) + sum(np.abs(B) @ np.abs(B).T for B in B_list)
     _, (scale, _perm) = matrix_balance(S, permute=False, separate=True)
     return np.asarray(scale, dtype=float)
@@ -348,7 +348,7 @@ class _Search:
 
     def __init__(self, A_list, B_list, T, solver, on_step):
         self.T = T
-        self.D = _balance(A_list, B_list)
+        self.D = balance_scale(A_list, B_list)
         Dinv = 1.0 / self.D
         # Exact in floating point: D holds powers of two.
         self.As = [Dinv[:, None] * A * self.D[None, :] for A in A_list]

@@ -36,7 +36,9 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import DesignError
-from maglevctl.remote.lmi import CHECK_REL_MARGIN, X_COND_FLOOR
+from maglevctl.lifted.modes import probabilities_of
+from maglevctl.remote.lmi import CHECK_REL_MARGIN, THETA_CAP_CONTRACTION, X_COND_FLOOR, balance_scale, design_rate
+from maglevctl.remote.rate_search import search_rate
 
 Array = np.ndarray
 
@@ -153,12 +155,6 @@ class _MeanSquareLMI:
         return np.array(self.X.value), np.array(self.M.value)
 
 
-def _balance(A_list: list[Array], B_list: list[Array]) -> Array:
-    from maglevctl.remote.lmi import _balance as balance
-
-    return balance(A_list, B_list)
-
-
 def design_mean_square_gain(
     A_stars: Mapping[int, Array],
     B_stars: Mapping[int, Array],
@@ -196,16 +192,13 @@ def design_mean_square_gain(
     InfeasibleError
         If no gain is certified at ``start``.
     """
-    from maglevctl.remote.lmi import THETA_CAP_CONTRACTION, design_rate
-    from maglevctl.remote.policies import probabilities_of, search_rate
-
     ds = sorted(A_stars)
     if set(B_stars) != set(ds):
         raise DesignError(f"A_stars and B_stars have different delays: {ds} vs {sorted(B_stars)}")
     p = probabilities_of(probs, ds)
     A_list = [np.asarray(A_stars[d], dtype=float) for d in ds]
     B_list = [np.asarray(B_stars[d], dtype=float) for d in ds]
-    D = _balance(A_list, B_list)
+    D = balance_scale(A_list, B_list)
     As = [A / D[:, None] * D[None, :] for A in A_list]
     Bs = [B / D[:, None] for B in B_list]
     lmi = _MeanSquareLMI(As, Bs, [p[d] for d in ds])

@@ -28,19 +28,29 @@ observer predicts with A_late after a late period.  The dropout mode is keyed
 ``N`` (the packet is applied no earlier than the next period) wherever modes
 are keyed by delay.
 
-This module also holds the one rate search the mean-square and the
-delay-dependent designs share (:func:`search_rate`).
+The modes themselves are built in :mod:`maglevctl.lifted.modes` (verify builds
+them there too); this module chooses and combines them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from maglevctl.domain.errors import DesignError, InfeasibleError
-from maglevctl.domain.lattice import RateLattice
+from maglevctl.domain.errors import DesignError
+from maglevctl.lifted.modes import (
+    LATE_PROBABILITY_CHECKED_MIN,
+    buffered_pairs,
+    checked_late_probability,
+    design_modes,
+    late_key,
+    late_pair,
+    late_pair_augmented,
+    probabilities_of,
+    stochastic_modes,
+)
 
 Array = np.ndarray
 
@@ -51,8 +61,6 @@ __all__ = [
     "late_pair",
     "late_pair_augmented",
     "late_key",
-    "RateSearch",
-    "search_rate",
 ]
 
 #: Delay policies (spec ``network.policy``, ``design-remote --policy``).
@@ -63,207 +71,6 @@ OBJECTIVES: tuple[str, ...] = ("worst-case", "mean-square")
 
 #: Lyapunov certificates of a worst-case gridded design (``--certificate``).
 CERTIFICATES: tuple[str, ...] = ("common", "delay-dependent")
-
-
-def late_key(N: int) -> int:
-    """Key of the dropout mode among delay-keyed modes: N (applied no earlier than the next period)."""
-    return int(N)
-
-
-def late_pair(A_star: Array, B_star: Array) -> tuple[Array, Array]:
-    """The dropout mode (previous reference held for the whole period) from any lifted pair of the loop.
-
-    Parameters
-    ----------
-    A_star, B_star : ndarray
-        A lifted pair (A*(d), B*(d)) of :func:`maglevctl.remote.lifting.lift_dual_rate`,
-        shapes (n_chi + n, n_chi + n) and (n_chi + n, n).
-
-    Returns
-    -------
-    A_late : ndarray, shape (n_chi + n, n_chi + n)
-        ``[[A0^N, B1(d) + B2(d)], [0, I]]``.
-    B_late : ndarray, shape (n_chi + n, n)
-        Zero: the reference computed for that period is never applied.
-    """
-    A_star = np.asarray(A_star, dtype=float)
-    B_star = np.asarray(B_star, dtype=float)
-    n_psi, n = B_star.shape
-    n_chi = n_psi - n
-    if A_star.shape != (n_psi, n_psi) or n_chi <= 0:
-        raise DesignError(f"late_pair: A* {A_star.shape} and B* {B_star.shape} are not a lifted pair")
-    A_late = np.zeros_like(A_star)
-    A_late[:n_chi, :n_chi] = A_star[:n_chi, :n_chi]
-    # B1(d) + B2(d) = sum_{j<N} A0^j B0 whatever d: the held reference over the whole period.
-    A_late[:n_chi, n_chi:] = A_star[:n_chi, n_chi:] + B_star[:n_chi]
-    A_late[n_chi:, n_chi:] = np.eye(n)
-    return A_late, np.zeros_like(B_star)
-
-
-def late_pair_augmented(A_star: Array, B_star: Array, C_s: Array | None) -> tuple[Array, Array]:
-    """The dropout mode on the state the gain acts on: with integral action (C_s not None) the
-    integrators still accumulate the measured outputs, ``s+ = s - C_s Psi``."""
-    A_late, B_late = late_pair(A_star, B_star)
-    if C_s is None:
-        return A_late, B_late
-    from maglevctl.remote.lifting import augment_integral
-
-    return augment_integral(A_late, B_late, C_s)
-
-
-# --------------------------------------------------------------------------
-# The rate search shared by the mean-square and delay-dependent designs
-# --------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class RateSearch:
-    """Outcome of :func:`search_rate`.
-
-    Attributes
-    ----------
-    theta_max : float
-        Largest lattice rate [1/s] an answer certified (by the caller's own check).
-    best : object
-        That answer (whatever ``attempt`` returned with it).
-    n_solves : int
-    trace : tuple of (theta asked, theta certified or -inf)
-    """
-
-    theta_max: float
-    best: object
-    n_solves: int
-    trace: tuple[tuple[float, float], ...]
-
-
-def search_rate(
-    attempt: Callable[[float], tuple[float, object] | None],
-    start: float,
-    cap: float,
-    tol: float,
-) -> RateSearch:
-    """Largest certified decay rate: expand upward from ``start``, then bisect to ``tol``.
-
-    ``attempt(theta)`` solves at ``theta`` and returns ``(theta_certified,
-    answer)`` when its answer passes the caller's independent check (the
-    rate it certifies, possibly above theta), else None.  Every certified
-    answer raises the lower bound to its certified rate, as in the common
-    design's search.
-
-    Raises
-    ------
-    InfeasibleError
-        If nothing is certified at ``start``.
-    """
-    if not tol > 0:
-        raise DesignError(f"tol must be > 0 [1/s], got {tol}")
-    trace: list[tuple[float, float]] = []
-    best: tuple[float, object] | None = None
-
-    def run(theta: float) -> bool:
-        nonlocal best
-        got = attempt(float(theta))
-        trace.append((float(theta), float("-inf") if got is None else float(got[0])))
-        if got is None or not got[0] >= theta:
-            if got is not None and (best is None or got[0] > best[0]):
-                best = (float(got[0]), got[1])
-            return False
-        if best is None or got[0] > best[0]:
-            best = (float(got[0]), got[1])
-        return True
-
-    # Every probe is a lattice rate i * tol (docs/method.md §4.2): the same rates on every machine.
-    L = RateLattice(tol)
-    start, cap = L.floor(start), L.floor(cap)
-    hi = None
-    if not run(start):
-        # The start was not reached (a less accurate solver than the one that found it): bisect below
-        # it from the best answer so far, or from plain stabilisation.
-        hi = start
-        if best is None and (start <= 0 or not run(0.0)):
-            raise InfeasibleError(f"no certified answer at theta = {start:.4g} 1/s nor at 0")
-    lo = L.floor(max(0.0 if hi is not None else start, best[0]))
-    step = max(lo, 10.0 * tol)
-    while hi is None:
-        if lo >= cap:
-            return RateSearch(min(L.floor(best[0]), cap), best[1], len(trace), tuple(trace))
-        trial = min(L.ceil(lo + step), cap)
-        if run(trial):
-            lo = max(trial, L.floor(best[0]))
-            step *= 2.0
-        else:
-            hi = trial
-    while (mid := L.mid(lo, hi)) is not None:
-        if run(mid):
-            lo = max(mid, L.floor(best[0]))
-        else:
-            hi = mid
-    return RateSearch(L.floor(best[0]), best[1], len(trace), tuple(trace))
-
-
-def probabilities_of(delays: Mapping[int, float] | None, ds: list[int]) -> dict[int, float]:
-    """Probabilities for delays ``ds`` (uniform if None); checked to be a distribution."""
-    if delays is None:
-        return {d: 1.0 / len(ds) for d in ds}
-    p = {int(d): float(delays[d]) for d in ds}
-    if any(not np.isfinite(v) or v < 0 for v in p.values()) or abs(sum(p.values()) - 1.0) > 1e-6:
-        raise DesignError(f"delay probabilities must be a distribution over {ds}, got {p}")
-    return p
-
-
-#: The dropout mode is designed for and checked at no less than this late-packet probability: the
-#: rig's 1.5 million delay samples saw none beyond d_max, but a certificate that a single late packet
-#: in a hundred breaks would be fragile; a spec's larger network.late_probability is used as given.
-LATE_PROBABILITY_CHECKED_MIN = 0.01
-
-
-def checked_late_probability(late_probability: float) -> float:
-    """The late-packet probability the dropout mode is designed for and verified at."""
-    return max(float(late_probability), LATE_PROBABILITY_CHECKED_MIN)
-
-
-def buffered_pairs(A: Mapping[int, Array], B: Mapping[int, Array]) -> tuple[dict[int, Array], dict[int, Array]]:
-    """The one pair of the buffered policy: the largest delay's."""
-    d = max(A)
-    return {d: A[d]}, {d: B[d]}
-
-
-def stochastic_modes(A: Mapping[int, Array], B: Mapping[int, Array], probs: Mapping[int, float],
-                     policy: str, late_probability: float, N: int,
-                     A_late: Array | None = None, B_late: Array | None = None
-                     ) -> tuple[dict[int, Array], dict[int, Array], dict[int, float]]:
-    """The i.i.d. modes of the mean-square analysis: the delays with their probabilities (gridded), or
-    the on-time pair at d_max and the dropout mode keyed N (buffered, with the checked late probability).
-
-    ``A_late``, ``B_late``: the dropout mode on the gain's state (required for the buffered policy).
-    """
-    if policy != "buffered":
-        ds = sorted(A)
-        return dict(A), dict(B), probabilities_of(probs, ds)
-    if A_late is None or B_late is None:
-        raise DesignError("the buffered policy's mean-square modes need the dropout mode")
-    d = max(A)
-    p = checked_late_probability(late_probability)
-    k = late_key(N)
-    return {d: A[d], k: A_late}, {d: B[d], k: B_late}, {d: 1.0 - p, k: p}
-
-
-def design_modes(r, A: Mapping[int, Array], B: Mapping[int, Array], A_star: Mapping[int, Array],
-                 B_star: Mapping[int, Array], C_s: Array | None, spec
-                 ) -> tuple[dict[int, Array], dict[int, Array], dict[int, float]]:
-    """:func:`stochastic_modes` of design ``r`` (a RemoteController) on a lifted family: ``(A, B)`` the
-    pairs on the gain's state, ``A_star``, ``B_star`` per delay on Psi (the dropout mode is built from
-    d_max's under the buffered policy, with the integrators summing ``C_s`` Psi), the probabilities
-    those of the spec's design grid (measured delays, or the bus model's)."""
-    from maglevctl.network.grid import design_grid
-
-    A_g = B_g = None
-    if r.policy == "buffered":
-        d = max(A_star)
-        A_g, B_g = late_pair_augmented(A_star[d], B_star[d], C_s)
-    grid = design_grid(spec)
-    probs = dict(zip(grid.delays, grid.probabilities))
-    return stochastic_modes(A, B, probs, r.policy, spec.network.late_probability, r.N, A_g, B_g)
 
 
 @dataclass(frozen=True)

@@ -221,8 +221,7 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
     certificates (one X for every block) are stronger than this and are
     counted separately (``common_x``).
     """
-    from maglevctl.certify.checks import product_norm_bound
-    from maglevctl.certify.deployed import PRODUCT_LENGTHS, switching_stability
+    from maglevctl.lifted.stability import PRODUCT_LENGTHS, product_norm_bound, switching_stability
     from maglevctl.domain.linalg import frequency_peak
 
     rate = float(np.exp(-decay_min * T))
@@ -231,7 +230,7 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
         P = np.linalg.inv(X)
         P = 0.5 * (P + P.T)
         Acl = {d: model.closed_loop(d, F) for d in sorted(model.A)}
-        st = switching_stability(Acl, P, own=False, rate=rate)
+        st = switching_stability(Acl, P, rate=rate)
         if not st.passed:
             # worst first: the plant whose closed loops the design's P-norm contracts least
             severity = 1.0 + (product_norm_bound(Acl, P, PRODUCT_LENGTHS) if st.worst < 1.0 else 10.0 * st.worst)
@@ -327,7 +326,7 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
     from maglevctl.domain.controllers import most_probable_delay
     from maglevctl.remote.lmi import solve_at
     from maglevctl.remote.symmetry import solve_blocks_at
-    from maglevctl.simulate.engine import static_prediction
+    from maglevctl.lifted.prediction import static_prediction
 
     if stage.deployable is not None:
         return deployable_tradeoff(spec, stage, points)
@@ -396,7 +395,7 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
     from maglevctl.remote import deployable as dp
     from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
     from maglevctl.remote.scenario_models import scenario_model
-    from maglevctl.simulate.engine import static_prediction
+    from maglevctl.lifted.prediction import static_prediction
 
     dep = stage.deployable
     design = stage.design

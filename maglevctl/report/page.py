@@ -17,10 +17,12 @@ from typing import Any
 import numpy as np
 from markupsafe import Markup, escape
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.report import figures
 from maglevctl.report.artefacts import ArtefactDir, H5View, Val
+from maglevctl.report.blocks import block, fig, kv, para, sub, table
 from maglevctl.report.fmt import NOT_APPLICABLE, flag, num, poles, text, value
+from maglevctl.report.reproduction import reproduction_section
 
 #: Units of the plant spec's fields (labels only; the numbers come from design.h5).
 UNITS: dict[str, str] = {
@@ -38,31 +40,6 @@ DESIGNS: tuple[tuple[str, str, str, str], ...] = (
 
 #: Steps of the Kalman predictor's error-decay plot (remote periods).
 KALMAN_DECAY_STEPS = 40
-
-
-def block(kind: str, **kw: Any) -> dict[str, Any]:
-    return {"kind": kind, **kw}
-
-
-def kv(title: str | None, rows: list[tuple[str, Markup, str]]) -> dict[str, Any]:
-    return block("kv", title=title, rows=rows)
-
-
-def table(title: str | None, head: list[str], rows: list[list[Markup]], note: str | Markup | None = None,
-          cls: str = "") -> dict[str, Any]:
-    return block("table", title=title, head=head, rows=rows, note=note, cls=cls)
-
-
-def fig(svg: str, caption: str | Markup) -> dict[str, Any]:
-    return block("figure", svg=Markup(svg), caption=caption)
-
-
-def para(html: str | Markup) -> dict[str, Any]:
-    return block("text", html=Markup(html))
-
-
-def sub(title: str, blocks: list[dict[str, Any]], sid: str | None = None) -> dict[str, Any]:
-    return block("sub", title=title, blocks=blocks, id=sid)
 
 
 def _src_note(src: str) -> Markup:
@@ -561,8 +538,6 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
     ``reproduction``: include the reproduction of the paper (None: when the
     build's plant is one the paper's values name).
     """
-    from maglevctl.report.reproduction import reproduction_section
-
     art = ArtefactDir(root)
     sections = []
     for build in (plant_section, local_section, remote_section):

@@ -21,6 +21,7 @@ from markupsafe import Markup, escape
 
 from maglevctl.domain.errors import InputFileError
 from maglevctl.report.artefacts import ArtefactDir
+from maglevctl.report.blocks import table
 from maglevctl.report.fmt import derived, flag, num, poles, text
 # An offset counts as removed below this fraction of the comparison's final
 # error (the simulator's threshold, applied here to the final errors).
@@ -337,8 +338,6 @@ PAPER_PLANTS = ("triple_maglev",)
 
 def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, Any] | None:
     """The report's section, or None (``include`` None: only for the paper's rig)."""
-    from maglevctl.report.page import table
-
     if include is None:
         check = art.json("check.json")
         include = check is not None and check["name"].value in PAPER_PLANTS and PAPER_VALUES.is_file()

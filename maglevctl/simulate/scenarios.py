@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Array, Design, KalmanGains, LocalController, RemoteController
-from maglevctl.simulate.engine import BatchResult, Experiment, StaticPrediction, rk4_substeps, run_batch, static_prediction
+from maglevctl.lifted.prediction import StaticPrediction, linear_plant, static_prediction
+from maglevctl.simulate.engine import BatchResult, Experiment, rk4_substeps, run_batch
 from maglevctl.simulate.engine import DelaySampler
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
@@ -282,7 +283,6 @@ def _saturation_note(v: VariantResult) -> str:
 
 def _local_A0(v: VariantResult) -> Array:
     from maglevctl.local.closed_loop import local_closed_loop
-    from maglevctl.simulate.engine import linear_plant
 
     lp = linear_plant(v.experiment.spec)
     return local_closed_loop(lp.Ad, lp.Bd, lp.C, [(c.A, c.B, c.C, c.D) for c in v.variant.local]).A0
