@@ -29,7 +29,6 @@ where they need the certificate to pass; a real design shapes X for it.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import json
 import shutil
 from pathlib import Path
@@ -226,16 +225,6 @@ def test_rebuild_equals_the_closed_lifting_formula(rig):
         assert _dmax(fam.B_star[d], B_star) < REBUILD_AGREEMENT
     assert _dmax(fam.A0, A0) < REBUILD_AGREEMENT and _dmax(fam.B0, B0) < REBUILD_AGREEMENT
     assert _dmax(fam.E_load, _load_input(spec, loop)) < REBUILD_AGREEMENT
-
-
-def test_verify_never_calls_the_lifting_formulas():
-    import maglevctl.certify.deployed as dep
-    import maglevctl.certify.rebuild as reb
-    import maglevctl.certify.stage as stage
-
-    for module in (dep, reb, stage):
-        source = inspect.getsource(module)
-        assert "lift_dual_rate" not in source and "lift_design" not in source, module.__name__
 
 
 def test_model_match_reports_the_rebuild_and_catches_a_changed_entry(rig):

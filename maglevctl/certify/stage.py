@@ -25,7 +25,7 @@ import numpy as np
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.certify.rebuild import SimulatedFamily
-from maglevctl.lifted.lifting import integrator_map
+from maglevctl.lifted.integrators import integrator_map
 from maglevctl.lifted.modes import restrict_family
 from maglevctl.network.grid import design_grid
 from maglevctl.domain.checks import CheckResult
@@ -93,7 +93,7 @@ def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> t
     diffs["remote/C_star"] = rel_diff(r.C_star, fam.C_star)
     if r.integral:
         # Which gap combinations to integrate is a definition (the outputs' range), not a lifting: the
-        # one definition is lifting.integrator_map, applied to the rebuilt output map.
+        # one definition is integrators.integrator_map, applied to the rebuilt output map.
         got = integrator_map(fam.C_star)
         mine = np.eye(fam.C_star.shape[0]) if got is None else got
         if r.integrator_map.shape != mine.shape:

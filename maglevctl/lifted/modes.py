@@ -30,7 +30,7 @@ import numpy as np
 
 from maglevctl.domain.design import RemoteController
 from maglevctl.domain.errors import DesignError
-from maglevctl.lifted.lifting import augment_integral
+from maglevctl.lifted.integrators import augment_integral
 from maglevctl.network.grid import design_grid
 
 Array = np.ndarray

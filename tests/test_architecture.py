@@ -1,0 +1,105 @@
+"""The layers of docs/method.md ("Layers"), enforced by import-linter's contracts in pyproject.toml.
+
+`lint-imports` runs here, so in `make test` and in `.ci/run`.  That the contracts can fail is shown on a
+copy of the package with one forbidden import injected (certify importing design-remote); that there is
+no import circle is read from grimp's graph (the graph import-linter checks), with function-body imports
+counted as imports.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import grimp
+
+ROOT = Path(__file__).resolve().parents[1]
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+
+
+def _lint(cwd: Path, pythonpath: Path | None = None) -> subprocess.CompletedProcess[str]:
+    env = None
+    if pythonpath is not None:
+        import os
+
+        env = {**os.environ, "PYTHONPATH": str(pythonpath)}
+    return subprocess.run([str(LINT_IMPORTS), "--no-cache"], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_the_import_contracts_hold():
+    res = _lint(ROOT)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "0 broken" in res.stdout
+
+
+def test_a_forbidden_import_from_certify_to_remote_breaks_the_contracts(tmp_path):
+    shutil.copytree(ROOT / "maglevctl", tmp_path / "maglevctl", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    gates = tmp_path / "maglevctl" / "certify" / "gates.py"
+    gates.write_text(gates.read_text() + "\nfrom maglevctl.remote import policies  # noqa: E402,F401\n")
+    res = _lint(tmp_path, pythonpath=tmp_path)
+    assert res.returncode == 1, res.stdout + res.stderr
+    # the copy was analysed (not the installed package): the injected import is what breaks them
+    assert "maglevctl.certify.gates -> maglevctl.remote.policies" in res.stdout
+    assert "verify imports nothing from design-remote BROKEN" in res.stdout
+
+
+def _cycles(nodes: list[str], succ) -> list[list[str]]:
+    """Strongly connected components with more than one member (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in succ(v):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in nodes:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle_between_modules_or_packages():
+    """No module imports itself through others; no package either, the layers contract's named
+    exceptions (imports made inside spec loading's checks) aside."""
+    graph = grimp.build_graph("maglevctl", cache_dir=None)
+    modules = sorted(graph.modules)
+    assert _cycles(modules, lambda m: sorted(graph.find_modules_directly_imported_by(m))) == []
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    ignored = {tuple(s.strip() for s in e.split("->")) for c in config for e in c.get("ignore_imports", [])}
+    for importer, imported in ignored:
+        graph.remove_import(importer=importer, imported=imported)
+
+    def package(m: str) -> str:
+        return ".".join(m.split(".")[:2])
+
+    edges: dict[str, set[str]] = {}
+    for m in modules:
+        for i in graph.find_modules_directly_imported_by(m):
+            if package(i) != package(m):
+                edges.setdefault(package(m), set()).add(package(i))
+    assert _cycles(sorted({package(m) for m in modules}), lambda p: sorted(edges.get(p, ()))) == []
