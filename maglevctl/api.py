@@ -25,10 +25,19 @@ import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
+import hashlib
+from dataclasses import replace
 
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import GateError, InputFileError
 from maglevctl.domain.spec import LoadedSpec, load_spec_file
+from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+from maglevctl.export.gate import check_verification
+from maglevctl.export.render import render, write_output_files
+from maglevctl.io.certificate import dumps_certificate, with_array_hashes
+from maglevctl.io.design_h5 import design_array_digests, write_design
+from maglevctl.local.stage import run_design_local
+from maglevctl.remote.stage import run_design_remote
 
 if TYPE_CHECKING:
     from maglevctl.certify.stage import Verification
@@ -71,8 +80,6 @@ def design_local(spec: SpecLike) -> LocalStage:
         ``.design`` (what design.h5 holds), ``.syntheses`` (gamma, margins per actuator),
         ``.analysis`` (local-only spectral radius and static load offset).
     """
-    from maglevctl.local.stage import run_design_local
-
     return run_design_local(_loaded(spec))
 
 
@@ -93,8 +100,6 @@ def design_remote(spec: SpecLike, local: LocalStage | Design, *, integral: bool 
     RemoteStage
         ``.F``, ``.theta_max``, ``.lifted[d] -> (A*(d), B*(d))``, ``.design``.
     """
-    from maglevctl.remote.stage import run_design_remote
-
     return run_design_remote(_loaded(spec).spec, _design_of(local), integral=integral, solver=solver)
 
 
@@ -110,8 +115,6 @@ def design_sha256(design: LocalStage | RemoteStage | Design) -> str:
 
 def _design_digests(design: LocalStage | RemoteStage | Design) -> tuple[str, dict[str, str]]:
     """The whole-design sha256 and the per-array ones (``hashes.arrays``), as ``verify`` computes them on a file."""
-    from maglevctl.io.design_h5 import design_array_digests, write_design
-
     with tempfile.TemporaryDirectory(prefix="maglevctl-") as tmp:
         path = Path(tmp) / "design.h5"
         write_design(path, _design_of(design))
@@ -130,11 +133,6 @@ def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,
     remote : RemoteStage or Design
     required : names of the checks that gate the verdict (default: verify's).
     """
-    from dataclasses import replace
-
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.io.certificate import with_array_hashes
-
     design = _design_of(remote)
     plant = None if spec is None else _loaded(spec)
     total, each = _design_digests(design)
@@ -159,12 +157,6 @@ def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "
     maglevctl.GateError
         The design does not pass the gate (and not ``uncertified``).
     """
-    import hashlib
-
-    from maglevctl.export.gate import check_verification
-    from maglevctl.export.render import render, write_output_files
-    from maglevctl.io.certificate import dumps_certificate
-
     design = _design_of(remote)
     sha, arrays = _design_digests(design)
     # The same note as the CLI's gate for the same certificate bytes, so the

@@ -38,6 +38,16 @@ from maglevctl.domain.linalg import SWEEP_POINTS, frequency_peak, spectral_radiu
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.lifted import stability
 from maglevctl.lifted.stability import PRODUCT_LENGTHS, SwitchingStability
+from maglevctl.domain.controllers import RemoteControllerState
+from maglevctl.domain.linalg import pow2
+from maglevctl.plant.uncertainty import (
+    Scenario,
+    UNCERTAIN_ACTUATOR_PARAMETERS,
+    axis_corners,
+    nominal_scenario,
+    perturbed_spec,
+    sample_scenarios,
+)
 
 __all__ = [
     "ROBUST_SEED",
@@ -95,8 +105,6 @@ def _closed_loops(fam: SimulatedFamily, remote: RemoteController) -> dict[int, A
 
 def design_scenarios(spec: PlantSpec, remote: RemoteController) -> list[Any]:
     """The design's scenario set as :class:`maglevctl.plant.uncertainty.Scenario` objects (nominal if none)."""
-    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, Scenario, nominal_scenario
-
     if remote.scenarios is None:
         return [nominal_scenario(spec)]
     n = spec.n_actuators
@@ -110,8 +118,6 @@ def design_scenarios(spec: PlantSpec, remote: RemoteController) -> list[Any]:
 
 
 def _scenario_family(spec: PlantSpec, design: Design, scenario: Any, delays: Sequence[int]) -> SimulatedFamily:
-    from maglevctl.plant.uncertainty import perturbed_spec
-
     return simulate_lifted(perturbed_spec(spec, scenario), design.local, delays)
 
 
@@ -137,8 +143,6 @@ def _exact_blocks(rows: list[list[fmpq_mat | None]], sizes: list[int]) -> fmpq_m
 
 def _scaled_min_eig(S: Array) -> float:
     """Smallest eigenvalue of a symmetric matrix after power-of-two Jacobi scaling, relative to its norm."""
-    from maglevctl.domain.linalg import pow2
-
     S = 0.5 * (S + S.T)
     diag = np.diag(S)
     D = pow2(1.0 / np.sqrt(diag)) if np.all(diag > 0) else np.ones(S.shape[0])
@@ -209,8 +213,6 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
         with the scenario's name, factors and mass, its worst radius, worst pair
         and whether ``P`` decreased).
     """
-    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, axis_corners, sample_scenarios
-
     r = design.remote
     assert r is not None
     mine = sample_scenarios(spec, samples, seed)
@@ -611,8 +613,6 @@ def runtime_joint_loops(remote: RemoteController, kalman: KalmanGains, A: Mappin
         The runtime state fields, in the order they follow ``Psi``.
     sizes : list[int]
     """
-    from maglevctl.domain.controllers import RemoteControllerState
-
     probe = RemoteControllerState(remote, kalman)
     fields = _runtime_state_fields(probe)
     sizes = [int(getattr(probe, f).size) for f in fields]
@@ -727,8 +727,6 @@ def _composed_candidate(loops: dict[int, Array], T: Array, X: Array, n_xi: int, 
     Returns the exact ``P`` and the float ``Pt`` in the coordinates ``T``
     (where it passed the float check), or None.
     """
-    from maglevctl.certify.checks import common_lyapunov_cheap_first
-
     Tinv = np.linalg.inv(T)
     Mt = {d: T @ M @ Tinv for d, M in loops.items()}
     P1 = np.linalg.inv(X)

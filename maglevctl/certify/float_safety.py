@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from dataclasses import replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -255,8 +256,6 @@ class FloatSafetyReport:
 
 
 def _rounded(c: LocalController) -> LocalController:
-    from dataclasses import replace
-
     return replace(c, A=round_float32(c.A), B=round_float32(c.B), C=round_float32(c.C), D=round_float32(c.D))
 
 

@@ -20,6 +20,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -40,6 +41,12 @@ from maglevctl.certify.gates import (
     STATE_FEEDBACK_REQUIRED,
     rel_diff,
 )
+from maglevctl._version import __version__
+from maglevctl.certify import deployed, exact
+from maglevctl.certify import checks as certify
+from maglevctl.certify.policies import policy_checks, required_for
+from maglevctl.certify.rebuild import simulate_lifted
+from maglevctl.io.certificate import build_certificate
 
 @dataclass(frozen=True)
 class Verification:
@@ -57,8 +64,6 @@ class Verification:
 
 def _model_match(design: Design, spec: PlantSpec, plant: LoadedSpec | None) -> tuple[CheckResult, SimulatedFamily]:
     """Rebuild A0 and every lifted model by fast-rate simulation; compare with the stored matrices."""
-    from maglevctl.certify.rebuild import simulate_lifted
-
     problems: list[str] = []
     embedded_ok = sha256_text(design.plant_text) == design.plant_sha256
     if not embedded_ok:
@@ -139,12 +144,6 @@ def verify_design(
     -------
     Verification
     """
-    from maglevctl._version import __version__
-    from maglevctl.certify import checks as certify
-    from maglevctl.certify import deployed, exact
-    from maglevctl.certify.rebuild import simulate_lifted
-    from maglevctl.io.certificate import build_certificate
-
     if design.remote is None:
         raise InputFileError("design file has no /remote: run design-remote first")
     if design.kalman is None:
@@ -155,7 +154,6 @@ def verify_design(
     # a reason to stop.
     spec = plant.spec if plant is not None else validate_spec(json.loads(design.plant_json))
     r = design.remote
-    from maglevctl.certify.policies import policy_checks, required_for
 
     required = required_for(r, tuple(required))
     checks: dict[str, CheckResult] = {}
@@ -230,8 +228,6 @@ def _c_contiguous(design: Design) -> Design:
     the same design read back from design.h5 would otherwise give results
     differing in the last bits, and certificates that differ in bytes.
     """
-    from dataclasses import fields, replace
-
     out = {}
     for name in ("remote", "kalman"):
         part = getattr(design, name)
@@ -243,8 +239,6 @@ def _independent_lyapunov(Acls: dict[int, Array], lam: float) -> tuple[Array | N
     """A P found independently of the design, and how: discrete Lyapunov equations first, then (for
     families small enough) an LMI; None if neither passes the float check (a solver failure is a
     status, not an error)."""
-    from maglevctl.certify import checks as certify
-
     try:
         return certify.common_lyapunov_cheap_first(Acls, lam)
     except Exception:  # noqa: BLE001 - any solver failure means "no independent P"

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+import scipy.signal
 
 if TYPE_CHECKING:
     import control
@@ -55,8 +56,6 @@ class LocalController:
     @property
     def zpk(self) -> tuple[NDArray[np.complex128], NDArray[np.complex128], float]:
         """Zeros, poles (z-plane) and gain ``k`` of ``K(z) = k prod(z - zeros) / prod(z - poles)``."""
-        import scipy.signal
-
         z, p, k = scipy.signal.ss2zpk(self.A, self.B, self.C, self.D)
         return np.asarray(z), np.asarray(p), float(np.real(k))
 

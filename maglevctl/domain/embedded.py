@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec import LoadedSpec, PlantSpec, sha256_text, validate_spec
@@ -18,7 +20,6 @@ def spec_of_design(design: Design, plant: LoadedSpec | None = None) -> PlantSpec
         return plant.spec
     if sha256_text(design.plant_text) != design.plant_sha256:
         raise InputFileError("design file's embedded plant spec does not match its recorded sha256")
-    import json
 
     return validate_spec(json.loads(design.plant_json))
 

@@ -13,6 +13,9 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from typing import TypeVar
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -45,9 +48,6 @@ def fork_map(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
     w = max(1, min(int(workers), len(items)))
     if w == 1:
         return [fn(x) for x in items]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
 
     edges = [len(items) * i // w for i in range(w + 1)]
     slices = list(zip(edges[:-1], edges[1:]))

@@ -19,6 +19,8 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Iterator, ParamSpec, TypeVar
 
+from threadpoolctl import threadpool_limits
+
 __all__ = ["small_dense_blas", "blas_threads", "blas_thread_limit", "ENV_BLAS_THREADS"]
 
 #: Environment variable that sets the library's BLAS thread count.
@@ -48,8 +50,6 @@ def blas_thread_limit() -> int:
 @contextmanager
 def blas_threads(limit: int | None = None) -> Iterator[None]:
     """Run the block with the BLAS pools at ``limit`` threads (default :func:`blas_thread_limit`); restore after."""
-    from threadpoolctl import threadpool_limits
-
     with threadpool_limits(limits=blas_thread_limit() if limit is None else limit, user_api="blas"):
         yield
 

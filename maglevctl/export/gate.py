@@ -34,6 +34,9 @@ from typing import Any
 
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import GateError
+from maglevctl.certify.policies import required_for
+from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+from maglevctl.io.certificate import read_certificate
 
 __all__ = [
     "GATE_NAME",
@@ -91,9 +94,6 @@ class GateResult:
 
 def gate_checks(design: Design) -> tuple[str, ...]:
     """The checks of the gate for ``design``: verify's default gate with its policy's substitutions."""
-    from maglevctl.certify.policies import required_for
-    from maglevctl.certify.stage import DEFAULT_REQUIRED
-
     if design.remote is None:
         return tuple(DEFAULT_REQUIRED)
     return required_for(design.remote, tuple(DEFAULT_REQUIRED))
@@ -167,8 +167,6 @@ def certificate_problem(cert: Mapping[str, Any], where: str, design: Design, des
 
 def recheck_problem(design: Design, design_sha256: str) -> str | None:
     """Re-run every check of the gate on the design about to be exported; the problem, or None."""
-    from maglevctl.certify.stage import verify_design
-
     problem = design_problem(design)
     if problem is not None:
         return problem
@@ -216,8 +214,6 @@ def check_gate(design_path: Path, design: Design, design_sha256: str, array_sha2
     InputFileError
         A certificate that exists but is not a valid (or is a contradictory) certificate file.
     """
-    from maglevctl.io.certificate import read_certificate
-
     path = find_certificate(design_path, certificate)
     cert_sha = None
     if path is None:

@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import jinja2
+from scipy.signal import ss2tf, ss2zpk, zpk2sos
 
 from maglevctl._version import __version__
 from maglevctl.domain.design import Array, Design, LocalController
@@ -44,6 +46,10 @@ from maglevctl.certify.float_safety import FloatSafetyReport, analyse_float_safe
 from maglevctl.domain.errors import DesignError, GateError, InputFileError
 # The gate is its own module, shared by the CLI and the API; its names stay importable from here.
 from maglevctl.export.gate import CERTIFICATE_NAMES, GateResult, check_gate, find_certificate, gate_result  # noqa: F401
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.io.atomic import atomic_write_bytes
+from maglevctl.io.design_h5 import design_array_digests, read_design
+from maglevctl.io.output import guard_directory, guard_outputs
 
 __all__ = [
     "MAX_ID_LENGTH",
@@ -204,8 +210,6 @@ def controller_sos(ctrl: LocalController) -> Array:
     nearest-first by :func:`scipy.signal.zpk2sos`.  A static gain gives one
     section ``[D, 0, 0, 0, 0]``.
     """
-    from scipy.signal import ss2zpk, zpk2sos
-
     if ctrl.order == 0:
         return np.array([[float(ctrl.D[0, 0]), 0.0, 0.0, 0.0, 0.0]])
     z, p, k = ss2zpk(ctrl.A, ctrl.B, ctrl.C, ctrl.D)
@@ -221,8 +225,6 @@ def controller_tf_ascending(ctrl: LocalController) -> tuple[Array, Array]:
     coefficient of z^0 first), the order LabVIEW's Control Design functions
     take.
     """
-    from scipy.signal import ss2tf
-
     if ctrl.order == 0:
         return np.array([float(ctrl.D[0, 0])]), np.array([1.0])
     num, den = ss2tf(ctrl.A, ctrl.B, ctrl.C, ctrl.D)
@@ -233,8 +235,6 @@ def controller_tf_ascending(ctrl: LocalController) -> tuple[Array, Array]:
 
 
 def _environment() -> Any:
-    import jinja2
-
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(template_dir())),
         undefined=jinja2.StrictUndefined,
@@ -343,7 +343,6 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
     n_r = r.F.shape[0]
     n_y = k.C.shape[0]
     n_s = r.integrator_map.shape[0] if r.integral else 0
-    from maglevctl.domain.controllers import most_probable_delay
 
     return {
         **_common(ctx),
@@ -405,7 +404,6 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             files[f"remote_L_d{d}.tsv"] = _tsv(k.L[d])
             per_delay.append({"d": d, "arrays": {"a_star": _ini_array(A_d), "b_star": _ini_array(B_d),
                                                  "l": _ini_array(k.L[d])}})
-        from maglevctl.domain.controllers import most_probable_delay
 
         remote = {
             "N": int(r.N), "T": format_double(r.T), "T0": format_double(r.T0), "integral": int(r.integral),
@@ -521,8 +519,6 @@ def write_output_files(directory: Path, files: dict[str, bytes]) -> list[Path]:
 
     A directory this call created is removed again on error.
     """
-    from maglevctl.io.atomic import atomic_write_bytes
-
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise InputFileError(f"{directory}: exists and is not a directory")
@@ -571,9 +567,6 @@ def generate(
     -------
     CodegenResult
     """
-    from maglevctl.io.design_h5 import design_array_digests, read_design
-    from maglevctl.io.output import guard_directory, guard_outputs
-
     design_path = Path(design_path)
     guard_directory(out_dir, "codegen output directory")
     design = read_design(design_path)

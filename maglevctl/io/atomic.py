@@ -13,6 +13,9 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from maglevctl.domain.errors import OutputError
+from maglevctl.io.output import refuse_special
+
 
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Path]:
@@ -20,10 +23,6 @@ def atomic_path(target: str | os.PathLike[str], suffix: str = "") -> Iterator[Pa
 
     On any exception the temporary file is removed and ``target`` is untouched.
     """
-    from maglevctl.domain.errors import OutputError
-
-    from maglevctl.io.output import refuse_special
-
     target = Path(target)
     if target.is_dir():
         raise OutputError(f"{target}: is a directory, not a file path")

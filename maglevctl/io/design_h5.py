@@ -30,19 +30,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import h5py
 
 from maglevctl._version import __version__
 from maglevctl.io.atomic import atomic_path
 from maglevctl.domain.design import Design, KalmanGains, LocalController, RemoteController
 from maglevctl.domain.errors import InputFileError
+from maglevctl.io.hdf5 import probe, reading
+from maglevctl.io.inputs import require_input_file
+from maglevctl.io.output import written_by_maglevctl
 
 FORMAT_VERSION = 1
 
 
 def write_design(path: str | Path, design: Design) -> None:
     """Write ``design`` to ``path`` atomically (whole file, deterministic bytes)."""
-    import h5py
-
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True) as f:
             f.attrs["format_version"] = FORMAT_VERSION
@@ -142,14 +144,9 @@ def _write_kalman(g: Any, k: KalmanGains) -> None:
 
 def read_design(path: str | Path) -> Design:
     """Read a design.h5; :class:`InputFileError` if it is missing or not a maglevctl design."""
-    import h5py
-
-    from maglevctl.io.hdf5 import probe, reading
-
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{path}: no such design file")
-    from maglevctl.io.inputs import require_input_file
 
     require_input_file(path, "design file")
     with open(path, "rb") as head:
@@ -165,8 +162,6 @@ _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def _read_design(path: Path) -> Design:
-    import h5py
-
     with h5py.File(path, "r") as f:
         if "format_version" not in f.attrs or "plant" not in f:
             raise InputFileError(f"{path}: not a maglevctl design file (no format_version)")
@@ -197,8 +192,6 @@ def _read_design(path: Path) -> Design:
 
 def _arr(g: Any, key: str) -> Any:
     """Dataset ``key`` of group ``g``: numbers only, and finite; ValueError naming it otherwise (corrupt file)."""
-    import h5py
-
     ds = g[key]
     if not isinstance(ds, h5py.Dataset) or ds.dtype.kind not in "iufb":
         raise ValueError(f"{g.name.rstrip('/')}/{key} is not a numeric dataset")
@@ -300,10 +293,6 @@ def design_array_sha256s(path: str | Path) -> dict[str, str]:
 
 def design_array_digests(path: str | Path) -> tuple[str, dict[str, str]]:
     """The whole-design digest of :func:`design_arrays_sha256` and the per-dataset digests, in one read."""
-    import h5py
-
-    from maglevctl.io.hdf5 import reading
-
     digest = hashlib.sha256()
     each: dict[str, str] = {}
     with reading(path, "design file"), h5py.File(path, "r") as f:
@@ -324,6 +313,4 @@ def design_array_digests(path: str | Path) -> tuple[str, dict[str, str]]:
 
 def is_maglevctl_artefact(path: str | Path) -> bool:
     """True if ``path`` is an HDF5 file maglevctl wrote (safe to replace); see :mod:`maglevctl.io.output`."""
-    from maglevctl.io.output import written_by_maglevctl
-
     return written_by_maglevctl(path)

@@ -17,6 +17,8 @@ import signal
 import time
 from collections.abc import Iterator
 
+import h5py
+
 from maglevctl.domain.errors import InputFileError, MaglevError
 
 #: What h5py (and reading its values) raises on a damaged or foreign file.
@@ -65,8 +67,6 @@ def reading(path: str | os.PathLike[str], what: str) -> Iterator[None]:
 
 def _walk(path: str | os.PathLike[str]) -> None:
     """Open ``path`` and read every attribute and dataset in it (what any reader of it may touch)."""
-    import h5py
-
     with h5py.File(path, "r") as f:
         def visit(_name: str, obj: object) -> None:
             for key in obj.attrs:  # type: ignore[attr-defined]

@@ -12,12 +12,11 @@ import os
 from pathlib import Path
 
 from maglevctl.domain.errors import InputFileError
+from maglevctl.io.output import file_type
 
 
 def input_problem(path: str | os.PathLike[str], what: str) -> str | None:
     """Why ``path`` cannot be read as a ``what`` (one line, naming the path), or None if it is a regular file."""
-    from maglevctl.io.output import file_type
-
     path = Path(path)
     if path.is_dir():
         return f"{path}: is a directory, not a {what}"

@@ -15,8 +15,12 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import h5py
 
 from maglevctl.domain.errors import InputFileError
+from maglevctl.domain.limits import LOG_MB, check_file_size
+from maglevctl.io.hdf5 import cause, probe, reading
+from maglevctl.io.inputs import input_problem
 
 PositionUnits = Literal["V", "m"]
 #: Position units a log may declare.
@@ -95,10 +99,6 @@ def _check(path: Path, columns: dict[str, np.ndarray]) -> None:
 
 
 def _read_hdf5(path: Path, position_units: str | None) -> QLogData:
-    import h5py
-
-    from maglevctl.io.hdf5 import cause, probe, reading
-
     probe(path, "log file")
     try:
         f = h5py.File(path, "r")
@@ -192,10 +192,6 @@ def read_q_log(path: str | os.PathLike[str], position_units: str | None = None) 
         lengths, an empty log, non-numeric, NaN or infinite values, or time
         stamps that are repeated or go backwards.
     """
-    from maglevctl.domain.limits import LOG_MB, check_file_size
-
-    from maglevctl.io.inputs import input_problem
-
     p = Path(path)
     if not p.exists() and not p.is_symlink():
         raise _fail(p, "no such file")

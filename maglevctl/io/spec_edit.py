@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ruamel.yaml import YAML, YAMLError
+
 from maglevctl.io.atomic import atomic_path
 from maglevctl.domain.errors import SpecError
 
@@ -72,14 +74,10 @@ def format_q(q: float, stderr: float | None = None) -> str:
 
 
 def _yaml() -> Any:
-    from ruamel.yaml import YAML
-
     return YAML(typ="rt")
 
 
 def _load(text: str, path: Path) -> Any:
-    from ruamel.yaml import YAMLError
-
     try:
         return _yaml().load(io.StringIO(text))
     except YAMLError as exc:

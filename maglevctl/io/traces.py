@@ -30,12 +30,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import h5py
 
 from maglevctl._version import __version__
 from maglevctl.io.atomic import atomic_path
 from maglevctl.plant.model import state_names
 from maglevctl.simulate.scenarios import ScenarioResult
 from maglevctl.simulate.engine import MonteCarloResult, time_axis
+from maglevctl.io.plots import _pyplot, save_figure
 
 FORMAT_VERSION = 1
 
@@ -56,8 +58,6 @@ def write_traces(
     monte_carlo: MonteCarloResult | None = None,
 ) -> None:
     """Write a scenario's traces (and Monte Carlo outcomes) to ``path`` atomically."""
-    import h5py
-
     first = result.variants[0].experiment
     spec = first.spec
     with atomic_path(path, suffix=".h5") as tmp:
@@ -131,8 +131,6 @@ def plot_scenario(result: ScenarioResult, path: str | Path) -> None:
     """Four panels on a shared time axis: centre-of-mass position error (every variant),
     actuator 1's control signal (every variant), the supervisory signal r and the delays
     of the subject variant."""
-    from maglevctl.io.plots import _pyplot, save_figure
-
     plt = _pyplot()
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
     first = result.variants[0]
@@ -179,8 +177,6 @@ def plot_scenario(result: ScenarioResult, path: str | Path) -> None:
 
 def plot_monte_carlo(mc: MonteCarloResult, title: str, path: str | Path) -> None:
     """Histograms of peak and final centre-of-mass position error over the runs."""
-    from maglevctl.io.plots import _pyplot, save_figure
-
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, data, name in ((a1, mc.peak_error, "peak |z| [mm]"), (a2, mc.final_error, "final z [mm]")):

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from maglevctl.domain.errors import SpecError
 from maglevctl.domain.spec.model import PlantSpec
+from maglevctl.network.delays import delay_model
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,6 @@ def design_grid(spec: PlantSpec) -> DelayGrid:
         pairs = sorted(zip(net.delays, net.delay_probabilities))
         return DelayGrid(tuple(d for d, _ in pairs), tuple(p for _, p in pairs), "measured")
     assert net.profibus is not None  # the spec's validator requires one of the two
-    from maglevctl.network.delays import delay_model
 
     model = delay_model(net.profibus, spec.sampling.T0)
     N = spec.sampling.N

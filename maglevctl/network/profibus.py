@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from maglevctl.domain.spec.model import Profibus
+from maglevctl.domain.spec.model import PROFIBUS_BAUD_RATES
 
 #: Bits of one byte on the wire: start, 8 data, parity, stop.
 BITS_PER_BYTE = 11
@@ -184,8 +185,6 @@ def minimum_baud(slaves: int, total_bytes: int, cycle: float) -> tuple[float, in
 
     Inverts :func:`estimate_bus_cycle`: rate > (380 + 300 slaves + 11 bytes) / (cycle - 75 us).
     """
-    from maglevctl.domain.spec.model import PROFIBUS_BAUD_RATES
-
     if cycle <= ESTIMATE_OVERHEAD_S:
         return float("inf"), None
     bits = ESTIMATE_BASE_BITS + ESTIMATE_PER_SLAVE_BITS * slaves + BITS_PER_BYTE * total_bytes

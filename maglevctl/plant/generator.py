@@ -37,8 +37,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import yaml
 
 from maglevctl.domain.errors import SpecError
+from maglevctl.domain.spec.model import MAX_RATE_RATIO
+from maglevctl.domain.text import shown
 
 #: Smallest and largest number of actuators the generator accepts: three
 #: points are the fewest that actuate (z, alpha, beta); 64 bounds the lifted
@@ -190,15 +193,12 @@ def _check_options(o: PolygonOptions) -> None:
         raise SpecError(f"must be a positive length in metres (got {o.radius:g})", path="--radius")
     if o.mass is not None and not (math.isfinite(o.mass) and o.mass > 0):
         raise SpecError(f"must be a positive mass in kg (got {o.mass:g})", path="--mass")
-    from maglevctl.domain.spec.model import MAX_RATE_RATIO
 
     if not 2 <= o.N <= MAX_RATE_RATIO:
         raise SpecError(f"must be in 2..{MAX_RATE_RATIO} (got {o.N})", path="--N")
     if not (math.isfinite(o.jitter) and 0.0 <= o.jitter < 1.0):
         raise SpecError(f"must be a fraction in [0, 1) (got {o.jitter:g})", path="--jitter")
     if o.name is not None and (not o.name.strip() or not o.name.isprintable()):
-        from maglevctl.domain.text import shown
-
         raise SpecError(f"must be printable text (got '{shown(o.name)}')", path="--name")
     if not 0.0 <= o.armature_fraction <= 1.0:
         raise SpecError(f"must be a fraction in [0, 1] (got {o.armature_fraction:g})", path="--armature-fraction")
@@ -270,8 +270,6 @@ def render_plant_yaml(data: dict[str, object], header: str) -> str:
     header
         Free text, one comment line per text line.
     """
-    import yaml
-
     comment = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
     # Floats are written by repr (shortest round-trip), so the text is
     # byte-identical for the same mapping and re-reads to the same numbers.

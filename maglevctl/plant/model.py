@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import expm
 
 from maglevctl.domain.spec.model import Actuator, PlantSpec
 
@@ -168,8 +169,6 @@ def discretise(sys: control.StateSpace, T0: float) -> control.StateSpace:
 
 def zoh_disturbance(A: Array, E: Array, T0: float) -> Array:
     """ZOH discretisation of a disturbance input map: Ed = int_0^T0 e^{A s} ds E."""
-    from scipy.linalg import expm
-
     n, m = E.shape
     big = np.zeros((n + m, n + m))
     big[:n, :n] = A * T0

@@ -38,6 +38,14 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.lifted.modes import design_modes, restrict_family
 from maglevctl.lifted.stability import mean_square_stability
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.lifted.prediction import static_prediction
+from maglevctl.local.design import local_loop_of
+from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
+from maglevctl.remote.family import lift_design
+from maglevctl.remote.lmi import certified_decay
+from maglevctl.remote.stage import run_design_remote
+from maglevctl.simulate.engine import Experiment, run_batch
 
 #: Rows of the comparison: (policy, objective, certificate).  The delay-dependent certificate is left
 #: out: its LMIs go through a general conic solver, minutes per solve on the rig, and on the rig it did
@@ -74,9 +82,6 @@ def _modes(spec: PlantSpec, r: Any, fam: Any) -> tuple[dict, dict]:
 
 def mean_square_rate(spec: PlantSpec, design: Design) -> float:
     """Mean-square decay rate [1/s] of the design's gain under its policy's modes."""
-    from maglevctl.local.design import local_loop_of
-    from maglevctl.remote.family import lift_design
-
     r = design.remote
     cl, p = _modes(spec, r, lift_design(spec, local_loop_of(spec, design)))
     rho = mean_square_stability(cl, p)["spectral_radius"]
@@ -85,10 +90,6 @@ def mean_square_rate(spec: PlantSpec, design: Design) -> float:
 
 def robust_share(spec: PlantSpec, design: Design, samples: int = ROBUST_SAMPLES, seed: int = ROBUST_SEED) -> float:
     """Fraction of sampled plants whose closed loops are stable at every mode and every pair of modes."""
-    from maglevctl.local.design import local_loop_of
-    from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
-    from maglevctl.remote.family import lift_design
-
     r = design.remote
     ok = 0
     for sc in sample_scenarios(spec, samples, seed):
@@ -106,8 +107,6 @@ def robust_share(spec: PlantSpec, design: Design, samples: int = ROBUST_SAMPLES,
 
 def settling_time(spec: PlantSpec, design: Design) -> float | None:
     """Time [s] from the load until the centre gap stays within SETTLE_FRACTION of its largest deviation."""
-    from maglevctl.simulate.engine import Experiment, run_batch
-
     load = spec.disturbances.load
     if load is None:
         return None
@@ -131,10 +130,6 @@ def settling_time(spec: PlantSpec, design: Design) -> float | None:
 def compare_policies(spec: PlantSpec, design: Design, *, integral: bool | None = None,
                      solver: str | None = None, rows=COMPARE_ROWS) -> list[dict[str, Any]]:
     """Design every row of ``rows`` and measure it (see the module docstring); JSON-ready dicts."""
-    from maglevctl.domain.controllers import most_probable_delay
-    from maglevctl.remote.stage import run_design_remote
-    from maglevctl.lifted.prediction import static_prediction
-
     out = []
     for policy, objective, certificate in rows:
         stage = run_design_remote(spec, design, integral=integral, solver=solver, per_delay=False,
@@ -143,8 +138,6 @@ def compare_policies(spec: PlantSpec, design: Design, *, integral: bool | None =
         r = d.remote
         wc = r.theta_certified if objective == "worst-case" else None
         if objective == "mean-square":
-            from maglevctl.remote.lmi import certified_decay
-
             A, B = (r.A_aug, r.B_aug) if r.integral else (r.A_star, r.B_star)
             th = certified_decay(A, B, r.F, r.X, r.T)  # does its mean-square P also prove a worst-case rate?
             wc = float(th) if np.isfinite(th) and th > 0 else None

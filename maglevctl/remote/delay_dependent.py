@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -135,8 +136,6 @@ class _PairLMIs:
 
     def solve(self, lam: float) -> tuple[list[Array], Array, Array] | None:
         import cvxpy as cp
-
-        import warnings
 
         self.lam.value = lam
         try:

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import solve_discrete_lyapunov
 
 from maglevctl.domain.design import Array
 from maglevctl.domain.errors import InfeasibleError
@@ -34,6 +35,7 @@ from maglevctl.domain.lattice import RateLattice
 from maglevctl.domain.parallel import default_workers, fork_map
 from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
+from maglevctl.remote.lmi import certified_decay
 
 __all__ = ["Requirements", "DeployableGain", "check_design", "solve_deployable", "state_scaling",
            "brl_gamma", "block_matrices"]
@@ -132,8 +134,6 @@ def state_scaling(model: ScenarioModel, F0: Array | None) -> Array:
     meets every requirement but the strict attenuation bound).  With the
     references' share it is feasible (t* = +0.09) and 5x faster.
     """
-    from scipy.linalg import solve_discrete_lyapunov
-
     ds = sorted(model.A)
     d = ds[len(ds) // 2]
     Acl = model.A[d] if F0 is None else model.A[d] - model.B[d] @ F0
@@ -256,8 +256,6 @@ def passes(worst: dict[str, float]) -> bool:
 
 def _scaled_model(sm: ScenarioModel, D: Array) -> ScenarioModel:
     """The model in coordinates xi = D xi_s (D powers of two: exact)."""
-    from dataclasses import replace
-
     Di = 1.0 / D
     return replace(sm, A={d: Di[:, None] * a * D[None, :] for d, a in sm.A.items()},
                    B={d: Di[:, None] * b for d, b in sm.B.items()}, E_w=Di[:, None] * sm.E_w,
@@ -560,7 +558,6 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
         # (the first round's come from the caller's gain, often the far more aggressive decay-rate one).
         D = state_scaling(nominal, F)
     theta, (F, X) = best
-    from maglevctl.remote.lmi import certified_decay
 
     theta_cert = min(certified_decay(m.A, m.B, F, X, T) for m in models)
     # The smallest gamma of the binding scenario makes its bounded-real block singular; verify's

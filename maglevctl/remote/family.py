@@ -10,6 +10,10 @@ import numpy as np
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.local.closed_loop import LocalClosedLoop
+from maglevctl.lifted.lifting import augment_integral, integrator_map, lift_dual_rate, output_map
+from maglevctl.network.grid import design_grid
+from maglevctl.remote.lmi import THETA_CAP_CONTRACTION, best_decay_per_delay
+from maglevctl.remote.symmetry import best_decay_per_delay_blocks, cyclic_blocks, lifted_rotation
 
 
 @dataclass(frozen=True)
@@ -35,20 +39,12 @@ class LiftedFamily:
 
 def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
     """A*(d), B*(d) for every delay of the spec (docs/method.md §4.1) and the integral augmentation."""
-    from maglevctl.lifted.lifting import (
-        augment_integral,
-        integrator_map,
-        lift_dual_rate,
-        output_map,
-    )
-
     N = spec.sampling.N
     n = spec.n_actuators
     C_star = output_map(loop.C0, n)
     C_int = integrator_map(C_star)
     C_s = C_star if C_int is None else C_int @ C_star
     A_star, B_star, A_aug, B_aug = {}, {}, {}, {}
-    from maglevctl.network.grid import design_grid
 
     for d in design_grid(spec).delays:
         A_star[d], B_star[d] = lift_dual_rate(loop.A0, loop.B0, N, d)
@@ -58,8 +54,6 @@ def lift_design(spec: PlantSpec, loop: LocalClosedLoop) -> LiftedFamily:
 
 def symmetry_blocks(spec: PlantSpec, design: Design, loop: LocalClosedLoop, fam: LiftedFamily, integral: bool):
     """The cyclic-symmetry blocks of the lifted pairs (core/symmetry.py), or None without that symmetry."""
-    from maglevctl.remote.symmetry import cyclic_blocks, lifted_rotation
-
     n = spec.n_actuators
     orders = {c.A.shape[0] for c in design.local}
     if n < 3 or len(orders) != 1:
@@ -111,8 +105,6 @@ def per_delay_rel_tolerance(n_states: int) -> float:
 
 def per_delay_cap(theta_common: float, T: float) -> float:
     """Upper end of the per-delay searches [1/s] (see PER_DELAY_CAP_FACTOR)."""
-    from maglevctl.remote.lmi import THETA_CAP_CONTRACTION
-
     full = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T)
     return min(full, PER_DELAY_CAP_FACTOR * theta_common) if theta_common > 0 else full
 
@@ -120,15 +112,11 @@ def per_delay_cap(theta_common: float, T: float) -> float:
 def _per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result, blocks, tol: float,
                       solver: str) -> dict:
     """What each delay alone allows, from the common rate up to PER_DELAY_CAP_FACTOR times it."""
-    from maglevctl.remote.lmi import best_decay_per_delay
-
     n_states = next(iter(A.values())).shape[0]
     rel = per_delay_rel_tolerance(n_states) if blocks is None else PER_DELAY_REL_TOLERANCE
     kw = dict(tol=max(tol, PER_DELAY_TOLERANCE, rel * result.theta_max), solver=solver,
               theta_cap=per_delay_cap(result.theta_max, T), theta_floor=result.theta_max)
     if blocks is not None:
-        from maglevctl.remote.symmetry import best_decay_per_delay_blocks
-
         return best_decay_per_delay_blocks(blocks, A, B, T, **kw)
     workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
     return best_decay_per_delay(A, B, T, floor_gain=result.F, workers=workers, **kw)

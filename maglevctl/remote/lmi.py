@@ -91,6 +91,7 @@ from maglevctl.domain.lattice import RateLattice
 from maglevctl.domain.linalg import spectral_radius
 from maglevctl.domain.solvers import DEFAULT_MARGIN_SOLVER, resolve_solver, solver_names
 from maglevctl.remote.solvers import margin_backend
+from maglevctl.domain.parallel import fork_map
 
 __all__ = [
     "SearchStep",
@@ -751,7 +752,6 @@ def best_decay_per_delay(
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
     jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor) for d in ds]
-    from maglevctl.domain.parallel import fork_map
 
     found = fork_map(_delay_alone, jobs, workers)
     out: dict[int, DelayDecay] = {}

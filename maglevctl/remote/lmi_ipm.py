@@ -44,6 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve, eigh
 
+from maglevctl.remote.lmi_kernels import svec_xx
+
 #: Print one line per iteration (development aid).
 _TRACE = False
 
@@ -159,7 +161,6 @@ def _jordan_inv(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
 def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
     """The X-X block of H in svec coordinates (:func:`maglevctl.remote.lmi_kernels.svec_xx`)."""
     # imported here: only an interior-point solve needs numba (~0.3 s to import)
-    from maglevctl.remote.lmi_kernels import svec_xx
 
     svec_xx(M1, M2, M3, M4, I, J, out)
 

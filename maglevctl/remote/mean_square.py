@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -137,8 +138,6 @@ class _MeanSquareLMI:
 
     def solve(self, lam: float) -> tuple[Array, Array] | None:
         import cvxpy as cp
-
-        import warnings
 
         self.lam.value = lam
         try:

@@ -36,21 +36,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from dataclasses import replace as _replace
 
 import numpy as np
 
 from maglevctl.domain.errors import DesignError
-from maglevctl.lifted.modes import (
-    LATE_PROBABILITY_CHECKED_MIN,
-    buffered_pairs,
-    checked_late_probability,
-    design_modes,
-    late_key,
-    late_pair,
-    late_pair_augmented,
-    probabilities_of,
-    stochastic_modes,
-)
+from maglevctl.lifted.modes import buffered_pairs, late_key, late_pair, late_pair_augmented, stochastic_modes
+from maglevctl.remote.delay_dependent import design_delay_dependent_gain
+from maglevctl.remote.family import per_delay_cap
+from maglevctl.remote.lmi import best_decay_per_delay, design_rate, solve_at
+from maglevctl.remote.mean_square import design_mean_square_gain
 
 Array = np.ndarray
 
@@ -152,8 +147,6 @@ def written_gain(choice: PolicyChoice, A: Mapping[int, Array], B: Mapping[int, A
     """
     kw = dict(tol=opts.tolerance, backoff=opts.backoff, theta_design=opts.theta_design)
     if choice.objective == "mean-square":
-        from maglevctl.remote.mean_square import design_mean_square_gain
-
         Am, Bm, pm = stochastic_modes(A, B, probs, choice.policy, spec.network.late_probability,
                                       spec.sampling.N, late.A_gain, late.B_gain)
         start = common.theta_max if choice.policy == "gridded" else 0.0
@@ -161,8 +154,6 @@ def written_gain(choice: PolicyChoice, A: Mapping[int, Array], B: Mapping[int, A
         return WrittenGain(ms.F, ms.X, ms.theta_max, ms.theta_used, ms.theta_certified, ms.n_solves,
                            "CLARABEL (mean-square)", {}, False)
     if choice.certificate == "delay-dependent":
-        from maglevctl.remote.delay_dependent import design_delay_dependent_gain
-
         dd = design_delay_dependent_gain(A, B, T, start=common.theta_max, **kw)
         # X holds the most probable delay's X_d (what a reader of the common-X layout finds there)
         main = max(dd.X, key=lambda d: probs.get(d, 0.0))
@@ -183,11 +174,6 @@ def refine_single_pair(A: Mapping[int, Array], B: Mapping[int, Array], T: float,
     every verified answer lifting the floor) is run from the search's rate; if it certifies more, that
     is theta_max, and a backoff-rate gain is re-solved at the new rate.
     """
-    from dataclasses import replace as _replace
-
-    from maglevctl.remote.family import per_delay_cap
-    from maglevctl.remote.lmi import best_decay_per_delay, design_rate, solve_at
-
     (d,) = tuple(A)
     found = best_decay_per_delay(A, B, T, tol=tol, solver=solver, theta_floor=result.theta_max,
                                  theta_cap=per_delay_cap(result.theta_max, T), floor_gain=result.F)[d]

@@ -30,6 +30,9 @@ from scipy.linalg import block_diag
 from maglevctl.domain.design import Array, LocalController
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.plant.uncertainty import Scenario, nominal_scenario, perturbed_spec
+from maglevctl.local.design import local_loop
+from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
+from maglevctl.remote.family import lift_design
 
 __all__ = ["ScenarioModel", "scenario_model", "voltage_maps", "load_input_chi", "LOAD_CHANNEL"]
 
@@ -129,8 +132,6 @@ def voltage_maps(A0: Array, B0: Array, E0: Array, Kc: Array, Dc: Array, N: int, 
 
 def load_input_chi(spec: PlantSpec, n_chi: int) -> Array:
     """E0 (n_chi, 1): ZOH input of the spec's load (its generalised force, w = 1) into chi at T0."""
-    from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
-
     m = platform_matrices(spec)
     Ed = zoh_disturbance(m.A, m.E, spec.sampling.T0) @ load_generalised_force(spec)
     E0 = np.zeros((n_chi, 1))
@@ -142,9 +143,6 @@ def scenario_model(spec: PlantSpec, local: Sequence[LocalController], integral: 
                    scenario: Scenario | None = None, delays: Sequence[int] | None = None) -> ScenarioModel:
     """The lifted models of ``scenario`` (default nominal) with the fixed local controllers, at ``delays``
     (default every delay of the design grid; the buffered policy designs at d_max alone)."""
-    from maglevctl.local.design import local_loop
-    from maglevctl.remote.family import lift_design
-
     sc = nominal_scenario(spec) if scenario is None else scenario
     pspec = spec if scenario is None else perturbed_spec(spec, sc)
     loop = local_loop(pspec, local)

@@ -19,8 +19,10 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from cvxopt import matrix, solvers
 
 from maglevctl.domain.solvers import SolveStatus, resolve_solver
+from maglevctl.remote.lmi_ipm import MarginSDP
 
 __all__ = ["MarginSolution", "MarginBackend", "margin_backend", "IPMMargin", "CvxoptMargin", "CvxpyMargin",
            "CVXOPT_OPTIONS"]
@@ -83,8 +85,6 @@ class IPMMargin:
     """:class:`maglevctl.remote.lmi_ipm.MarginSDP` (structured Schur complement, feasible iterates)."""
 
     def __init__(self, A_list: list[np.ndarray], B_list: list[np.ndarray]) -> None:
-        from maglevctl.remote.lmi_ipm import MarginSDP
-
         self._ipm = MarginSDP(A_list, B_list)
 
     def solve(self, lam: float) -> MarginSolution:
@@ -158,8 +158,6 @@ class CvxoptMargin:
         self._nX, self._nv, self._iu = nX, nv, iu
 
     def solve(self, lam: float) -> MarginSolution:
-        from cvxopt import matrix, solvers
-
         n, m, k = self.n, self.m, 2 * self.n
         Gs = [matrix(G0 + lam * G1) for G0, G1 in zip(self._G0, self._G1)]
         hs = [matrix(np.zeros((k, k)))] * len(Gs)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -12,6 +12,31 @@ from maglevctl.domain.spec import PlantSpec
 from maglevctl.local.closed_loop import spectral_radius
 from maglevctl.local.design import local_loop_of
 from maglevctl.remote.family import _per_delay_limits, lift_design, symmetry_blocks
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.domain.design import KalmanGains, RemoteController
+from maglevctl.domain.errors import InputFileError
+from maglevctl.domain.limits import check_design_estimate, design_time_estimate
+from maglevctl.domain.linalg import frequency_peak
+from maglevctl.domain.parallel import default_workers, fork_map
+from maglevctl.lifted.prediction import static_prediction
+from maglevctl.lifted.stability import PRODUCT_LENGTHS, product_norm_bound, switching_stability
+from maglevctl.network.grid import design_grid
+from maglevctl.plant.model import discretise, platform_matrices, sensor_map, zoh_disturbance
+from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
+from maglevctl.remote import policies
+from maglevctl.remote import deployable as dp
+from maglevctl.remote.deployable import DeployableResult, Requirements, design_deployable, state_scaling
+from maglevctl.remote.kalman import design_kalman, error_decay, physical_process_noise
+from maglevctl.remote.lmi import (
+    CommonGainResult,
+    DelayDecay,
+    OpenLoopDecay,
+    design_common_gain,
+    open_loop_decay,
+    solve_at,
+)
+from maglevctl.remote.scenario_models import load_input_chi, scenario_model
+from maglevctl.remote.symmetry import SymmetryBlocks, design_common_gain_blocks, solve_blocks_at
 
 
 @dataclass(frozen=True)
@@ -19,12 +44,15 @@ class RemoteStage:
     """What design-remote produced: the design with /remote and /kalman, and how the search went."""
 
     design: Design
-    result: object  # maglevctl.remote.lmi.CommonGainResult
-    per_delay: dict[int, object]  # d -> DelayDecay
-    open_loop: object  # OpenLoopDecay
-    symmetry: object = None  # maglevctl.remote.symmetry.SymmetryBlocks, when the LMI was split
-    deployable: object = None  # maglevctl.remote.deployable.DeployableResult, when the deployable design ran
-    observer_decay: dict | None = None  # d -> rho((I - L C) A*(d)) of the Kalman predictor
+    result: CommonGainResult
+    per_delay: dict[int, DelayDecay]
+    open_loop: OpenLoopDecay
+    #: The symmetric split of the LMI, when it was split.
+    symmetry: SymmetryBlocks | None = None
+    #: The deployable design, when it ran.
+    deployable: DeployableResult | None = None
+    #: d -> rho((I - L C) A*(d)) of the Kalman predictor.
+    observer_decay: dict[int, float] | None = None
     #: The worst-case common design's theta_max [1/s] when the written gain is another objective's or
     #: certificate's (remote/policies.py); None otherwise.
     theta_worst_case: float | None = None
@@ -70,9 +98,6 @@ def run_design_remote(
     ``network.policy``, ``remote_design.objective`` and
     ``remote_design.certificate`` (docs/policies.md).
     """
-    from maglevctl.remote.kalman import design_kalman
-    from maglevctl.remote.lmi import design_common_gain, open_loop_decay
-
     opts = spec.remote_design
     use_integral = opts.integral if integral is None else integral
     use_solver = opts.solver if solver is None else solver
@@ -80,7 +105,6 @@ def run_design_remote(
     fam = lift_design(spec, loop)
     A, B = fam.pairs(use_integral)
     T = spec.remote_period
-    from maglevctl.remote import policies
 
     pol = policies.resolve(spec, policy, objective, certificate)
     if pol.policy == "buffered":
@@ -97,7 +121,6 @@ def run_design_remote(
         and pol.certificate == "common"
     # Size and time before the first solve (of the pairs the policy keeps, and the search it runs):
     # refused above the limit, else told to the caller.
-    from maglevctl.domain.limits import check_design_estimate, design_time_estimate
 
     estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), deployable)
     check_design_estimate(estimate)
@@ -109,8 +132,6 @@ def run_design_remote(
     if blocks is None:
         result = design_common_gain(A, B, T, **common_kw)
     else:
-        from maglevctl.remote.symmetry import design_common_gain_blocks
-
         result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
     if pol.policy == "buffered":
         result = policies.refine_single_pair(A, B, T, result, tol=opts.tolerance, solver=result.solver,
@@ -128,8 +149,6 @@ def run_design_remote(
         V = _physical_noise(spec, loop)
     kal = design_kalman({**{d: fam.A_star[d] for d in kept}, **late.kalman_modes}, fam.C_star, V,
                         spec.kalman.W * np.eye(spec.n_actuators))
-    from maglevctl.domain.design import KalmanGains, RemoteController
-    from maglevctl.remote.kalman import error_decay
 
     grid = tuple(sorted(fam.A_star))
     all_probs = dict(zip(grid, _grid_probabilities(spec, grid)))
@@ -161,7 +180,6 @@ def run_design_remote(
         **extra,
     )
     kalman = KalmanGains(V=kal.V, W=kal.W, C=kal.C, L=kal.L, P=kal.P)
-    from dataclasses import replace
 
     new = replace(design, remote=remote, kalman=kalman,
                   local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
@@ -170,7 +188,7 @@ def run_design_remote(
                        theta_worst_case=None if written.is_common else result.theta_max)
 
 
-def requirements(spec: PlantSpec, nominal, integral: bool = False) -> object:
+def requirements(spec: PlantSpec, nominal, integral: bool = False) -> Requirements:
     """The deployable design's requirements from the spec (docs/remote-design.md).
 
     gamma: ``attenuation_ratio`` times the local level's own static gap offset
@@ -178,11 +196,8 @@ def requirements(spec: PlantSpec, nominal, integral: bool = False) -> object:
     local level's (never below the nominal bound); r_max: ``reference_limit``;
     v_max: ``voltage_limit - voltage_noise_margin`` per actuator.
     """
-    from maglevctl.remote.deployable import Requirements
-
     opts = spec.remote_design
     A0, E = nominal.A0, nominal.E_w
-    from maglevctl.remote.scenario_models import load_input_chi
 
     E0 = load_input_chi(spec, A0.shape[0])
     chi = np.linalg.solve(np.eye(A0.shape[0]) - A0, E0)
@@ -192,8 +207,6 @@ def requirements(spec: PlantSpec, nominal, integral: bool = False) -> object:
         local = 1.0
     vlim = np.array([a.voltage_limit for a in spec.actuators]) - opts.voltage_noise_margin
     if np.any(vlim <= 0):
-        from maglevctl.domain.errors import InputFileError
-
         raise InputFileError("remote_design.voltage_noise_margin: leaves no coil-voltage headroom below "
                              "actuators[].voltage_limit")
     ratio = opts.attenuation_ratio_integral if integral else opts.attenuation_ratio
@@ -221,9 +234,6 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
     certificates (one X for every block) are stronger than this and are
     counted separately (``common_x``).
     """
-    from maglevctl.lifted.stability import PRODUCT_LENGTHS, product_norm_bound, switching_stability
-    from maglevctl.domain.linalg import frequency_peak
-
     rate = float(np.exp(-decay_min * T))
 
     def check(model, F, X):
@@ -247,16 +257,11 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
 
 def _deployable(spec: PlantSpec, design: Design, integral: bool, result, theta_ol: float,
                 delays: tuple[int, ...] | None = None):
-    from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
-    from maglevctl.remote.deployable import design_deployable, state_scaling
-    from maglevctl.remote.scenario_models import scenario_model
-
     opts = spec.remote_design
     nominal = scenario_model(spec, design.local, integral, delays=delays)
     checks = []
     if opts.robust_rounds > 0:
         scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-        from maglevctl.domain.parallel import default_workers, fork_map
 
         checks = fork_map(lambda sc: scenario_model(spec, design.local, integral, sc, delays), scen,
                           default_workers())
@@ -284,9 +289,6 @@ def _deployable_fields(spec: PlantSpec, dep) -> dict:
 def _physical_noise(spec: PlantSpec, loop) -> np.ndarray:
     """Process noise on Psi from the spec's named sources (remote.kalman.physical_process_noise)."""
     import control
-
-    from maglevctl.plant.model import discretise, platform_matrices, sensor_map, zoh_disturbance
-    from maglevctl.remote.kalman import physical_process_noise
 
     m = platform_matrices(spec)
     sysd = discretise(control.ss(m.A, m.B, m.C, 0), spec.sampling.T0)
@@ -321,13 +323,6 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
     computed with the stage's Kalman gains.  Rates whose solve fails the
     check are left out.
     """
-    from dataclasses import replace
-
-    from maglevctl.domain.controllers import most_probable_delay
-    from maglevctl.remote.lmi import solve_at
-    from maglevctl.remote.symmetry import solve_blocks_at
-    from maglevctl.lifted.prediction import static_prediction
-
     if stage.deployable is not None:
         return deployable_tradeoff(spec, stage, points)
     design = stage.design
@@ -363,8 +358,6 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
 
 def _grid_probabilities(spec: PlantSpec, delays: tuple[int, ...]) -> tuple[float, ...]:
     """The design grid's probabilities (measured, or the bus model's) in the order of ``delays``."""
-    from maglevctl.network.grid import design_grid
-
     grid = design_grid(spec)
     lookup = dict(zip(grid.delays, grid.probabilities))
     return tuple(lookup[d] for d in delays)
@@ -389,14 +382,6 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
     set it passes with the *unrelaxed* requirements.  Rates whose solve fails
     are reported with ``gamma_m = None``.
     """
-    from dataclasses import replace
-
-    from maglevctl.domain.controllers import most_probable_delay
-    from maglevctl.remote import deployable as dp
-    from maglevctl.plant.uncertainty import axis_corners, sample_scenarios
-    from maglevctl.remote.scenario_models import scenario_model
-    from maglevctl.lifted.prediction import static_prediction
-
     dep = stage.deployable
     design = stage.design
     r = design.remote

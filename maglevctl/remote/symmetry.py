@@ -34,8 +34,25 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
+import time
 
 import numpy as np
+
+from maglevctl.domain.errors import DesignError
+from maglevctl.domain.linalg import spectral_radius
+from maglevctl.remote.lmi import (
+    BACKOFF_FRACTION,
+    CommonGainResult,
+    DelayDecay,
+    best_decay_per_delay,
+    certified_decay,
+    design_common_gain,
+    design_rate,
+    open_loop_decay,
+    solve_at,
+)
+from scipy.linalg import block_diag
+from scipy.sparse.csgraph import connected_components
 
 Array = np.ndarray
 
@@ -131,7 +148,6 @@ def lifted_rotation(n: int, Cq: Array, nc: int, integrators: Array | None = None
         if np.max(np.abs(Gs.T @ Gs - np.eye(W.shape[0]))) > 1e-9 or np.max(np.abs(W @ P - Gs @ W)) > 1e-9:
             return None
         blocks.append(Gs)
-    from scipy.linalg import block_diag
 
     return block_diag(*blocks), P
 
@@ -188,8 +204,6 @@ def _components(G: Array) -> list[Array]:
     angle with an angular rate inside a repeated eigenvalue's eigenspace, and
     such a block is ill-conditioned beyond what balancing can repair.
     """
-    from scipy.sparse.csgraph import connected_components
-
     count, labels = connected_components((np.abs(G) + np.abs(G.T)) > 0, directed=False)
     comps = [np.flatnonzero(labels == c) for c in range(count)]
     return sorted(comps, key=lambda idx: int(idx[0]))
@@ -268,8 +282,6 @@ def solve_blocks_at(parts: list[tuple[dict[int, Array], dict[int, Array]]], T: f
     """One margin solve per block pair (from :meth:`SymmetryBlocks.split`) at ``theta``:
     :func:`maglevctl.remote.lmi.solve_at`'s answer per block ((F_c, X_c, certified theta, step), or None
     where the block's check fails), in block order."""
-    from maglevctl.remote.lmi import solve_at
-
     return [solve_at(a, b, T, theta, solver) for a, b in parts]
 
 
@@ -299,18 +311,6 @@ def design_common_gain_blocks(
         As design_common_gain; DesignError also if the assembled pair fails
         the full check.
     """
-    import time
-
-    from maglevctl.domain.errors import DesignError
-    from maglevctl.domain.linalg import spectral_radius
-    from maglevctl.remote.lmi import (
-        BACKOFF_FRACTION,
-        CommonGainResult,
-        certified_decay,
-        design_common_gain,
-        design_rate,
-    )
-
     t0 = time.perf_counter()
     backoff = BACKOFF_FRACTION if backoff is None else backoff
     parts = blocks.split(A_stars, B_stars)
@@ -372,8 +372,6 @@ def _suspect_block(parts, results, T: float, tol: float) -> str | None:
     optimum below the block's open-loop rate (F = 0 reaches every rate below
     it on a lifted pair, docs/method.md §4.2, so a search that ends lower has
     failed numerically)."""
-    from maglevctl.remote.lmi import open_loop_decay
-
     for k, ((A, _), r) in enumerate(zip(parts, results)):
         bad = sorted({s.status for s in r.steps} & UNRELIABLE_STATUSES)
         if bad:
@@ -397,9 +395,6 @@ def best_decay_per_delay_blocks(
 ):
     """:func:`maglevctl.remote.lmi.best_decay_per_delay` block by block: each delay's rate is its
     smallest block rate, its gain the assembled block gains."""
-    from maglevctl.domain.linalg import spectral_radius
-    from maglevctl.remote.lmi import DelayDecay, best_decay_per_delay
-
     ds = sorted(A_stars)
     per_block = [best_decay_per_delay(a, b, T, tol=tol, solver=solver, theta_floor=theta_floor, theta_cap=theta_cap)
                  for a, b in blocks.split(A_stars, B_stars)]

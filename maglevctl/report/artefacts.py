@@ -26,8 +26,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import h5py
 
 from maglevctl.domain.errors import InputFileError
+from maglevctl.io.hdf5 import HDF5_SIGNATURE, check_readable
 
 
 def _escape(key: Any) -> str:
@@ -158,11 +160,8 @@ class H5View:
     """Read access to one HDF5 artefact, values returned as :class:`Val`."""
 
     def __init__(self, path: Path, rel: str) -> None:
-        import h5py
-
         self.path = path
         self.rel = rel
-        from maglevctl.io.hdf5 import HDF5_SIGNATURE, check_readable
 
         with open(path, "rb") as fh:
             signed = fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
@@ -172,8 +171,6 @@ class H5View:
         check_readable(path, "traces file" if rel.startswith("traces") else "design file")
 
     def _file(self) -> Any:
-        import h5py
-
         return h5py.File(self.path, "r")
 
     def has(self, name: str) -> bool:
@@ -186,8 +183,6 @@ class H5View:
             return list(f[group].keys()) if group in f else []
 
     def is_group(self, name: str) -> bool:
-        import h5py
-
         with self._file() as f:
             return name in f and isinstance(f[name], h5py.Group)
 
@@ -236,8 +231,6 @@ class H5View:
 
     def members(self, group: str) -> list[tuple[str, str, tuple[int, ...]]]:
         """(name, 'group' | 'dataset', shape) of a group's direct members."""
-        import h5py
-
         out = []
         with self._file() as f:
             if group not in f:

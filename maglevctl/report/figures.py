@@ -17,6 +17,7 @@ import re
 from collections.abc import Sequence
 
 import numpy as np
+from cycler import cycler
 
 #: Colours of the review (print-friendly, distinguishable in grey).
 PALETTE = ("#1f4e79", "#c55a11", "#548235", "#7030a0", "#bf9000", "#2e75b6", "#843c0c")
@@ -52,7 +53,6 @@ _STYLE = {
 def figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (7.0, 3.2), **kw):
     """A figure in the review's style."""
     import matplotlib
-    from cycler import cycler
 
     plt = _pyplot()
     style = dict(_STYLE)

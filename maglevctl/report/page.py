@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from markupsafe import Markup, escape
+import jinja2
 
 from maglevctl._version import __version__
 from maglevctl.report import figures
@@ -23,6 +24,9 @@ from maglevctl.report.artefacts import ArtefactDir, H5View, Val
 from maglevctl.report.blocks import block, fig, kv, para, sub, table
 from maglevctl.report.fmt import NOT_APPLICABLE, flag, num, poles, text, value
 from maglevctl.report.reproduction import reproduction_section
+from maglevctl.domain.spec import validate_spec
+from maglevctl.export.render import template_dir
+from maglevctl.local.design import actuator_discrete_model
 
 #: Units of the plant spec's fields (labels only; the numbers come from design.h5).
 UNITS: dict[str, str] = {
@@ -151,9 +155,6 @@ def _weights_text(w: Val) -> Markup:
 
 def _plant_model(h: H5View, index: int):
     """The actuator's discrete model as the local design saw it, from the spec embedded in design.h5."""
-    from maglevctl.domain.spec import validate_spec
-    from maglevctl.local.design import actuator_discrete_model
-
     spec = validate_spec(json.loads(h.data("plant/spec_resolved_json").value))
     return actuator_discrete_model(spec, index)
 
@@ -573,10 +574,6 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
 
 def render_page(context: dict[str, Any]) -> str:
     """The page as HTML text (Jinja2, the ``report.html.j2`` template)."""
-    import jinja2
-
-    from maglevctl.export.render import template_dir
-
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())), autoescape=True,
                              trim_blocks=True, lstrip_blocks=True, undefined=jinja2.StrictUndefined)
     return env.get_template("report.html.j2").render(**context)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from markupsafe import Markup, escape
+import yaml
 
 from maglevctl.domain.errors import InputFileError
 from maglevctl.report.artefacts import ArtefactDir
@@ -35,8 +36,6 @@ NOT_AVAILABLE = "printed value not available in our sources"
 
 def load_paper_values(path: Path = PAPER_VALUES) -> dict[str, Any]:
     """The paper's printed values (``items`` by id, plus ``source``)."""
-    import yaml
-
     if not path.is_file():
         raise InputFileError(f"{path}: the paper's values are not available (a source checkout has them)")
     data = yaml.safe_load(path.read_text(encoding="utf-8"))

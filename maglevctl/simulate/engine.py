@@ -48,9 +48,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import block_diag
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import KalmanGains, LocalController, RemoteController
@@ -67,6 +69,10 @@ from maglevctl.domain.spec.model import PlantSpec
 from maglevctl.lifted.prediction import LinearPlant, linear_plant
 from maglevctl.plant.uncertainty import FACTOR_CLIP_SIGMAS, UNCERTAIN_ACTUATOR_PARAMETERS
 from maglevctl.simulate.streams import run_generator, run_streams
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.network.grid import design_grid
+from maglevctl.plant.model import platform_matrices
+from maglevctl.simulate.kernel import fast_steps
 
 Array = NDArray[np.float64]
 
@@ -205,8 +211,6 @@ class BatchResult:
 
 def rk4_substeps(spec: PlantSpec) -> int:
     """RK4 substeps per T0 for the spec's nominal plant (see :data:`RK4_LAMBDA_H`)."""
-    from maglevctl.plant.model import platform_matrices
-
     lam = float(np.max(np.abs(np.linalg.eigvals(platform_matrices(spec).A))))
     return max(MIN_SUBSTEPS, math.ceil(lam * spec.sampling.T0 / RK4_LAMBDA_H))
 
@@ -240,8 +244,6 @@ class _LocalBank:
 
 
 def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
-    from scipy.linalg import block_diag
-
     n = len(local)
     orders = [c.order for c in local]
     n_c = sum(orders)
@@ -268,8 +270,6 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
     if exp.remote is not None:
         delays, probs = exp.remote.delays, np.array(exp.remote.probabilities)
     else:
-        from maglevctl.network.grid import design_grid
-
         grid = design_grid(spec)
         delays, probs = grid.delays, np.array(grid.probabilities)
     probs = probs / probs.sum()
@@ -430,7 +430,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     remote = exp.remote
     if remote is not None:
         assert exp.kalman is not None
-        from maglevctl.domain.controllers import most_probable_delay
 
         ds = list(remote.delays)
         A_st = np.stack([remote.A_star[d] for d in ds])
@@ -493,8 +492,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     final_from = max(0, n_steps - int(round(FINAL_WINDOW_S / T0)))
     z_sum = np.zeros(K)
     if engine == "numba":
-        from maglevctl.simulate.kernel import fast_steps
-
         c = np.ascontiguousarray  # the kernel's run loops expect C order
         empty = np.zeros((0, 0, 0))
         lin = linear if linear is not None else LinearPlant(*(np.zeros((1, 1)),) * 4)
@@ -522,8 +519,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             if len(blocks) == 1:
                 kernel(0, n_steps, r_zero, noise, state, params, tr)
             else:
-                from concurrent.futures import ThreadPoolExecutor
-
                 def cut(arrays: list[Array], sl: slice) -> list[Array]:
                     return [a if a.size == 0 else c(a[..., sl]) for a in arrays]
 
@@ -710,8 +705,6 @@ def monte_carlo(
     parts_of = chunks(runs, chunk)
     t = (os.cpu_count() or 1) if threads is None else threads
     if engine == "numba" and t > 1 and len(parts_of) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
         def one(r: range) -> BatchResult:
             return run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=1)
 

@@ -23,6 +23,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Array, Design, KalmanGains, LocalController, RemoteController
 from maglevctl.lifted.prediction import StaticPrediction, linear_plant, static_prediction
@@ -30,6 +32,8 @@ from maglevctl.simulate.engine import BatchResult, Experiment, rk4_substeps, run
 from maglevctl.simulate.engine import DelaySampler
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import DiscreteTF, PlantSpec
+from maglevctl.local.closed_loop import local_closed_loop, spectral_radius
+from maglevctl.local.design import design_local_controllers, to_local_controller
 
 SCENARIOS: tuple[str, ...] = ("single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral")
 
@@ -94,8 +98,6 @@ def _is_integral(weight: float | DiscreteTF) -> bool:
 
 def local_with_weight(spec: PlantSpec, W1: float | DiscreteTF) -> tuple[LocalController, ...]:
     """Local controllers designed on a copy of ``spec`` whose W1 is ``W1``."""
-    from maglevctl.local.design import design_local_controllers, to_local_controller
-
     swapped = spec.model_copy(update={"local_design": spec.local_design.model_copy(update={"W1": W1})})
     syn = design_local_controllers(swapped)
     return tuple(to_local_controller(a.name, d, swapped) for a, d in zip(swapped.actuators, syn))
@@ -257,8 +259,6 @@ def _verdict(name: str, out: list[VariantResult], notes: list[str], plant_model:
     if fell and subject.variant.remote is not None:
         notes.append(_saturation_note(subject))
     if not agrees and name.startswith("local-only") and not fell:
-        from maglevctl.local.closed_loop import spectral_radius
-
         A0 = _local_A0(subject)
         notes.append(f"the linear local-only loop of this spec is stable (spectral radius {spectral_radius(A0):.4f} "
                      "at T0), so the model keeps the platform up with an offset where the rig fell; the model is "
@@ -268,8 +268,6 @@ def _verdict(name: str, out: list[VariantResult], notes: list[str], plant_model:
 
 def _saturation_note(v: VariantResult) -> str:
     """Why a hierarchical variant fell, as far as the traces tell: the gain and the amplifier limits."""
-    import numpy as np
-
     spec = v.experiment.spec
     lim = np.array([a.voltage_limit for a in spec.actuators])
     u = v.result.traces["controls"][0]
@@ -282,7 +280,5 @@ def _saturation_note(v: VariantResult) -> str:
 
 
 def _local_A0(v: VariantResult) -> Array:
-    from maglevctl.local.closed_loop import local_closed_loop
-
     lp = linear_plant(v.experiment.spec)
     return local_closed_loop(lp.Ad, lp.Bd, lp.C, [(c.A, c.B, c.C, c.D) for c in v.variant.local]).A0

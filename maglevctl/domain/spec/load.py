@@ -13,9 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
+import numpy as np
+from pydantic import ValidationError
+
 from maglevctl.domain.errors import SpecError
 from maglevctl.domain.spec.model import PlantSpec
 from maglevctl.domain.text import number
+from maglevctl.domain.limits import SPEC_KB, check_file_size
 
 #: A cross-field message of the form "field: problem" or "field[2]: problem".
 _PATH_PREFIX = re.compile(r"^([A-Za-z_][\w.]*(?:\[\d+\])*(?:\.[A-Za-z_]\w*(?:\[\d+\])*)*): (.*)$", re.S)
@@ -53,8 +58,6 @@ def load_spec_file(path: str | Path) -> LoadedSpec:
     SpecError
         Missing file, malformed YAML (with its line), or invalid content.
     """
-    from maglevctl.domain.limits import SPEC_KB, check_file_size
-
     from maglevctl.io.inputs import input_problem
 
     path = Path(path)
@@ -80,10 +83,6 @@ def load_spec_file(path: str | Path) -> LoadedSpec:
 
 def parse_spec(text: str, base_dir: Path | None = None, source: str = "<spec>") -> PlantSpec:
     """Validate a spec given as YAML text (``base_dir`` resolves CSV model files)."""
-    import yaml
-
-    from maglevctl.domain.limits import SPEC_KB
-
     if len(text) > SPEC_KB.value() * 1024:
         raise SpecError(f"{source}: plant spec of {len(text) / 1024:.4g} kB exceeds the limit of "
                         f"{number(SPEC_KB.value())} kB; raise it with 'maglevctl {SPEC_KB.option} VALUE <command>' "
@@ -141,8 +140,6 @@ def _strict_loader(text: str, source: str) -> Any:
     (``<<: *base``) may be overridden, as YAML allows; only keys written in
     the mapping itself must be distinct.
     """
-    import yaml
-
     class _StrictLoader(yaml.SafeLoader):
         def construct_mapping(self, node: Any, deep: bool = False) -> Any:
             if isinstance(node, yaml.MappingNode):
@@ -180,8 +177,6 @@ def _where(mark: Any) -> str:
 
 def _expanded_size(root: Any, source: str) -> int:
     """Nodes of the document with every alias expanded (iterative, memoised per node; cycles refused)."""
-    import yaml
-
     def children(node: Any) -> list[Any]:
         if isinstance(node, yaml.SequenceNode):
             return list(node.value)
@@ -218,8 +213,6 @@ def _expanded_size(root: Any, source: str) -> int:
 
 def validate_spec(data: dict[str, Any], base_dir: Path | None = None) -> PlantSpec:
     """Validate a spec mapping; raise :class:`SpecError` naming the first bad field."""
-    from pydantic import ValidationError
-
     try:
         spec = PlantSpec.model_validate(data)
     except ValidationError as exc:
@@ -243,8 +236,6 @@ def _check_model_range(spec: PlantSpec) -> None:
     1e300``) and still overflow the models built from them; refused here,
     naming the model, instead of a linear-algebra error inside a design stage.
     """
-    import numpy as np
-
     from maglevctl.plant.model import local_design_mass, platform_matrices, single_maglev_matrices
 
     T0 = spec.sampling.T0
@@ -370,8 +361,6 @@ def _describe(value: Any) -> str:
 
 def _resolve_linear_model(spec: PlantSpec, base_dir: Path | None) -> PlantSpec:
     """Replace CSV file names of an explicit model by their matrices, checking shapes."""
-    import numpy as np
-
     lm = spec.platform.linear_model
     assert lm is not None
     n = spec.n_actuators
@@ -382,7 +371,6 @@ def _resolve_linear_model(spec: PlantSpec, base_dir: Path | None) -> PlantSpec:
         field = f"platform.linear_model.{key}"
         value = getattr(lm, key)
         if isinstance(value, str):
-            from maglevctl.domain.limits import SPEC_KB, check_file_size
             from maglevctl.io.inputs import input_problem
 
             csv = (base_dir or Path(".")) / value

@@ -17,6 +17,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from maglevctl.domain.solvers import resolve_solver
+import numpy as np
+
 #: Probabilities of the delay distribution must sum to one within this
 #: tolerance: the paper's measured shares are printed to four digits.
 PROBABILITY_SUM_TOLERANCE = 1e-6
@@ -378,7 +381,6 @@ class DiscreteTF(_Frozen):
         num = _strip_leading_zeros(self.num)
         if len(num) > len(self.den):
             raise ValueError("improper weight: numerator degree exceeds denominator degree")
-        import numpy as np
 
         poles = np.roots(self.den) if len(self.den) > 1 else np.array([])
         outside = poles[np.abs(poles) >= 1.0]
@@ -454,8 +456,6 @@ class RemoteDesign(_Frozen):
     @field_validator("solver")
     @classmethod
     def _registered_solver(cls, value: str) -> str:
-        from maglevctl.domain.solvers import resolve_solver
-
         resolve_solver(value, "margin")  # raises ArgumentError (a ValueError) naming the choices
         return value
 
@@ -645,8 +645,6 @@ def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
     The least-norm static forces P with J' P = (1, 0, 0), J_i = [1, y_i, -x_i]
     (maglevctl.plant.nonlinear.operating_point); None for collinear positions.
     """
-    import numpy as np
-
     J = np.array([[1.0, a.position[1], -a.position[0]] for a in actuators])
     if not np.all(np.isfinite(J)) or _collinear(actuators):
         return None
@@ -654,8 +652,6 @@ def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
 
 
 def _collinear(actuators: list[Actuator]) -> bool:
-    import numpy as np
-
     J = np.array([[1.0, a.position[1], -a.position[0]] for a in actuators])
     s = np.linalg.svd(J, compute_uv=False)
     return bool(s[-1] <= COLLINEAR_TOLERANCE * s[0])
