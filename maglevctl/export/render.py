@@ -47,7 +47,7 @@ from maglevctl.domain.errors import DesignError, GateError, InputFileError
 # The gate is its own module, shared by the CLI and the API; its names stay importable from here.
 from maglevctl.export.gate import CERTIFICATE_NAMES, GateResult, check_gate, find_certificate, gate_result  # noqa: F401
 from maglevctl.domain.controllers import most_probable_delay
-from maglevctl.io.atomic import atomic_write_bytes
+from maglevctl.io import atomic
 from maglevctl.io.design_h5 import design_array_digests, read_design
 from maglevctl.io.output import guard_directory, guard_outputs
 
@@ -528,7 +528,7 @@ def write_output_files(directory: Path, files: dict[str, bytes]) -> list[Path]:
         directory.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
             target = directory / name
-            atomic_write_bytes(target, data)
+            atomic.atomic_write_bytes(target, data)
             written.append(target)
     except BaseException:
         for path in written:
