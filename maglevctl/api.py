@@ -21,29 +21,22 @@ derive from the matching builtin (``ValueError``, ...).
 
 from __future__ import annotations
 
-import tempfile
-from collections.abc import Iterable
-from pathlib import Path
-from typing import TYPE_CHECKING, Union
 import hashlib
+from collections.abc import Iterable
 from dataclasses import replace
+from pathlib import Path
+from typing import Union
 
+from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification, verify_design
 from maglevctl.domain.design import Design
-from maglevctl.domain.errors import GateError, InputFileError
+from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec import LoadedSpec, load_spec_file
-from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
 from maglevctl.export.gate import check_verification
-from maglevctl.export.render import render, write_output_files
+from maglevctl.export.render import CodegenResult, render, write_output_files
 from maglevctl.io.certificate import dumps_certificate, with_array_hashes
-from maglevctl.io.design_h5 import design_array_digests, write_design
-from maglevctl.local.stage import run_design_local
-from maglevctl.remote.stage import run_design_remote
-
-if TYPE_CHECKING:
-    from maglevctl.certify.stage import Verification
-    from maglevctl.export.render import CodegenResult
-    from maglevctl.local.stage import LocalStage
-    from maglevctl.remote.stage import RemoteStage
+from maglevctl.io.design_h5 import design_digests
+from maglevctl.local.stage import LocalStage, run_design_local
+from maglevctl.remote.stage import RemoteStage, run_design_remote
 
 SpecLike = Union[str, Path, LoadedSpec]
 
@@ -84,7 +77,8 @@ def design_local(spec: SpecLike) -> LocalStage:
 
 
 def design_remote(spec: SpecLike, local: LocalStage | Design, *, integral: bool | None = None,
-                  solver: str | None = None) -> RemoteStage:
+                  solver: str | None = None, policy: str | None = None, objective: str | None = None,
+                  certificate: str | None = None, per_delay: bool = True) -> RemoteStage:
     """``design-remote``: the common remote gain over the delay grid, per-delay limits, Kalman gains.
 
     Parameters
@@ -92,22 +86,26 @@ def design_remote(spec: SpecLike, local: LocalStage | Design, *, integral: bool 
     spec : path or LoadedSpec
     local : LocalStage or Design
         The result of :func:`design_local` (or any design with ``/local``).
-    integral, solver
-        As ``--integral/--no-integral`` and ``--solver``; ``None`` takes the spec's.
+    integral, solver, policy, objective, certificate
+        As ``--integral/--no-integral``, ``--solver``, ``--policy``, ``--objective`` and
+        ``--certificate``; ``None`` takes the spec's.
+    per_delay
+        As ``--per-delay/--no-per-delay``: also each delay's best rate alone.
 
     Returns
     -------
     RemoteStage
         ``.F``, ``.theta_max``, ``.lifted[d] -> (A*(d), B*(d))``, ``.design``.
     """
-    return run_design_remote(_loaded(spec).spec, _design_of(local), integral=integral, solver=solver)
+    return run_design_remote(_loaded(spec).spec, _design_of(local), integral=integral, solver=solver,
+                             policy=policy, objective=objective, certificate=certificate, per_delay=per_delay)
 
 
 def design_sha256(design: LocalStage | RemoteStage | Design) -> str:
     """The sha256 a certificate names: of the design's arrays as design.h5 stores them.
 
-    Computed by writing the design file to a temporary folder and hashing it
-    with the same function ``verify`` and ``codegen`` use on files, so an API
+    The same function ``verify`` and ``codegen`` use on files, applied to the
+    file the design would be written as (built in memory), so an API
     certificate and a CLI certificate of the same design agree.
     """
     return _design_digests(design)[0]
@@ -115,10 +113,7 @@ def design_sha256(design: LocalStage | RemoteStage | Design) -> str:
 
 def _design_digests(design: LocalStage | RemoteStage | Design) -> tuple[str, dict[str, str]]:
     """The whole-design sha256 and the per-array ones (``hashes.arrays``), as ``verify`` computes them on a file."""
-    with tempfile.TemporaryDirectory(prefix="maglevctl-") as tmp:
-        path = Path(tmp) / "design.h5"
-        write_design(path, _design_of(design))
-        return design_array_digests(path)
+    return design_digests(_design_of(design))
 
 
 def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,

@@ -82,6 +82,20 @@ def test_codegen_refuses_a_certificate_of_another_design(api_run, tmp_path):
 
 
 @pytest.mark.slow
+def test_design_sha256_is_that_of_the_written_file(api_run, tmp_path):
+    """The API hashes the design without writing it: the digests of the file write_design writes."""
+    import maglevctl as mc
+    from maglevctl.io.design_h5 import design_array_digests, design_digests, write_design
+
+    _, local, remote, *_ = api_run
+    for stage in (local, remote):
+        path = tmp_path / "design.h5"
+        write_design(path, stage.design)
+        total, each = design_array_digests(path)
+        assert mc.design_sha256(stage) == total
+        assert design_digests(stage.design) == (total, each)
+
+
 def test_api_and_cli_write_the_same_headers(api_run, tmp_path):
     """Round trip through the CLI: the same spec gives byte-identical design hash and C headers."""
     *_, result, out = api_run

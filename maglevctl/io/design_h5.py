@@ -25,6 +25,7 @@ with no timestamps and a fixed order, so it is byte-for-byte reproducible.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -47,18 +48,22 @@ def write_design(path: str | Path, design: Design) -> None:
     """Write ``design`` to ``path`` atomically (whole file, deterministic bytes)."""
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True) as f:
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["maglevctl_version"] = __version__
-            f.attrs["plant_name"] = design.plant_name
-            f.attrs["plant_sha256"] = design.plant_sha256
-            plant = f.create_group("plant")
-            plant.create_dataset("spec_yaml", data=design.plant_text)
-            plant.create_dataset("spec_resolved_json", data=design.plant_json)
-            _write_local(f.create_group("local"), design)
-            if design.remote is not None:
-                _write_remote(f.create_group("remote"), design.remote)
-            if design.kalman is not None:
-                _write_kalman(f.create_group("kalman"), design.kalman)
+            _write_file(f, design)
+
+
+def _write_file(f: Any, design: Design) -> None:
+    f.attrs["format_version"] = FORMAT_VERSION
+    f.attrs["maglevctl_version"] = __version__
+    f.attrs["plant_name"] = design.plant_name
+    f.attrs["plant_sha256"] = design.plant_sha256
+    plant = f.create_group("plant")
+    plant.create_dataset("spec_yaml", data=design.plant_text)
+    plant.create_dataset("spec_resolved_json", data=design.plant_json)
+    _write_local(f.create_group("local"), design)
+    if design.remote is not None:
+        _write_remote(f.create_group("remote"), design.remote)
+    if design.kalman is not None:
+        _write_kalman(f.create_group("kalman"), design.kalman)
 
 
 def _write_local(g: Any, design: Design) -> None:
@@ -293,21 +298,37 @@ def design_array_sha256s(path: str | Path) -> dict[str, str]:
 
 def design_array_digests(path: str | Path) -> tuple[str, dict[str, str]]:
     """The whole-design digest of :func:`design_arrays_sha256` and the per-dataset digests, in one read."""
+    with reading(path, "design file"), h5py.File(path, "r") as f:
+        return _digests(f)
+
+
+def design_digests(design: Design) -> tuple[str, dict[str, str]]:
+    """:func:`design_array_digests` of the file :func:`write_design` would write for ``design``.
+
+    The design is written into an HDF5 file held in memory (the same writer,
+    the same datasets read back), so the digests are those of the file on
+    disk without writing one.
+    """
+    with h5py.File(io.BytesIO(), "w", libver=("earliest", "v110"), track_order=True) as f:
+        _write_file(f, design)
+        return _digests(f)
+
+
+def _digests(f: Any) -> tuple[str, dict[str, str]]:
     digest = hashlib.sha256()
     each: dict[str, str] = {}
-    with reading(path, "design file"), h5py.File(path, "r") as f:
-        names: list[str] = []
-        f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
-        for name in sorted(names):
-            data = f[name][()]
-            arr = np.asarray(data if not isinstance(data, bytes) else np.frombuffer(data, dtype=np.uint8))
-            arr = np.ascontiguousarray(arr)
-            head = f"{name}|{arr.dtype.str}|{arr.shape}|".encode()
-            digest.update(head)
-            digest.update(arr.tobytes())
-            one = hashlib.sha256(head)
-            one.update(arr.tobytes())
-            each[name] = one.hexdigest()
+    names: list[str] = []
+    f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
+    for name in sorted(names):
+        data = f[name][()]
+        arr = np.asarray(data if not isinstance(data, bytes) else np.frombuffer(data, dtype=np.uint8))
+        arr = np.ascontiguousarray(arr)
+        head = f"{name}|{arr.dtype.str}|{arr.shape}|".encode()
+        digest.update(head)
+        digest.update(arr.tobytes())
+        one = hashlib.sha256(head)
+        one.update(arr.tobytes())
+        each[name] = one.hexdigest()
     return digest.hexdigest(), each
 
 
