@@ -23,20 +23,23 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Union
 
 from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification, verify_design
 from maglevctl.domain.design import Design
-from maglevctl.domain.errors import InputFileError
-from maglevctl.domain.spec import LoadedSpec, load_spec_file
+from maglevctl.domain.errors import DesignError, InputFileError, SpecError
+from maglevctl.domain.spec import Actuator, LoadedSpec, load_spec_file
 from maglevctl.export.gate import check_verification
 from maglevctl.export.render import CodegenResult, render, write_output_files
+from maglevctl.identify.fit import QFit, fit_motional_emf
 from maglevctl.io.certificate import dumps_certificate, with_array_hashes
 from maglevctl.io.design_h5 import design_digests
+from maglevctl.io.logs import QLogData, read_q_log
 from maglevctl.local.stage import LocalStage, run_design_local
 from maglevctl.remote.stage import RemoteStage, run_design_remote
+from maglevctl.report import write_report, write_reproduction_markdown
 
 SpecLike = Union[str, Path, LoadedSpec]
 
@@ -161,3 +164,67 @@ def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "
     result = render(design, target, sha, gate, uncertified=uncertified)
     write_output_files(Path(out), result.files)
     return result
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` fitted: the fit, the log it read and the spec's actuator."""
+
+    fit: QFit
+    log: QLogData
+    actuator: Actuator
+
+
+def identify(log: str | Path, spec: SpecLike, actuator: str, *, position_units: str | None = None,
+             offset: bool = False, window: int | None = None) -> Identification:
+    """``identify``: the motional-EMF constant Q of one actuator from an open-circuit log.
+
+    Parameters
+    ----------
+    log : path
+        HDF5 or CSV open-circuit log (docs/identify.md).
+    spec : path or LoadedSpec
+        The plant spec: the actuator's K3 converts the sensor's volts to metres.
+    actuator : str
+        Actuator name in the spec.
+    position_units, offset, window
+        As ``--position-units``, ``--offset`` and ``--window``.
+
+    Raises
+    ------
+    maglevctl.SpecError
+        The actuator is not in the spec.
+    maglevctl.InputFileError
+        The log cannot be read or fitted.
+    """
+    plant = _loaded(spec).spec
+    names = [a.name for a in plant.actuators]
+    if actuator not in names:
+        raise SpecError(f"actuator {actuator!r} not in plant spec (have: {', '.join(names)})")
+    act = plant.actuators[names.index(actuator)]
+    data = read_q_log(log, position_units)
+    try:
+        fit = fit_motional_emf(data.time, data.position_m(act.K3), data.voltage, fit_offset=offset, window=window)
+    except DesignError as exc:
+        raise InputFileError(f"{log}: {exc}") from exc
+    return Identification(fit, data, act)
+
+
+def report(directory: str | Path, output: str | Path | None = None, *, reproduction: str | Path | None = None,
+           with_reproduction: bool | None = None) -> list[Path]:
+    """``report``: the design review of a build directory as one HTML page; the files written, in order.
+
+    ``reproduction``: also write the paper's reproduction as Markdown there (and include it in the page);
+    ``with_reproduction``: include it or not (None: for the paper's rig only).
+    """
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputFileError(f"{root}: no such build directory")
+    include = with_reproduction
+    written = []
+    if reproduction is not None:
+        include = True if include is None else include
+        write_reproduction_markdown(root, Path(reproduction))
+        written.append(Path(reproduction))
+    written.append(write_report(root, Path(output) if output is not None else root / "report.html", include))
+    return written

@@ -120,9 +120,8 @@ def identify(
     """Fit the motional-EMF constant Q of one actuator from an open-circuit log."""
 
     def body() -> None:
-        from maglevctl.io.logs import read_q_log
-        from maglevctl.identify.fit import fit_motional_emf
-        from maglevctl.domain.errors import DesignError, InputFileError, SpecError
+        from maglevctl import api
+        from maglevctl.domain.errors import DesignError, SpecError
         from maglevctl.domain.spec import load_spec
 
         if plot is not None:
@@ -130,16 +129,8 @@ def identify(
 
             guard_not_inputs([plot], [("log", log), ("plant spec", plant)])
             guard_output(plot, force=force, what="plot")
-        spec = load_spec(plant)
-        names = [a.name for a in spec.actuators]
-        if actuator not in names:
-            raise SpecError(f"actuator {actuator!r} not in plant spec (have: {', '.join(names)})")
-        act = spec.actuators[names.index(actuator)]
-        data = read_q_log(log, position_units)
-        try:
-            fit = fit_motional_emf(data.time, data.position_m(act.K3), data.voltage, fit_offset=offset, window=window)
-        except DesignError as exc:
-            raise InputFileError(f"{log}: {exc}") from exc
+        found = api.identify(log, plant, actuator, position_units=position_units, offset=offset, window=window)
+        fit, data, act = found.fit, found.log, found.actuator
         if plot is not None:
             _plot(plot, fit, actuator)
         written: dict[str, str] | None = None

@@ -27,17 +27,9 @@ def report(
     """
 
     def body() -> None:
-        from maglevctl.domain.errors import InputFileError
-        from maglevctl.report import write_report, write_reproduction_markdown
+        from maglevctl import api
 
-        if not directory.is_dir():
-            raise InputFileError(f"{directory}: no such build directory")
-        include = with_reproduction
-        if reproduction is not None:
-            include = True if include is None else include
-            write_reproduction_markdown(directory, reproduction)
-            typer.echo(f"wrote {reproduction}")
-        path = write_report(directory, output if output is not None else directory / "report.html", include)
-        typer.echo(f"wrote {path}")
+        for path in api.report(directory, output, reproduction=reproduction, with_reproduction=with_reproduction):
+            typer.echo(f"wrote {path}")
 
     run(body)
