@@ -15,8 +15,10 @@ Each function calls the same stage function as the matching CLI command
 :func:`maglevctl.certify.stage.verify_design`, the codegen renderer) and
 returns that stage's result object; only the argument handling differs
 (a path, a loaded spec or a stage result is accepted where the CLI takes a
-file).  Errors are :class:`maglevctl.MaglevError` subclasses, which also
-derive from the matching builtin (``ValueError``, ...).
+file).  :func:`identify` and :func:`report` (in this module only: the package's
+``maglevctl.identify`` and ``maglevctl.report`` are subpackages) are those
+commands' whole work: the CLI parses, calls them once and prints.  Errors are :class:`maglevctl.MaglevError`
+subclasses, which also derive from the matching builtin (``ValueError``, ...).
 """
 
 from __future__ import annotations
