@@ -15,26 +15,33 @@ Each function calls the same stage function as the matching CLI command
 :func:`maglevctl.certify.stage.verify_design`, the codegen renderer) and
 returns that stage's result object; only the argument handling differs
 (a path, a loaded spec or a stage result is accepted where the CLI takes a
-file).  Errors are :class:`maglevctl.MaglevError` subclasses, which also
-derive from the matching builtin (``ValueError``, ...).
+file).  :func:`identify` and :func:`report` (in this module only: the package's
+``maglevctl.identify`` and ``maglevctl.report`` are subpackages) are those
+commands' whole work: the CLI parses, calls them once and prints.  Errors are :class:`maglevctl.MaglevError`
+subclasses, which also derive from the matching builtin (``ValueError``, ...).
 """
 
 from __future__ import annotations
 
-import tempfile
+import hashlib
 from collections.abc import Iterable
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Union
+from typing import Union
 
+from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification, verify_design
 from maglevctl.domain.design import Design
-from maglevctl.domain.errors import GateError, InputFileError
-from maglevctl.domain.spec import LoadedSpec, load_spec_file
-
-if TYPE_CHECKING:
-    from maglevctl.certify.stage import Verification
-    from maglevctl.export.render import CodegenResult
-    from maglevctl.local.stage import LocalStage
-    from maglevctl.remote.stage import RemoteStage
+from maglevctl.domain.errors import DesignError, InputFileError, SpecError
+from maglevctl.domain.spec import Actuator, LoadedSpec, load_spec_file
+from maglevctl.export.gate import check_verification
+from maglevctl.export.render import CodegenResult, render, write_output_files
+from maglevctl.identify.fit import QFit, fit_motional_emf
+from maglevctl.io.certificate import dumps_certificate, with_array_hashes
+from maglevctl.io.design_h5 import design_digests
+from maglevctl.io.logs import QLogData, read_q_log
+from maglevctl.local.stage import LocalStage, run_design_local
+from maglevctl.remote.stage import RemoteStage, run_design_remote
+from maglevctl.report import write_report, write_reproduction_markdown
 
 SpecLike = Union[str, Path, LoadedSpec]
 
@@ -71,13 +78,12 @@ def design_local(spec: SpecLike) -> LocalStage:
         ``.design`` (what design.h5 holds), ``.syntheses`` (gamma, margins per actuator),
         ``.analysis`` (local-only spectral radius and static load offset).
     """
-    from maglevctl.local.stage import run_design_local
-
     return run_design_local(_loaded(spec))
 
 
 def design_remote(spec: SpecLike, local: LocalStage | Design, *, integral: bool | None = None,
-                  solver: str | None = None) -> RemoteStage:
+                  solver: str | None = None, policy: str | None = None, objective: str | None = None,
+                  certificate: str | None = None, per_delay: bool = True) -> RemoteStage:
     """``design-remote``: the common remote gain over the delay grid, per-delay limits, Kalman gains.
 
     Parameters
@@ -85,24 +91,26 @@ def design_remote(spec: SpecLike, local: LocalStage | Design, *, integral: bool 
     spec : path or LoadedSpec
     local : LocalStage or Design
         The result of :func:`design_local` (or any design with ``/local``).
-    integral, solver
-        As ``--integral/--no-integral`` and ``--solver``; ``None`` takes the spec's.
+    integral, solver, policy, objective, certificate
+        As ``--integral/--no-integral``, ``--solver``, ``--policy``, ``--objective`` and
+        ``--certificate``; ``None`` takes the spec's.
+    per_delay
+        As ``--per-delay/--no-per-delay``: also each delay's best rate alone.
 
     Returns
     -------
     RemoteStage
         ``.F``, ``.theta_max``, ``.lifted[d] -> (A*(d), B*(d))``, ``.design``.
     """
-    from maglevctl.remote.stage import run_design_remote
-
-    return run_design_remote(_loaded(spec).spec, _design_of(local), integral=integral, solver=solver)
+    return run_design_remote(_loaded(spec).spec, _design_of(local), integral=integral, solver=solver,
+                             policy=policy, objective=objective, certificate=certificate, per_delay=per_delay)
 
 
 def design_sha256(design: LocalStage | RemoteStage | Design) -> str:
     """The sha256 a certificate names: of the design's arrays as design.h5 stores them.
 
-    Computed by writing the design file to a temporary folder and hashing it
-    with the same function ``verify`` and ``codegen`` use on files, so an API
+    The same function ``verify`` and ``codegen`` use on files, applied to the
+    file the design would be written as (built in memory), so an API
     certificate and a CLI certificate of the same design agree.
     """
     return _design_digests(design)[0]
@@ -110,12 +118,7 @@ def design_sha256(design: LocalStage | RemoteStage | Design) -> str:
 
 def _design_digests(design: LocalStage | RemoteStage | Design) -> tuple[str, dict[str, str]]:
     """The whole-design sha256 and the per-array ones (``hashes.arrays``), as ``verify`` computes them on a file."""
-    from maglevctl.io.design_h5 import design_array_digests, write_design
-
-    with tempfile.TemporaryDirectory(prefix="maglevctl-") as tmp:
-        path = Path(tmp) / "design.h5"
-        write_design(path, _design_of(design))
-        return design_array_digests(path)
+    return design_digests(_design_of(design))
 
 
 def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,
@@ -130,11 +133,6 @@ def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,
     remote : RemoteStage or Design
     required : names of the checks that gate the verdict (default: verify's).
     """
-    from dataclasses import replace
-
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.io.certificate import with_array_hashes
-
     design = _design_of(remote)
     plant = None if spec is None else _loaded(spec)
     total, each = _design_digests(design)
@@ -159,12 +157,6 @@ def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "
     maglevctl.GateError
         The design does not pass the gate (and not ``uncertified``).
     """
-    import hashlib
-
-    from maglevctl.export.gate import check_verification
-    from maglevctl.export.render import render, write_output_files
-    from maglevctl.io.certificate import dumps_certificate
-
     design = _design_of(remote)
     sha, arrays = _design_digests(design)
     # The same note as the CLI's gate for the same certificate bytes, so the
@@ -174,3 +166,67 @@ def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "
     result = render(design, target, sha, gate, uncertified=uncertified)
     write_output_files(Path(out), result.files)
     return result
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` fitted: the fit, the log it read and the spec's actuator."""
+
+    fit: QFit
+    log: QLogData
+    actuator: Actuator
+
+
+def identify(log: str | Path, spec: SpecLike, actuator: str, *, position_units: str | None = None,
+             offset: bool = False, window: int | None = None) -> Identification:
+    """``identify``: the motional-EMF constant Q of one actuator from an open-circuit log.
+
+    Parameters
+    ----------
+    log : path
+        HDF5 or CSV open-circuit log (docs/identify.md).
+    spec : path or LoadedSpec
+        The plant spec: the actuator's K3 converts the sensor's volts to metres.
+    actuator : str
+        Actuator name in the spec.
+    position_units, offset, window
+        As ``--position-units``, ``--offset`` and ``--window``.
+
+    Raises
+    ------
+    maglevctl.SpecError
+        The actuator is not in the spec.
+    maglevctl.InputFileError
+        The log cannot be read or fitted.
+    """
+    plant = _loaded(spec).spec
+    names = [a.name for a in plant.actuators]
+    if actuator not in names:
+        raise SpecError(f"actuator {actuator!r} not in plant spec (have: {', '.join(names)})")
+    act = plant.actuators[names.index(actuator)]
+    data = read_q_log(log, position_units)
+    try:
+        fit = fit_motional_emf(data.time, data.position_m(act.K3), data.voltage, fit_offset=offset, window=window)
+    except DesignError as exc:
+        raise InputFileError(f"{log}: {exc}") from exc
+    return Identification(fit, data, act)
+
+
+def report(directory: str | Path, output: str | Path | None = None, *, reproduction: str | Path | None = None,
+           with_reproduction: bool | None = None) -> list[Path]:
+    """``report``: the design review of a build directory as one HTML page; the files written, in order.
+
+    ``reproduction``: also write the paper's reproduction as Markdown there (and include it in the page);
+    ``with_reproduction``: include it or not (None: for the paper's rig only).
+    """
+    root = Path(directory)
+    if not root.is_dir():
+        raise InputFileError(f"{root}: no such build directory")
+    include = with_reproduction
+    written = []
+    if reproduction is not None:
+        include = True if include is None else include
+        write_reproduction_markdown(root, Path(reproduction))
+        written.append(Path(reproduction))
+    written.append(write_report(root, Path(output) if output is not None else root / "report.html", include))
+    return written

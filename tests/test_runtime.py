@@ -107,7 +107,7 @@ def test_saturation_winds_up_without_anti_windup_in_the_monte_carlo(rig_integral
     """The saturation scenario: over runs with noise and parameter spread, the wound-up integrator holds the
     platform off after the lift-off; with anti-windup it returns (the scenario's own metric)."""
     from maglevctl.simulate.engine import monte_carlo, time_axis
-    from maglevctl.simulate.runtime_scenarios import SATURATION_LOAD_S, build_runtime_scenario, windup_error
+    from maglevctl.simulate.scenarios import SATURATION_LOAD_S, build_runtime_scenario, windup_error
     from maglevctl.simulate.scenarios import run_scenario
 
     spec, d = rig_integral

@@ -25,18 +25,32 @@ from maglevctl.certify import exact
 from maglevctl.certify.checks import (
     FLOAT_LYAPUNOV_MARGIN,
     HOW_EQUATION,
-    PRODUCT_NORM_MARGIN,
     common_lyapunov_cheap_first,
     lmi_would_run,
     lyapunov_check_float,
-    product_norm_bound,
     lyapunov_from_equations,
 )
+from maglevctl.certify.estimator import estimator_coordinates
+from maglevctl.certify.gates import MODEL_MATCH_RTOL, rel_diff
 from maglevctl.certify.rebuild import SimulatedFamily, simulate_lifted
+from maglevctl.certify.robust_proof import vacuous_reason
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design, KalmanGains, RemoteController
 from maglevctl.domain.linalg import SWEEP_POINTS, frequency_peak, spectral_radius
 from maglevctl.domain.spec import PlantSpec
+from maglevctl.lifted import stability
+from maglevctl.lifted.stability import PRODUCT_LENGTHS, SwitchingStability
+from maglevctl.domain.controllers import RemoteControllerState
+from maglevctl.domain.linalg import pow2
+from maglevctl.plant.uncertainty import (
+    Scenario,
+    UNCERTAIN_ACTUATOR_PARAMETERS,
+    axis_corners,
+    nominal_scenario,
+    one_at_a_time_points,
+    perturbed_spec,
+    sample_scenarios,
+)
 
 __all__ = [
     "ROBUST_SEED",
@@ -94,8 +108,6 @@ def _closed_loops(fam: SimulatedFamily, remote: RemoteController) -> dict[int, A
 
 def design_scenarios(spec: PlantSpec, remote: RemoteController) -> list[Any]:
     """The design's scenario set as :class:`maglevctl.plant.uncertainty.Scenario` objects (nominal if none)."""
-    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, Scenario, nominal_scenario
-
     if remote.scenarios is None:
         return [nominal_scenario(spec)]
     n = spec.n_actuators
@@ -109,8 +121,6 @@ def design_scenarios(spec: PlantSpec, remote: RemoteController) -> list[Any]:
 
 
 def _scenario_family(spec: PlantSpec, design: Design, scenario: Any, delays: Sequence[int]) -> SimulatedFamily:
-    from maglevctl.plant.uncertainty import perturbed_spec
-
     return simulate_lifted(perturbed_spec(spec, scenario), design.local, delays)
 
 
@@ -136,8 +146,6 @@ def _exact_blocks(rows: list[list[fmpq_mat | None]], sizes: list[int]) -> fmpq_m
 
 def _scaled_min_eig(S: Array) -> float:
     """Smallest eigenvalue of a symmetric matrix after power-of-two Jacobi scaling, relative to its norm."""
-    from maglevctl.domain.linalg import pow2
-
     S = 0.5 * (S + S.T)
     diag = np.diag(S)
     D = pow2(1.0 / np.sqrt(diag)) if np.all(diag > 0) else np.ones(S.shape[0])
@@ -164,81 +172,25 @@ def _scaled_identity(k: int, value: fmpq) -> fmpq_mat:
 #: the rig's deployable designs need an own P on 0 and 1 of 96 scenarios).
 ROBUST_OWN_P_BUDGET = 3
 
-#: Longest switching products whose P-norms :func:`switching_stability` tries (3^4 = 81 products of
-#: 21 x 21 matrices on the rig: milliseconds, against half a second for an LMI).
-PRODUCT_LENGTHS = 4
+def _own_lyapunov(lmi: bool) -> stability.OwnSearch:
+    """verify's own-P search: discrete Lyapunov equations, else an independent LMI (if ``lmi``)."""
 
-
-@dataclasses.dataclass(frozen=True)
-class SwitchingStability:
-    """Stability of one plant's closed loops under arbitrary delay switching (:func:`switching_stability`)."""
-
-    radii: dict[int, float]
-    pairs: dict[tuple[int, int], float]
-    lyapunov: CheckResult
-    own_P: Array | None
-    #: Shortest product length whose P-norms all contract (1: P decreases on every member;
-    #: None: no length up to PRODUCT_LENGTHS[-1] does).
-    product_length: int | None = None
-    #: Contraction per step asked for (1: stability).
-    rate: float = 1.0
-    #: Whether the own-P search went as far as the LMI (the Lyapunov equations gave no P).
-    own_lmi_tried: bool = False
-
-    @property
-    def passed(self) -> bool:
-        return (max(self.radii.values()) < self.rate and all(v < self.rate ** 2 for v in self.pairs.values())
-                and (self.product_length is not None or self.own_P is not None))
-
-    @property
-    def worst(self) -> float:
-        """Largest spectral radius of a closed loop or a delay-pair product."""
-        return max([*self.radii.values(), *self.pairs.values()])
-
-
-def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
-                        rate: float = 1.0, lmi: bool = True) -> SwitchingStability:
-    """rho(A_cl(d)) per delay, rho(A_cl(i) A_cl(j)) per pair, and a Lyapunov function decreasing on all.
-
-    The candidate is ``P`` (the design's ``X^-1``).  Where it does not
-    decrease on every closed loop, the ``P``-norms of every product of 2 to
-    :data:`PRODUCT_LENGTHS` closed loops (:func:`product_norm_bound`: an upper
-    bound of the joint spectral radius, so a proof); where they do not all
-    contract, the plant's own P from discrete Lyapunov equations or an
-    independent LMI (:func:`common_lyapunov_cheap_first`), accepted only if it
-    passes the same float check (``own=False``: only ``P`` and its products).
-    ``rate`` < 1 asks for more than stability: the radii and the products'
-    P-norm contraction per step below ``rate`` (the own-P search keeps 1).
-    """
-    delays = sorted(Acl)
-    radii = {d: spectral_radius(Acl[d]) for d in delays}
-    pairs = {(i, j): spectral_radius(Acl[i] @ Acl[j]) for i in delays for j in delays if i < j}
-    lyap = lyapunov_check_float(Acl, P, 1.0)
-    search_own, own, lmi_tried = own, None, False
-    length = 1 if lyap.passed else None
-    if rate < 1.0:
-        length = 1 if product_norm_bound(Acl, P, 1) < rate * (1.0 - PRODUCT_NORM_MARGIN) else None
-    if length is None and max(radii.values()) < rate:
-        for k in range(2, PRODUCT_LENGTHS + 1):
-            try:
-                if product_norm_bound(Acl, P, k) < rate * (1.0 - PRODUCT_NORM_MARGIN):
-                    length = k
-                    break
-            except np.linalg.LinAlgError:
-                break
-    if length is None and search_own and max(radii.values()) < 1.0 and all(v < 1.0 for v in pairs.values()):
-        # The design's common P need not be this plant's certificate: switching stability of the
-        # plant holds if any P decreases on all its closed loops (Lyapunov equations, float-checked).
+    def search(Acl: Mapping[int, Array], P: Array) -> tuple[Array | None, bool]:
         try:
             own, how = common_lyapunov_cheap_first(Acl, 1.0, lmi=lmi)
         except Exception:  # noqa: BLE001 - a solver failure means "no certificate found"
             own, how = None, ""
         # the LMI ran unless the equations gave a P first (or it was not allowed, or the family is too large)
-        lmi_tried = how != HOW_EQUATION and lmi_would_run(P.shape[0], lmi)
-        if own is not None and not lyapunov_check_float(Acl, own, 1.0).passed:
-            own = None
-    return SwitchingStability(radii=radii, pairs=pairs, lyapunov=lyap, own_P=own, product_length=length,
-                              rate=rate, own_lmi_tried=lmi_tried)
+        return own, how != HOW_EQUATION and lmi_would_run(P.shape[0], lmi)
+
+    return search
+
+
+def switching_stability(Acl: Mapping[int, Array], P: Array, own: bool = True,
+                        rate: float = 1.0, lmi: bool = True) -> SwitchingStability:
+    """:func:`maglevctl.lifted.stability.switching_stability` with verify's own-P search
+    (:func:`common_lyapunov_cheap_first`; ``own=False``: only ``P`` and its products)."""
+    return stability.switching_stability(Acl, P, rate=rate, own_search=_own_lyapunov(lmi) if own else None)
 
 
 def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPLES,
@@ -270,9 +222,6 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
         with the scenario's name, factors and mass, its worst radius, worst pair
         and whether ``P`` decreased).
     """
-    from maglevctl.certify.robust_proof import vacuous_reason
-    from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS, one_at_a_time_points, sample_scenarios
-
     r = design.remote
     assert r is not None
     mine = sample_scenarios(spec, samples, seed)
@@ -461,7 +410,6 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
         of the BRL matrix, worst delay); ``static_offset_bound_m`` (= gamma: the
         offset under the spec's load, in metres, per gap).
     """
-    from maglevctl.certify.stage import MODEL_MATCH_RTOL, _rel_diff
 
     r = design.remote
     assert r is not None
@@ -484,7 +432,7 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
     if k is None:
         problems.append("E_w has no channel named 'load'")
     else:
-        load_diff = _rel_diff(E[:, k], fam.load_input(_gain_map(r)))
+        load_diff = rel_diff(E[:, k], fam.load_input(_gain_map(r)))
         if not load_diff <= MODEL_MATCH_RTOL:
             problems.append(f"E_w's load column differs from the rebuilt one (relative difference {load_diff:.3g})")
     A, B = fam.pairs(_gain_map(r))
@@ -702,8 +650,6 @@ def runtime_joint_loops(remote: RemoteController, kalman: KalmanGains, A: Mappin
         The runtime state fields, in the order they follow ``Psi``.
     sizes : list[int]
     """
-    from maglevctl.domain.controllers import RemoteControllerState
-
     probe = RemoteControllerState(remote, kalman)
     fields = _runtime_state_fields(probe)
     sizes = [int(getattr(probe, f).size) for f in fields]
@@ -762,53 +708,6 @@ def _drop_inert(loops: dict[int, Array], fields: list[str], sizes: list[int], n_
     return {d: M[np.ix_(idx, idx)] for d, M in loops.items()}, kept, kept_sizes, inert
 
 
-def _estimator_coordinates(remote: RemoteController, C: Array, fields: list[str], sizes: list[int]
-                           ) -> tuple[Array, int] | None:
-    """Coordinates ``(xi, e, delta)`` of the joint state and the size of ``e``, or None if the runtime's
-    memory is not ``(psi_hat, r_prev[, s])``.
-
-    ``xi = (Psi, s_k)`` is the state the gain acts on (``s_k = s_{k+1} + C_int y_k``
-    from the stored ``s_{k+1}``); ``e = Psi[:k] - psi_hat`` the estimation error
-    of the leading ``k`` states the runtime estimates (all of ``Psi``, or only
-    ``chi`` when the reference it sent is taken as known); ``delta = r_prev + F
-    xi_hat`` with the known states taken from ``Psi`` (zero on every reachable
-    state).  In them the joint loop is block triangular with ``A_cl(d)`` and the
-    error dynamics on the diagonal, so ``diag(X^-1, kappa P_e, mu I)`` is a
-    candidate for large enough weights.  Only a candidate: the proof is the
-    check that follows.
-    """
-    names = dict(zip(fields, sizes))
-    n_psi = C.shape[1]
-    n_r = remote.F.shape[0]
-    n_s = remote.integrator_map.shape[0] if remote.integral else 0
-    k = names.get("psi_hat", -1)
-    expected = {"psi_hat": k, "r_prev": n_r, **({"s": n_s} if n_s else {})}
-    if names != expected or fields[:2] != ["psi_hat", "r_prev"] or not 0 < k <= n_psi:
-        return None
-    F_hat, F_known, F_s = remote.F[:, :k], remote.F[:, k:n_psi], remote.F[:, n_psi:]
-    dim = n_psi + k + n_r + n_s
-    T = np.zeros((dim, dim))
-    i_hat, i_r, i_s = n_psi, n_psi + k, n_psi + k + n_r
-    CiC = remote.integrator_map @ C if n_s else np.zeros((0, n_psi))
-    # rows: Psi, s_k, e, delta
-    T[0:n_psi, 0:n_psi] = np.eye(n_psi)
-    row = n_psi
-    if n_s:
-        T[row:row + n_s, 0:n_psi] = CiC
-        T[row:row + n_s, i_s:i_s + n_s] = np.eye(n_s)
-        row += n_s
-    T[row:row + k, 0:k] = np.eye(k)
-    T[row:row + k, i_hat:i_hat + k] = -np.eye(k)
-    row += k
-    T[row:row + n_r, i_hat:i_hat + k] = F_hat
-    T[row:row + n_r, k:n_psi] = F_known
-    T[row:row + n_r, i_r:i_r + n_r] = np.eye(n_r)
-    if n_s:
-        T[row:row + n_r, 0:n_psi] += F_s @ CiC
-        T[row:row + n_r, i_s:i_s + n_s] = F_s
-    return T, k
-
-
 def _composed_candidate(loops: dict[int, Array], T: Array, X: Array, n_xi: int, n_e: int
                         ) -> tuple[fmpq_mat, Array] | None:
     """``T' diag(X^-1, kappa P_e, mu I) T`` with the smallest weights (powers of 4) passing the float check.
@@ -818,8 +717,6 @@ def _composed_candidate(loops: dict[int, Array], T: Array, X: Array, n_xi: int, 
     Returns the exact ``P`` and the float ``Pt`` in the coordinates ``T``
     (where it passed the float check), or None.
     """
-    from maglevctl.certify.checks import common_lyapunov_cheap_first
-
     Tinv = np.linalg.inv(T)
     Mt = {d: T @ M @ Tinv for d, M in loops.items()}
     P1 = np.linalg.inv(X)
@@ -882,7 +779,7 @@ def observer_check(design: Design, fam: SimulatedFamily) -> CheckResult:
     P, how = None, ""
     float_family, float_P = None, None  # where the float check runs (the proof above the exact size)
     if stable:
-        coords = _estimator_coordinates(r, fam.C_star, fields, sizes)
+        coords = estimator_coordinates(r, fam.C_star, fields, sizes)
         got = None
         if coords is not None:
             T, n_e = coords

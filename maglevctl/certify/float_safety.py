@@ -18,13 +18,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from dataclasses import replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from maglevctl.local.closed_loop import local_closed_loop, spectral_radius
 from maglevctl.domain.design import Array, LocalController, RemoteController
-from maglevctl.remote.lifting import augment_integral, lift_dual_rate
+from maglevctl.lifted.lifting import augment_integral, lift_dual_rate
 from maglevctl.domain.errors import DesignError
 
 __all__ = [
@@ -255,8 +256,6 @@ class FloatSafetyReport:
 
 
 def _rounded(c: LocalController) -> LocalController:
-    from dataclasses import replace
-
     return replace(c, A=round_float32(c.A), B=round_float32(c.B), C=round_float32(c.C), D=round_float32(c.D))
 
 

@@ -56,6 +56,11 @@ import numpy as np
 from flint import arb, arb_mat, ctx
 from scipy.linalg import expm
 
+from scipy.linalg import block_diag, solve_discrete_lyapunov
+
+from maglevctl.certify.estimator import estimator_coordinates
+from maglevctl.domain.controllers import RemoteControllerState
+from maglevctl.plant.model import platform_matrices
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
@@ -217,7 +222,6 @@ class _Loop:
 
 
 def _local_blocks(design: Design) -> tuple[Array, Array, Array, Array]:
-    from scipy.linalg import block_diag
 
     ctl = design.local
     n = len(ctl)
@@ -232,7 +236,6 @@ def _local_blocks(design: Design) -> tuple[Array, Array, Array, Array]:
 def _runtime_maps(design: Design, delays: Sequence[int], n_psi: int, n_y: int
                   ) -> tuple[dict[int, Array], dict[int, Array], list[str], list[int]]:
     """``q+ = Phi(d) q + Gamma(d) y`` of the runtime controller's memory (probed with unit states)."""
-    from maglevctl.domain.controllers import RemoteControllerState
 
     r, k = design.remote, design.kalman
     probe = RemoteControllerState(r, k)
@@ -262,7 +265,6 @@ def _runtime_maps(design: Design, delays: Sequence[int], n_psi: int, n_y: int
 
 
 def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
-    from maglevctl.plant.model import platform_matrices
 
     box = _parameter_box(spec)
     Ac, Bc, Cc, Dc = _local_blocks(design)
@@ -477,17 +479,15 @@ def _max_norm(W: Array, mats: Sequence[Array]) -> float:
 
 def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> list[tuple[Array, str]]:
     """``W = chol(diag(X^-1, kappa P_e, mu I)) T`` in the estimator coordinates ``T`` = (xi, e, delta)
-    (:func:`maglevctl.certify.deployed._estimator_coordinates`), weights from a scan on powers of 2."""
-    from scipy.linalg import solve_discrete_lyapunov
+    (:func:`maglevctl.certify.estimator.estimator_coordinates`), weights from a scan on powers of 2."""
 
-    from maglevctl.certify.deployed import _estimator_coordinates
 
     r = design.remote
     assert r is not None
     n_psi = loop.n_chi + loop.n
     sizes = {"psi_hat": n_psi, "r_prev": loop.n, "s": r.integrator_map.shape[0]}
     C_star = np.hstack([loop.C, np.zeros((loop.n, n_psi - loop.n_x))])
-    coords = _estimator_coordinates(r, C_star, loop.fields, [sizes[f] for f in loop.fields])
+    coords = estimator_coordinates(r, C_star, loop.fields, [sizes[f] for f in loop.fields])
     if coords is None:
         return []
     T, n_e = coords
@@ -531,7 +531,6 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes
     """A float W (V = |W z|^2): among a few families of candidates, the one whose contraction
     ``max_d ||W M(d) W^-1||_2`` leaves 1 at the largest extrapolated k along the probe plants (the
     nominal loop first, then plants at a small k in the destabilising directions)."""
-    from scipy.linalg import solve_discrete_lyapunov
 
     mats = list(M.values())
     dim = mats[0].shape[0]

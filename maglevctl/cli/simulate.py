@@ -20,7 +20,7 @@ def simulate(
                                                          "hierarchical-integral are aliases for one release "
                                                          "(docs/simulate.md); remote-only; runtime safety: switch, "
                                                          "saturation, link-loss, late-packets (docs/method.md, "
-                                                         "section 9)."),
+                                                         "section 10)."),
     output: Path = typer.Option(Path("traces.h5"), "-o", "--output", help="Traces file to write."),
     duration: float | None = typer.Option(None, "--duration", help="Simulated time [s]; default load time + 4 s "
                                           "(longer where a runtime scenario needs it)."),

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+import scipy.signal
 
 if TYPE_CHECKING:
     import control
@@ -55,8 +56,6 @@ class LocalController:
     @property
     def zpk(self) -> tuple[NDArray[np.complex128], NDArray[np.complex128], float]:
         """Zeros, poles (z-plane) and gain ``k`` of ``K(z) = k prod(z - zeros) / prod(z - poles)``."""
-        import scipy.signal
-
         z, p, k = scipy.signal.ss2zpk(self.A, self.B, self.C, self.D)
         return np.asarray(z), np.asarray(p), float(np.real(k))
 
@@ -121,7 +120,7 @@ class RemoteController:
     #: Decay rate [1/s] the written (F, X) certifies by design-remote's own check.
     theta_certified: float = float("nan")
     #: Integrated output combinations, s_{k+1} = s_k - C_int y_k (None: every output,
-    #: C_int = I); see :func:`maglevctl.remote.lifting.integrator_map`.
+    #: C_int = I); see :func:`maglevctl.lifted.lifting.integrator_map`.
     C_int: Array | None = None
     # -- deployable design (docs/remote-design.md); None in designs made before it --
     #: Bound on ||T_zw(d)||_inf [m per unit w] of the lifted closed loop, every delay and design scenario.
@@ -154,7 +153,7 @@ class RemoteController:
     #: per delay, checked on every delay pair; ``X`` then holds X_delay of the most probable delay).
     certificate: str = "common"
     X_delay: dict[int, Array] = field(default_factory=dict)
-    #: Buffered policy: the dropout mode on Psi (remote/policies.late_pair), keyed N among the modes.
+    #: Buffered policy: the dropout mode on Psi (lifted/modes.late_pair), keyed N among the modes.
     A_late: Array | None = None
     B_late: Array | None = None
 
@@ -165,7 +164,7 @@ class RemoteController:
 
     def mode_pair(self, d: int) -> tuple[Array, Array]:
         """(A*(d), B*(d)) of a period with delay d; under the buffered policy d = N is the dropout mode
-        (previous reference held for the period, remote/policies.late_pair)."""
+        (previous reference held for the period, lifted/modes.late_pair)."""
         if self.policy == "buffered" and d == self.N and self.A_late is not None and self.B_late is not None:
             return self.A_late, self.B_late
         return self.A_star[d], self.B_star[d]

@@ -27,6 +27,7 @@ output policy (:mod:`maglevctl.io.output`).
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,10 @@ from typing import Any
 
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import GateError
+from maglevctl.certify.policies import required_for
+from maglevctl.certify.stage import DEFAULT_REQUIRED, robustness_gate, verify_design
+from maglevctl.domain.spec import validate_spec
+from maglevctl.io.certificate import read_certificate
 
 __all__ = [
     "GATE_NAME",
@@ -92,12 +97,6 @@ class GateResult:
 def gate_checks(design: Design) -> tuple[str, ...]:
     """The checks of the gate for ``design``: verify's default gate with its policy's substitutions (and
     without the robustness checks when the design's spec states no uncertainty, as verify does)."""
-    import json
-
-    from maglevctl.certify.policies import required_for
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, robustness_gate
-    from maglevctl.domain.spec import validate_spec
-
     if design.remote is None:
         return tuple(DEFAULT_REQUIRED)
     return robustness_gate(validate_spec(json.loads(design.plant_json)),
@@ -180,8 +179,6 @@ _RECHECKED_MAX = 16
 
 def recheck_problem(design: Design, design_sha256: str) -> str | None:
     """Re-run every check of the gate on the design about to be exported; the problem, or None."""
-    from maglevctl.certify.stage import verify_design
-
     problem = design_problem(design)
     if problem is not None:
         return problem
@@ -234,8 +231,6 @@ def check_gate(design_path: Path, design: Design, design_sha256: str, array_sha2
     InputFileError
         A certificate that exists but is not a valid (or is a contradictory) certificate file.
     """
-    from maglevctl.io.certificate import read_certificate
-
     path = find_certificate(design_path, certificate)
     cert_sha = None
     if path is None:

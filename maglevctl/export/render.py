@@ -37,14 +37,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import jinja2
+from scipy.signal import ss2tf, ss2zpk, zpk2sos
 
-import maglevctl
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.domain.design import Array, Design, LocalController
 from maglevctl.certify.float_safety import FloatSafetyReport, analyse_float_safety
 from maglevctl.domain.errors import DesignError, GateError, InputFileError
 # The gate is its own module, shared by the CLI and the API; its names stay importable from here.
 from maglevctl.export.gate import CERTIFICATE_NAMES, GateResult, check_gate, find_certificate, gate_result  # noqa: F401
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.io import atomic
+from maglevctl.io.design_h5 import design_array_digests, read_design
+from maglevctl.io.output import guard_directory, guard_outputs
 
 __all__ = [
     "MAX_ID_LENGTH",
@@ -91,7 +96,7 @@ def template_dir() -> Path:
     package-dir mapping); a source checkout or an editable install reads it
     where it lives, beside the package.
     """
-    package = Path(maglevctl.__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     for candidate in (package / "templates", package.parent / "templates"):
         if (candidate / "c_local.h.j2").is_file():
             return candidate
@@ -205,8 +210,6 @@ def controller_sos(ctrl: LocalController) -> Array:
     nearest-first by :func:`scipy.signal.zpk2sos`.  A static gain gives one
     section ``[D, 0, 0, 0, 0]``.
     """
-    from scipy.signal import ss2zpk, zpk2sos
-
     if ctrl.order == 0:
         return np.array([[float(ctrl.D[0, 0]), 0.0, 0.0, 0.0, 0.0]])
     z, p, k = ss2zpk(ctrl.A, ctrl.B, ctrl.C, ctrl.D)
@@ -222,8 +225,6 @@ def controller_tf_ascending(ctrl: LocalController) -> tuple[Array, Array]:
     coefficient of z^0 first), the order LabVIEW's Control Design functions
     take.
     """
-    from scipy.signal import ss2tf
-
     if ctrl.order == 0:
         return np.array([float(ctrl.D[0, 0])]), np.array([1.0])
     num, den = ss2tf(ctrl.A, ctrl.B, ctrl.C, ctrl.D)
@@ -234,8 +235,6 @@ def controller_tf_ascending(ctrl: LocalController) -> tuple[Array, Array]:
 
 
 def _environment() -> Any:
-    import jinja2
-
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(template_dir())),
         undefined=jinja2.StrictUndefined,
@@ -348,7 +347,7 @@ def _cmsis_context(ctx: _Context) -> dict[str, Any]:
     return {**base, "actuators": acts, "guard": f"MAGLEVCTL_{ctx.prefix.upper()}_CMSIS_H"}
 
 def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any]:
-    """The spec's runtime section for the headers (docs/method.md §9); adds each actuator's amplifier limit,
+    """The spec's runtime section for the headers (docs/method.md §10); adds each actuator's amplifier limit,
     anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
     import json
 
@@ -391,7 +390,6 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
     n_r = r.F.shape[0]
     n_y = k.C.shape[0]
     n_s = r.integrator_map.shape[0] if r.integral else 0
-    from maglevctl.domain.controllers import most_probable_delay
 
     return {
         **_common(ctx),
@@ -413,7 +411,7 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
 
 
 def _remote_runtime_context(ctx: _Context, delays: list[int]) -> dict[str, Any]:
-    """The remote side of the runtime layer (docs/method.md, section 9): reference clip, integrator
+    """The remote side of the runtime layer (docs/method.md, section 10): reference clip, integrator
     conditioning gain, predictor re-initialisation gains per mode."""
     import json
 
@@ -457,7 +455,7 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             "tf_num": ",".join(_vec(num)), "tf_den": ",".join(_vec(den)),
         })
     runtime = _runtime_context(ctx, acts)
-    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 9)
+    for a in acts:  # the runtime gains as 1 x order rows (docs/method.md, section 10)
         a["runtime"] = {"voltage_limit": a.pop("limit"), "aw": ",".join(a.pop("aw")[:a["order"]]),
                         "g_v": ",".join(a.pop("g_v")[:a["order"]]), "g_e": ",".join(a.pop("g_e")[:a["order"]])}
         for key in ("limit_f", "aw_f", "g_v_f", "g_e_f"):
@@ -476,7 +474,6 @@ def _labview_files(ctx: _Context) -> dict[str, bytes]:
             files[f"remote_L_d{d}.tsv"] = _tsv(k.L[d])
             per_delay.append({"d": d, "arrays": {"a_star": _ini_array(A_d), "b_star": _ini_array(B_d),
                                                  "l": _ini_array(k.L[d])}})
-        from maglevctl.domain.controllers import most_probable_delay
 
         remote = {
             "N": int(r.N), "T": format_double(r.T), "T0": format_double(r.T0), "integral": int(r.integral),
@@ -604,8 +601,6 @@ def write_output_files(directory: Path, files: dict[str, bytes]) -> list[Path]:
 
     A directory this call created is removed again on error.
     """
-    from maglevctl.io.atomic import atomic_write_bytes
-
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise InputFileError(f"{directory}: exists and is not a directory")
@@ -615,7 +610,7 @@ def write_output_files(directory: Path, files: dict[str, bytes]) -> list[Path]:
         directory.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
             target = directory / name
-            atomic_write_bytes(target, data)
+            atomic.atomic_write_bytes(target, data)
             written.append(target)
     except BaseException:
         for path in written:
@@ -654,9 +649,6 @@ def generate(
     -------
     CodegenResult
     """
-    from maglevctl.io.design_h5 import design_array_digests, read_design
-    from maglevctl.io.output import guard_directory, guard_outputs
-
     design_path = Path(design_path)
     guard_directory(out_dir, "codegen output directory")
     design = read_design(design_path)

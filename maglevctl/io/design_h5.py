@@ -25,38 +25,45 @@ with no timestamps and a fixed order, so it is byte-for-byte reproducible.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import h5py
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.io.atomic import atomic_path
 from maglevctl.domain.design import Design, KalmanGains, LocalController, RemoteController
 from maglevctl.domain.errors import InputFileError
+from maglevctl.io.hdf5 import probe, reading
+from maglevctl.io.inputs import require_input_file
+from maglevctl.io.output import written_by_maglevctl
 
 FORMAT_VERSION = 1
 
 
 def write_design(path: str | Path, design: Design) -> None:
     """Write ``design`` to ``path`` atomically (whole file, deterministic bytes)."""
-    import h5py
-
     with atomic_path(path, suffix=".h5") as tmp:
         with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True) as f:
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["maglevctl_version"] = __version__
-            f.attrs["plant_name"] = design.plant_name
-            f.attrs["plant_sha256"] = design.plant_sha256
-            plant = f.create_group("plant")
-            plant.create_dataset("spec_yaml", data=design.plant_text)
-            plant.create_dataset("spec_resolved_json", data=design.plant_json)
-            _write_local(f.create_group("local"), design)
-            if design.remote is not None:
-                _write_remote(f.create_group("remote"), design.remote)
-            if design.kalman is not None:
-                _write_kalman(f.create_group("kalman"), design.kalman)
+            _write_file(f, design)
+
+
+def _write_file(f: Any, design: Design) -> None:
+    f.attrs["format_version"] = FORMAT_VERSION
+    f.attrs["maglevctl_version"] = __version__
+    f.attrs["plant_name"] = design.plant_name
+    f.attrs["plant_sha256"] = design.plant_sha256
+    plant = f.create_group("plant")
+    plant.create_dataset("spec_yaml", data=design.plant_text)
+    plant.create_dataset("spec_resolved_json", data=design.plant_json)
+    _write_local(f.create_group("local"), design)
+    if design.remote is not None:
+        _write_remote(f.create_group("remote"), design.remote)
+    if design.kalman is not None:
+        _write_kalman(f.create_group("kalman"), design.kalman)
 
 
 def _write_local(g: Any, design: Design) -> None:
@@ -142,14 +149,9 @@ def _write_kalman(g: Any, k: KalmanGains) -> None:
 
 def read_design(path: str | Path) -> Design:
     """Read a design.h5; :class:`InputFileError` if it is missing or not a maglevctl design."""
-    import h5py
-
-    from maglevctl.io.hdf5 import probe, reading
-
     path = Path(path)
     if not path.exists():
         raise InputFileError(f"{path}: no such design file")
-    from maglevctl.io.inputs import require_input_file
 
     require_input_file(path, "design file")
     with open(path, "rb") as head:
@@ -165,8 +167,6 @@ _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def _read_design(path: Path) -> Design:
-    import h5py
-
     with h5py.File(path, "r") as f:
         if "format_version" not in f.attrs or "plant" not in f:
             raise InputFileError(f"{path}: not a maglevctl design file (no format_version)")
@@ -197,8 +197,6 @@ def _read_design(path: Path) -> Design:
 
 def _arr(g: Any, key: str) -> Any:
     """Dataset ``key`` of group ``g``: numbers only, and finite; ValueError naming it otherwise (corrupt file)."""
-    import h5py
-
     ds = g[key]
     if not isinstance(ds, h5py.Dataset) or ds.dtype.kind not in "iufb":
         raise ValueError(f"{g.name.rstrip('/')}/{key} is not a numeric dataset")
@@ -300,30 +298,40 @@ def design_array_sha256s(path: str | Path) -> dict[str, str]:
 
 def design_array_digests(path: str | Path) -> tuple[str, dict[str, str]]:
     """The whole-design digest of :func:`design_arrays_sha256` and the per-dataset digests, in one read."""
-    import h5py
+    with reading(path, "design file"), h5py.File(path, "r") as f:
+        return _digests(f)
 
-    from maglevctl.io.hdf5 import reading
 
+def design_digests(design: Design) -> tuple[str, dict[str, str]]:
+    """:func:`design_array_digests` of the file :func:`write_design` would write for ``design``.
+
+    The design is written into an HDF5 file held in memory (the same writer,
+    the same datasets read back), so the digests are those of the file on
+    disk without writing one.
+    """
+    with h5py.File(io.BytesIO(), "w", libver=("earliest", "v110"), track_order=True) as f:
+        _write_file(f, design)
+        return _digests(f)
+
+
+def _digests(f: Any) -> tuple[str, dict[str, str]]:
     digest = hashlib.sha256()
     each: dict[str, str] = {}
-    with reading(path, "design file"), h5py.File(path, "r") as f:
-        names: list[str] = []
-        f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
-        for name in sorted(names):
-            data = f[name][()]
-            arr = np.asarray(data if not isinstance(data, bytes) else np.frombuffer(data, dtype=np.uint8))
-            arr = np.ascontiguousarray(arr)
-            head = f"{name}|{arr.dtype.str}|{arr.shape}|".encode()
-            digest.update(head)
-            digest.update(arr.tobytes())
-            one = hashlib.sha256(head)
-            one.update(arr.tobytes())
-            each[name] = one.hexdigest()
+    names: list[str] = []
+    f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
+    for name in sorted(names):
+        data = f[name][()]
+        arr = np.asarray(data if not isinstance(data, bytes) else np.frombuffer(data, dtype=np.uint8))
+        arr = np.ascontiguousarray(arr)
+        head = f"{name}|{arr.dtype.str}|{arr.shape}|".encode()
+        digest.update(head)
+        digest.update(arr.tobytes())
+        one = hashlib.sha256(head)
+        one.update(arr.tobytes())
+        each[name] = one.hexdigest()
     return digest.hexdigest(), each
 
 
 def is_maglevctl_artefact(path: str | Path) -> bool:
     """True if ``path`` is an HDF5 file maglevctl wrote (safe to replace); see :mod:`maglevctl.io.output`."""
-    from maglevctl.io.output import written_by_maglevctl
-
     return written_by_maglevctl(path)

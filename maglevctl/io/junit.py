@@ -39,6 +39,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from maglevctl._version import __version__
+from maglevctl.io.output import TEXT_MARKER
+
 __all__ = ["SUITE_NAME", "CLASSNAME", "check_reason", "junit_xml", "write_junit", "write_junit_with"]
 
 #: The testsuite's name and every testcase's classname.
@@ -153,8 +156,6 @@ def junit_xml(certificate: Mapping[str, Any],
         ET.SubElement(case, "failure", message="required check was not run on this design",
                       type="required check not run").text = "required check was not run on this design"
     ET.indent(root, space="  ")
-    from maglevctl import __version__
-    from maglevctl.io.output import TEXT_MARKER
 
     head = (f'<?xml version="1.0" encoding="UTF-8"?>\n'
             f"<!-- {TEXT_MARKER} {_comment_safe(__version__)}: the JUnit report of maglevctl verify -->\n")

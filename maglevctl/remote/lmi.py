@@ -91,6 +91,7 @@ from maglevctl.domain.lattice import RateLattice
 from maglevctl.domain.linalg import spectral_radius
 from maglevctl.domain.solvers import DEFAULT_MARGIN_SOLVER, resolve_solver, solver_names
 from maglevctl.remote.solvers import margin_backend
+from maglevctl.domain.parallel import fork_map
 
 __all__ = [
     "SearchStep",
@@ -305,7 +306,7 @@ def certified_decay(
 # --------------------------------------------------------------------------
 
 
-def _balance(A_list: list[np.ndarray], B_list: list[np.ndarray]) -> np.ndarray:
+def balance_scale(A_list: list[np.ndarray], B_list: list[np.ndarray]) -> np.ndarray:
     S = sum(np.abs(A) for A in A_list) + sum(np.abs(B) @ np.abs(B).T for B in B_list)
     _, (scale, _perm) = matrix_balance(S, permute=False, separate=True)
     return np.asarray(scale, dtype=float)
@@ -348,7 +349,7 @@ class _Search:
 
     def __init__(self, A_list, B_list, T, solver, on_step):
         self.T = T
-        self.D = _balance(A_list, B_list)
+        self.D = balance_scale(A_list, B_list)
         Dinv = 1.0 / self.D
         # Exact in floating point: D holds powers of two.
         self.As = [Dinv[:, None] * A * self.D[None, :] for A in A_list]
@@ -751,7 +752,6 @@ def best_decay_per_delay(
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
     jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor) for d in ds]
-    from maglevctl.domain.parallel import fork_map
 
     found = fork_map(_delay_alone, jobs, workers)
     out: dict[int, DelayDecay] = {}

@@ -31,12 +31,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
 from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import DesignError
-from maglevctl.remote.lmi import CHECK_REL_MARGIN, X_COND_FLOOR
+from maglevctl.lifted.modes import probabilities_of
+from maglevctl.remote.lmi import CHECK_REL_MARGIN, THETA_CAP_CONTRACTION, X_COND_FLOOR, balance_scale, design_rate
+from maglevctl.remote.rate_search import search_rate
 
 Array = np.ndarray
 
@@ -136,8 +139,6 @@ class _MeanSquareLMI:
     def solve(self, lam: float) -> tuple[Array, Array] | None:
         import cvxpy as cp
 
-        import warnings
-
         self.lam.value = lam
         try:
             with warnings.catch_warnings():
@@ -151,12 +152,6 @@ class _MeanSquareLMI:
         if self.X.value is None or self.M.value is None:
             return None
         return np.array(self.X.value), np.array(self.M.value)
-
-
-def _balance(A_list: list[Array], B_list: list[Array]) -> Array:
-    from maglevctl.remote.lmi import _balance as balance
-
-    return balance(A_list, B_list)
 
 
 def design_mean_square_gain(
@@ -196,16 +191,13 @@ def design_mean_square_gain(
     InfeasibleError
         If no gain is certified at ``start``.
     """
-    from maglevctl.remote.lmi import THETA_CAP_CONTRACTION, design_rate
-    from maglevctl.remote.policies import probabilities_of, search_rate
-
     ds = sorted(A_stars)
     if set(B_stars) != set(ds):
         raise DesignError(f"A_stars and B_stars have different delays: {ds} vs {sorted(B_stars)}")
     p = probabilities_of(probs, ds)
     A_list = [np.asarray(A_stars[d], dtype=float) for d in ds]
     B_list = [np.asarray(B_stars[d], dtype=float) for d in ds]
-    D = _balance(A_list, B_list)
+    D = balance_scale(A_list, B_list)
     As = [A / D[:, None] * D[None, :] for A in A_list]
     Bs = [B / D[:, None] for B in B_list]
     lmi = _MeanSquareLMI(As, Bs, [p[d] for d in ds])

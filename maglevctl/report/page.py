@@ -16,11 +16,18 @@ from typing import Any
 
 import numpy as np
 from markupsafe import Markup, escape
+import jinja2
 
-from maglevctl import __version__
+from maglevctl._version import __version__
 from maglevctl.report import figures
 from maglevctl.report.artefacts import ArtefactDir, H5View, Val
+from maglevctl.report.blocks import block, fig, kv, para, sub, table
 from maglevctl.report.fmt import NOT_APPLICABLE, flag, num, poles, text, value
+from maglevctl.report.reproduction import reproduction_section
+from maglevctl.domain.parallel import default_workers, fork_map
+from maglevctl.domain.spec import validate_spec
+from maglevctl.export.render import template_dir
+from maglevctl.local.design import actuator_discrete_model
 
 #: Units of the plant spec's fields (labels only; the numbers come from design.h5).
 UNITS: dict[str, str] = {
@@ -38,31 +45,6 @@ DESIGNS: tuple[tuple[str, str, str, str], ...] = (
 
 #: Steps of the Kalman predictor's error-decay plot (remote periods).
 KALMAN_DECAY_STEPS = 40
-
-
-def block(kind: str, **kw: Any) -> dict[str, Any]:
-    return {"kind": kind, **kw}
-
-
-def kv(title: str | None, rows: list[tuple[str, Markup, str]]) -> dict[str, Any]:
-    return block("kv", title=title, rows=rows)
-
-
-def table(title: str | None, head: list[str], rows: list[list[Markup]], note: str | Markup | None = None,
-          cls: str = "") -> dict[str, Any]:
-    return block("table", title=title, head=head, rows=rows, note=note, cls=cls)
-
-
-def fig(svg: str, caption: str | Markup) -> dict[str, Any]:
-    return block("figure", svg=Markup(svg), caption=caption)
-
-
-def para(html: str | Markup) -> dict[str, Any]:
-    return block("text", html=Markup(html))
-
-
-def sub(title: str, blocks: list[dict[str, Any]], sid: str | None = None) -> dict[str, Any]:
-    return block("sub", title=title, blocks=blocks, id=sid)
 
 
 def _src_note(src: str) -> Markup:
@@ -174,9 +156,6 @@ def _weights_text(w: Val) -> Markup:
 
 def _plant_model(h: H5View, index: int):
     """The actuator's discrete model as the local design saw it, from the spec embedded in design.h5."""
-    from maglevctl.domain.spec import validate_spec
-    from maglevctl.local.design import actuator_discrete_model
-
     spec = validate_spec(json.loads(h.data("plant/spec_resolved_json").value))
     return actuator_discrete_model(spec, index)
 
@@ -584,10 +563,6 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
     ``reproduction``: include the reproduction of the paper (None: when the
     build's plant is one the paper's values name).
     """
-    from maglevctl.report.reproduction import reproduction_section
-
-    from maglevctl.domain.parallel import default_workers, fork_map
-
     art = ArtefactDir(root)
     # The sections with figures take most of the page's time (matplotlib): they are built in forked
     # workers, each exactly as in a serial loop (maglevctl.domain.parallel), and kept in page order.
@@ -623,10 +598,6 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
 
 def render_page(context: dict[str, Any]) -> str:
     """The page as HTML text (Jinja2, the ``report.html.j2`` template)."""
-    import jinja2
-
-    from maglevctl.export.render import template_dir
-
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(template_dir())), autoescape=True,
                              trim_blocks=True, lstrip_blocks=True, undefined=jinja2.StrictUndefined)
     return env.get_template("report.html.j2").render(**context)

@@ -38,7 +38,7 @@ from maglevctl.local.closed_loop import local_closed_loop
 from maglevctl.local.design import actuator_discrete_model, spec_weight
 from maglevctl.local.hinf import mixsyn_discrete
 from maglevctl.plant.model import discretise, platform_matrices
-from maglevctl.remote.lifting import lift_dual_rate
+from maglevctl.lifted.lifting import lift_dual_rate
 
 Controller = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 

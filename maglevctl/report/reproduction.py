@@ -18,9 +18,11 @@ from typing import Any
 
 import numpy as np
 from markupsafe import Markup, escape
+import yaml
 
 from maglevctl.domain.errors import InputFileError
 from maglevctl.report.artefacts import ArtefactDir
+from maglevctl.report.blocks import fig, table
 from maglevctl.report.fmt import derived, flag, num, poles, text
 # An offset counts as removed below this fraction of the comparison's final
 # error (the simulator's threshold, applied here to the final errors).
@@ -31,8 +33,6 @@ PAPER_VALUES = Path(__file__).resolve().parents[2] / "plants" / "reference" / "p
 
 def load_paper_values(path: Path = PAPER_VALUES) -> dict[str, Any]:
     """The paper's printed values (``items`` by id, plus ``source``)."""
-    import yaml
-
     if not path.is_file():
         raise InputFileError(f"{path}: no such file (the paper's printed values ship in a source checkout's plants/reference/)")
     data = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -654,8 +654,6 @@ PAPER_PLANTS = ("triple_maglev",)
 
 def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, Any] | None:
     """The report's section, or None (``include`` None: only for the paper's rig)."""
-    from maglevctl.report.page import table
-
     if include is None:
         check = art.json("check.json")
         include = check is not None and check["name"].value in PAPER_PLANTS and PAPER_VALUES.is_file()
@@ -677,7 +675,6 @@ def reproduction_section(art: ArtefactDir, include: bool | None) -> dict[str, An
 
 
 def _margin_block(art: ArtefactDir, ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    from maglevctl.report.page import table
 
     _margins(art, ctx)
     rows = margin_rows(ctx)
@@ -692,7 +689,6 @@ def _margin_block(art: ArtefactDir, ctx: dict[str, Any]) -> list[dict[str, Any]]
 
 def _fig8(ctx: dict[str, Any]) -> list[dict[str, Any]]:
     """The Fig. 8 comparison as a figure (from the designs the rows made)."""
-    from maglevctl.report.page import fig
     from maglevctl.report.paper import sensitivity_figure
 
     got = ctx.get("periods")

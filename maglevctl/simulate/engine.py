@@ -48,9 +48,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Protocol
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import block_diag
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import KalmanGains, LocalController, RemoteController
@@ -64,8 +66,13 @@ from maglevctl.plant.nonlinear import (
 )
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import PlantSpec
+from maglevctl.lifted.prediction import LinearPlant, linear_plant
 from maglevctl.plant.uncertainty import FACTOR_CLIP_SIGMAS, UNCERTAIN_ACTUATOR_PARAMETERS
 from maglevctl.simulate.streams import run_generator, run_streams
+from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.network.grid import design_grid
+from maglevctl.plant.model import platform_matrices
+from maglevctl.simulate.kernel import fast_steps
 
 Array = NDArray[np.float64]
 
@@ -153,7 +160,7 @@ class Experiment:
     #: Buffered policy: probability that a packet arrives after d_max (a dropout), i.i.d. per period;
     #: None: the design's network.late_probability.
     late_probability: float | None = None
-    #: The runtime safety layer of spec.runtime (docs/method.md §9): anti-windup (as
+    #: The runtime safety layer of spec.runtime (docs/method.md §10): anti-windup (as
     #: ``runtime.anti_windup`` unless :attr:`anti_windup` overrides it), the slaves' reference clip, and
     #: the slaves' missed-update counter with hold / ramp / blend (late packets of the gridded policy and
     #: :attr:`link_loss` periods are misses).  False: the loop as designed (the amplifier limit acts at
@@ -240,8 +247,6 @@ class BatchResult:
 
 def rk4_substeps(spec: PlantSpec) -> int:
     """RK4 substeps per T0 for the spec's nominal plant (see :data:`RK4_LAMBDA_H`)."""
-    from maglevctl.plant.model import platform_matrices
-
     lam = float(np.max(np.abs(np.linalg.eigvals(platform_matrices(spec).A))))
     return max(MIN_SUBSTEPS, math.ceil(lam * spec.sampling.T0 / RK4_LAMBDA_H))
 
@@ -280,8 +285,6 @@ class _LocalBank:
 
 
 def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
-    from scipy.linalg import block_diag
-
     n = len(local)
     orders = [c.order for c in local]
     n_c = sum(orders)
@@ -326,8 +329,6 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
     if exp.remote is not None:
         delays, probs = exp.remote.delays, np.array(exp.remote.probabilities)
     else:
-        from maglevctl.network.grid import design_grid
-
         grid = design_grid(spec)
         delays, probs = grid.delays, np.array(grid.probabilities)
     probs = probs / probs.sum()
@@ -425,30 +426,6 @@ def check_delay_trace(trace: Sequence[int], remote: RemoteController) -> tuple[i
     return out
 
 
-@dataclass(frozen=True)
-class LinearPlant:
-    """The spec's linear platform, ZOH at T0: x+ = Ad x + Bd v + Ed w, y = C x."""
-
-    Ad: Array
-    Bd: Array
-    Ed: Array
-    C: Array
-
-
-def linear_plant(spec: PlantSpec) -> LinearPlant:
-    from maglevctl.plant.model import platform_matrices, zoh_disturbance
-    from scipy.linalg import expm
-
-    m = platform_matrices(spec)
-    nx, n = m.B.shape
-    T0 = spec.sampling.T0
-    big = np.zeros((nx + n, nx + n))
-    big[:nx, :nx] = m.A * T0
-    big[:nx, nx:] = m.B * T0
-    E = expm(big)
-    return LinearPlant(E[:nx, :nx], E[:nx, nx:], zoh_disturbance(m.A, m.E, T0), m.C)
-
-
 def _thread_blocks(K: int, threads: int | None) -> list[slice]:
     """Consecutive run blocks, one per thread, each of at least :data:`MIN_RUNS_PER_THREAD` runs."""
     t = (os.cpu_count() or 1) if threads is None else threads
@@ -517,7 +494,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     remote = exp.remote
     if remote is not None:
         assert exp.kalman is not None
-        from maglevctl.domain.controllers import most_probable_delay
 
         ds = list(remote.delays)
         A_st = np.stack([remote.A_star[d] for d in ds])
@@ -674,8 +650,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     final_from = max(0, n_steps - int(round(FINAL_WINDOW_S / T0)))
     z_sum = np.zeros(K)
     if engine == "numba":
-        from maglevctl.simulate.kernel import fast_steps
-
         c = np.ascontiguousarray  # the kernel's run loops expect C order
         empty = np.zeros((0, 0, 0))
         lin = linear if linear is not None else LinearPlant(*(np.zeros((1, 1)),) * 4)
@@ -720,8 +694,6 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             if len(blocks) == 1:
                 kernel(0, n_steps, r_zero, noise, state, params, tr)
             else:
-                from concurrent.futures import ThreadPoolExecutor
-
                 def cut(arrays: list[Array], sl: slice) -> list[Array]:
                     return [a if a.size == 0 else c(a[..., sl]) for a in arrays]
 
@@ -917,8 +889,6 @@ def monte_carlo(
     parts_of = chunks(runs, chunk)
     t = (os.cpu_count() or 1) if threads is None else threads
     if engine == "numba" and t > 1 and len(parts_of) > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
         def one(r: range) -> BatchResult:
             return run_batch(exp, r, seed, keep_traces=keep_traces, engine=engine, threads=1)
 
@@ -943,90 +913,3 @@ def monte_carlo(
         if progress is not None:
             progress(len(r))
     return merge(seed, runs, parts)
-
-
-# --------------------------------------------------------------------------
-# Linear predictions (the static gain of the loop under the load).
-
-
-@dataclass(frozen=True)
-class StaticPrediction:
-    """Steady state of the linear closed loop under the spec's load.
-
-    ``z`` is the centre-of-mass gap offset [m] (per delay for the remote
-    level; ``None`` where the loop has no steady state).
-    """
-
-    local_only_z: float | None
-    hierarchical_z: dict[int, float]
-
-
-def static_prediction(spec: PlantSpec, local: Sequence[LocalController], remote: RemoteController | None,
-                      kalman: KalmanGains | None) -> StaticPrediction:
-    """Static offsets predicted by the linear model for a constant load.
-
-    Local only: ``chi = (I - A0)^-1 E0 w``.  Hierarchical at a fixed delay d:
-    the fixed point of the lifted loop -- plant over one period
-    ``chi+ = A0^N chi + B1(d) r_{k-1} + B2(d) r_k + sum_i A0^i E0 w``, the
-    Kalman update with ``L(d)`` (which does not model the load), and
-    ``r_k = -F Psihat_k`` -- solved as one linear system.  With remote
-    integral action the fixed point has y = 0, so the offset is ~0.
-    """
-    from maglevctl.local.closed_loop import local_closed_loop, spectral_radius
-    from maglevctl.remote.lifting import lift_dual_rate
-    from maglevctl.plant.model import load_generalised_force
-
-    lp = linear_plant(spec)
-    loop = local_closed_loop(lp.Ad, lp.Bd, lp.C, [(c.A, c.B, c.C, c.D) for c in local])
-    A0, B0, C0 = loop.A0, loop.B0, loop.C0
-    n_chi, n = B0.shape
-    nx = lp.Ad.shape[0]
-    zc = n  # z follows the n currents
-    w = load_generalised_force(spec)
-    E0 = np.zeros((n_chi, w.shape[0]))
-    E0[:nx] = lp.Ed
-    Ew = E0 @ w
-    local_z = None
-    if spectral_radius(A0) < 1:
-        local_z = float(np.linalg.solve(np.eye(n_chi) - A0, Ew)[zc])
-    hier: dict[int, float] = {}
-    if remote is not None and kalman is not None:
-        N = remote.N
-        G = sum(np.linalg.matrix_power(A0, i) for i in range(N)) @ Ew
-        for d in remote.delays:
-            A_st, B_st = lift_dual_rate(A0, B0, N, d)
-            B1 = A_st[:n_chi, n_chi:]
-            B2 = B_st[:n_chi]
-            L = kalman.L[d]
-            Cs = kalman.C
-            n_psi = A_st.shape[0]
-            W = remote.integrator_map
-            n_s = W.shape[0] if remote.integral else 0
-            # Unknowns: chi, r (= r_k = r_{k-1} at the fixed point), psihat, s.
-            dim = n_chi + n + n_psi + n_s
-            M = np.zeros((dim, dim))
-            rhs = np.zeros(dim)
-            ic, ir, ip, is_ = slice(0, n_chi), slice(n_chi, n_chi + n), slice(n_chi + n, n_chi + n + n_psi), \
-                slice(n_chi + n + n_psi, dim)
-            # chi = A0^N chi + (B1 + B2) r + G
-            M[ic, ic] = np.eye(n_chi) - np.linalg.matrix_power(A0, N)
-            M[ic, ir] = -(B1 + B2)
-            rhs[ic] = G
-            # psihat = (I - L C)(A* psihat + B* r) + L C0 chi
-            IKC = np.eye(n_psi) - L @ Cs
-            M[ip, ip] = np.eye(n_psi) - IKC @ A_st
-            M[ip, ir] = -IKC @ B_st
-            M[ip, ic] = -L @ C0
-            # r = -F (psihat, s)
-            M[ir, ir] = np.eye(n)
-            M[ir, ip] = remote.F[:, :n_psi]
-            if n_s:
-                M[ir, is_] = remote.F[:, n_psi:]
-                # s+ = s - C_int y: a fixed point needs C_int y = C_int C0 chi = 0.
-                M[is_, ic] = W @ C0
-            try:
-                sol = np.linalg.solve(M, rhs)
-            except np.linalg.LinAlgError:
-                continue
-            hier[int(d)] = float(sol[zc])
-    return StaticPrediction(local_only_z=local_z, hierarchical_z=hier)
