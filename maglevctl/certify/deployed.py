@@ -423,7 +423,7 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
     # (C* / K3 on Psi, zero on the integrator), with no direct feedthrough of the disturbances.
     Cz, D = performance_output(spec, fam, E.shape[0], E.shape[1])
     for name, stored, mine in (("C_z", Cz_stored, Cz), ("D_zw", D_stored, D)):
-        diff = _rel_diff(stored, mine) if np.any(mine) else float(np.max(np.abs(stored), initial=0.0))
+        diff = rel_diff(stored, mine) if np.any(mine) else float(np.max(np.abs(stored), initial=0.0))
         if not diff <= MODEL_MATCH_RTOL:
             problems.append(f"stored {name} differs from the one rebuilt from the spec (difference {diff:.3g}); "
                             "the rebuilt one is checked")
