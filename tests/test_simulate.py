@@ -262,8 +262,12 @@ def test_cli_help():
 
 
 @pytest.mark.slow
-def test_examples_run_experiments_end_to_end(tmp_path):
-    """examples/run_experiments.py: the five experiments through the CLI code, with its designs.
+def test_examples_run_experiments_end_to_end(tmp_path, paper_design, paper_design_integral):
+    """examples/run_experiments.py: the five experiments through the CLI code, on the rig's designs.
+
+    The script's own design step is the session's (``--designs``): conftest builds the paper's
+    designs with the same calls the script makes (run_design_local, run_design_remote with
+    per_delay=False), so the run is the script's bit for bit and the rig is designed once per run.
 
     Expected outcomes are the paper's for the hierarchical experiments (stays up; the integrator
     removes the offset) and the consistent model's for the local-only ones (stays up: docs/method.md §7).
@@ -272,7 +276,8 @@ def test_examples_run_experiments_end_to_end(tmp_path):
 
     # 5 s: the load at 1 s and the 4 s after it that the published experiments span (shorter runs
     # are not compared with the paper: scenarios.covers_paper_experiment).
-    report = load_example("run_experiments").main([str(tmp_path), "--duration", "5"])
+    report = load_example("run_experiments").main([str(tmp_path), "--duration", "5", "--designs",
+                                                   str(paper_design), str(paper_design_integral)])
     assert set(report) == {"single", "local-only", "local-only-integral", "hierarchical", "hierarchical-integral"}
     assert all(r["stays_up"] for r in report.values())
     assert report["hierarchical"]["agrees_with_paper"] and report["hierarchical-integral"]["agrees_with_paper"]
