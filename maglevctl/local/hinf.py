@@ -748,6 +748,13 @@ def _margins(Gss: control.StateSpace, K: control.StateSpace) -> tuple[float, flo
     return gm_low, gm_high, pm, w_c
 
 
+def _ro(M: NDArray) -> NDArray:
+    """A read-only copy of ``M`` (a controller's matrices are never changed after the design)."""
+    M = np.array(M, copy=True)
+    M.setflags(write=False)
+    return M
+
+
 def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
                     W1: Weight | None, W2: Weight | None, W3: Weight | None, *,
                     backoff: float = DEFAULT_BACKOFF,
@@ -829,11 +836,6 @@ def mixsyn_discrete(G: control.StateSpace | control.TransferFunction,
                           f"{achieved:.6g} exceeds the design gamma {gamma:.6g}")
     gm_low, gm_high, pm, w_c = _margins(Gss, K)
 
-    def _ro(M: NDArray) -> NDArray:
-        M = np.array(M, copy=True)
-        M.setflags(write=False)
-        return M
-
     return MixsynDesign(
         local=LocalController(
             name="", A=_ro(AK), B=_ro(BK), C=_ro(CK), D=_ro(DK), T0=dt,
@@ -876,11 +878,6 @@ def assess_given(G: control.StateSpace | control.TransferFunction, ctrl: tuple[N
     achieved, _ = hinf_norm_discrete(weighted_closed_loop(Gss, K, *Ws))
     gopt = mixsyn_discrete(Gss, W1, W2, W3, backoff=backoff).local.gamma_opt
     gm_low, gm_high, pm, w_c = _margins(Gss, K)
-
-    def _ro(M: NDArray) -> NDArray:
-        M = np.array(M, copy=True)
-        M.setflags(write=False)
-        return M
 
     return MixsynDesign(
         local=LocalController(
