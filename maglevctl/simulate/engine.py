@@ -526,15 +526,20 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
     r_held = np.zeros((n, K))
     r_k = np.zeros((n, K))
 
-    def remote_update(k: int, y: Array) -> tuple[Array, Array]:
-        """The remote step at FREEZE of period k (fast step kN): (r_k, what the slaves hold before it)."""
-        nonlocal psi_hat, s, r_prev, r_held
+    def predict(k: int, y: Array) -> tuple[Array, Array]:
+        """The Kalman predictor at FREEZE of period k, with the delay of period k - 1 known: (that delay's
+        mode index per run, the new psi_hat); the plain and the runtime remote step share it."""
         prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
         A = np.moveaxis(A_st[prev], 0, -1)
         B = np.moveaxis(B_st[prev], 0, -1)
         L = np.moveaxis(L_st[prev], 0, -1)
         psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
-        psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+        return prev, psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+
+    def remote_update(k: int, y: Array) -> tuple[Array, Array]:
+        """The remote step at FREEZE of period k (fast step kN): (r_k, what the slaves hold before it)."""
+        nonlocal psi_hat, s, r_prev, r_held
+        _, psi_hat = predict(k, y)
         state = np.concatenate([psi_hat, s]) if remote.integral else psi_hat
         # what the slaves hold at the period's start: r_{k-1}, unless its packet was late (buffered)
         before = r_prev if not (buffered and k > 0) else np.where(late[:, k - 1][None, :], r_held, r_prev)
@@ -609,12 +614,7 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
         if lost[k]:
             missed = np.ones(K, dtype=bool)
             return before, before
-        prev = np.full(K, first) if k == 0 else d_idx[:, k - 1]
-        A = np.moveaxis(A_st[prev], 0, -1)
-        B = np.moveaxis(B_st[prev], 0, -1)
-        L = np.moveaxis(L_st[prev], 0, -1)
-        psi_pred = _matvec(A, psi_hat) + _matvec(B, r_prev)
-        psi_hat = psi_pred + _matvec(L, y - _matvec(Ck, psi_pred))
+        prev, psi_hat = predict(k, y)
         if k > 0 and missed.any():
             # reconnection: the predictor restarts from the fresh measurement (RemoteControllerState.reinitialise)
             fresh = _matvec(np.moveaxis(reinit[prev], 0, -1), y)
