@@ -187,15 +187,17 @@ def certified(rig):
         lo, hi = (lo, mid) if min(_scaled_min_eig(_brl(Acl[d], X, E, Cz, mid)) for d in r.delays) > 0 else (mid, hi)
     gamma = CERTIFICATE_MARGIN * hi
     r_max = CERTIFICATE_MARGIN * np.sqrt(np.diag(r.F @ X @ r.F.T))
-    # v_max from the runtime loop: v_j is linear in Psi, so unit-state runs of one period give its rows.
+    # v_max from the runtime loop: v_j is linear in Psi and w, so unit-state runs of one period give its
+    # rows, and a run from rest under the unit load gives the load's direct effect J_j w.
     n_psi = X.shape[0]
     v_max = np.zeros(spec.n_actuators)
     for d in r.delays:
         rows = np.array([_fast_run(spec, design, np.eye(n_psi)[i], r.F, 1, [d], lambda k: 0.0)[2]
                          for i in range(n_psi)])  # (n_psi, N, n)
+        Jw = _fast_run(spec, design, np.zeros(n_psi), r.F, 1, [d], lambda k: 1.0)[2]  # (N, n)
         for j in range(spec.sampling.N):
             G = rows[:, j, :].T  # (n, n_psi): v_j = G Psi under r = -F Psi
-            v_max = np.maximum(v_max, np.sqrt(np.einsum("ij,jk,ik->i", G, X, G)))
+            v_max = np.maximum(v_max, np.sqrt(np.einsum("ij,jk,ik->i", G, X, G)) + np.abs(Jw[j]))
     v_max = CERTIFICATE_MARGIN * v_max
     remote = dataclasses.replace(
         r, X=X, gamma=float(gamma), E_w=E, C_z=Cz, D_zw=D, w_names=("load",),
@@ -406,11 +408,41 @@ def test_amplitude_fails_for_a_slightly_wrong_bound_or_X(certified):
     assert min(_scaled_min_eig(_ellipsoid(Acl[d], small, r.E_w, r.alpha)) for d in r.delays) < 0
     res = deployed.amplitude_check(spec, dataclasses.replace(design, remote=dataclasses.replace(r, X=small)), fam)
     assert not res.passed and not all(res["ellipsoid_exact"].values())
-    # v_max beyond the headroom the limit leaves over the loaded operating point.
+    # v_max above the actuators' voltage limit.
     limit = np.full(spec.n_actuators, TEST_VOLTAGE_LIMIT)
-    over = dataclasses.replace(design, remote=dataclasses.replace(r, v_max=limit))
+    over = dataclasses.replace(design, remote=dataclasses.replace(r, v_max=1.01 * limit))
     res = deployed.amplitude_check(spec, over, fam)
-    assert not res.passed and any("headroom" in p for p in res["problems"])
+    assert not res.passed and any("exceeds its voltage_limit" in p for p in res["problems"])
+
+
+def test_amplitude_counts_the_loads_direct_effect_inside_the_period(certified):
+    """A v_max that covers the ellipsoid's part of the coil voltage but not the load's direct effect
+    J_j w inside the period fails; J is the voltage a run from rest under the unit load meets."""
+    spec, design, Acl = certified
+    r = design.remote
+    fam = simulate_lifted(spec, design.local, r.delays)
+    n_psi = r.X.shape[0]
+    for d in r.delays:
+        # independent: the runtime local controllers and python-control's ZOH plant, r = 0, w = 1
+        Jw = _fast_run(spec, design, np.zeros(n_psi), r.F, 1, [d], lambda k: 1.0)[2]
+        np.testing.assert_allclose(fam.J[d], Jw, rtol=1e-9, atol=1e-12 * np.max(np.abs(Jw)))
+    res = deployed.amplitude_check(spec, design, fam)
+    assert res.passed, res["problems"]
+    assert np.all(np.asarray(res["v_load_direct"]) > 0)  # the rig carries a load: its direct effect is not nothing
+    # On the rig the ellipsoid's part peaks where the direct effect is small; a platform whose load
+    # were a thousand times heavier inside the period (the family's J scaled) has its bound set by it.
+    heavy = dataclasses.replace(fam, J={d: 1e3 * J for d, J in fam.J.items()})
+    res = deployed.amplitude_check(spec, design, heavy)
+    v_form, v_bound = np.asarray(res["v_form"]), np.asarray(res["v_bound"])
+    assert np.all(v_bound > v_form)
+    between = 0.5 * (v_form + v_bound)  # above the ellipsoid's part alone, below it plus the direct effect
+    res = deployed.amplitude_check(spec, dataclasses.replace(design, remote=dataclasses.replace(r, v_max=between)),
+                                   heavy)
+    assert not res.passed
+    assert any("load's direct effect" in p for p in res["problems"])
+    res = deployed.amplitude_check(spec, dataclasses.replace(design, remote=dataclasses.replace(r, v_max=1.01 * v_bound)),
+                                   heavy)
+    assert not any("fast step" in p for p in res["problems"])
 
 
 def test_loaded_operating_voltage_of_the_integral_design_is_the_force_balance(rig_integral):

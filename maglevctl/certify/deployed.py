@@ -541,7 +541,8 @@ def amplitude_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> Ch
         ``r_max`` with ``r_bound_exact`` (``F_i X F_i' <= r_max_i^2`` exactly) and
         ``r_form`` (``sqrt(F_i X F_i')``); ``v_max`` with ``v_form`` (largest
         ``sqrt((G_j - H_j F)_i X (G_j - H_j F)_i')`` over delays, fast steps and
-        design scenarios, per coil); ``voltage_limit``, ``operating_voltage``
+        design scenarios, per coil), ``v_load_direct`` (largest ``|J_j,i w|``) and
+        ``v_bound`` (largest sum of the two on one row: the proven bound, <= v_max); ``voltage_limit``, ``operating_voltage``
         (loaded) and ``headroom`` (their difference, which ``v_max`` must not exceed).
     """
     r = design.remote
@@ -573,7 +574,15 @@ def amplitude_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> Ch
         if not ok:
             problems.append(f"F_{i} X F_{i}' = {r_form[i] ** 2:.6g} exceeds r_max^2 = {r_max[i] ** 2:.6g}")
     n_s = r.integrator_map.shape[0] if r.integral else 0
+    # The load's direct effect inside the period, J_j w (|w| <= 1 on E_P), from the fast-rate rebuild's
+    # unit-load column; E_w must have no channel but the load, whose direct effect is what is rebuilt.
+    k_load = _load_column(r)
+    if k_load is None or E.shape[1] != 1:
+        problems.append(f"E_w's channels {list(r.w_names)} are not the load alone: the direct effect of a "
+                        "channel other than the load is not rebuilt")
     v_form = np.zeros(n)
+    v_direct = np.zeros(n)
+    v_bound = np.zeros(n)
     scen: dict[str, float] = {}
     scenario_fams = [("nominal", fam)] + [
         (sc.name, _scenario_family(spec, design, sc, sorted(A))) for sc in design_scenarios(spec, r)[1:]]
@@ -586,18 +595,29 @@ def amplitude_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> Ch
                 problems.append(f"invariant-ellipsoid matrix fails on design scenario {name} (min rel eig {scen[name]:.3g})")
         for d in sorted(As):
             G, H = sfam.voltage_maps(d, n_s)
+            Jw = np.abs(sfam.J[d])
             for j in range(G.shape[0]):
                 q, bound = _quadratic_rows(G[j] - H[j] @ r.F, X)
                 v_form = np.maximum(v_form, np.sqrt(np.maximum(q, 0.0)))
-                for i in np.flatnonzero(q + bound > v_max ** 2):
+                v_direct = np.maximum(v_direct, Jw[j])
+                v_bound = np.maximum(v_bound, np.sqrt(np.maximum(q, 0.0)) + Jw[j])
+                # |v_i| <= sqrt(g X g') + |J_j,i w| on E_P with |w| <= 1: the bound is v_max_i.
+                room = v_max - Jw[j]
+                for i in np.flatnonzero((room <= 0) | (q + bound > np.maximum(room, 0.0) ** 2)):
                     problems.append(f"coil {spec.actuators[i].name} at d={d}, fast step {j} ({name}): "
-                                    f"{np.sqrt(q[i]):.6g} V > v_max {v_max[i]:.6g} V")
+                                    f"{np.sqrt(max(q[i], 0.0)):.6g} V + load's direct effect {Jw[j][i]:.6g} V "
+                                    f"> v_max {v_max[i]:.6g} V")
     limit = np.array([a.voltage_limit for a in spec.actuators])
+    for i in np.flatnonzero(v_max > limit):
+        problems.append(f"v_max {v_max[i]:.6g} V of {spec.actuators[i].name} exceeds its voltage_limit "
+                        f"{limit[i]:g} V")
+    # The steady state under the load lies in E_P (it is reached from rest under w = 1), so the bound
+    # above covers it; the loaded operating voltage is reported as a consistency check of that bound.
     v0 = loaded_operating_voltage(spec, design, fam)
+    for i in np.flatnonzero(v0 > v_max):
+        problems.append(f"the loaded operating voltage {v0[i]:.6g} V of {spec.actuators[i].name} exceeds "
+                        f"v_max {v_max[i]:.6g} V")
     headroom = limit - v0
-    for i in np.flatnonzero(v_max > headroom):
-        problems.append(f"v_max {v_max[i]:.6g} V of {spec.actuators[i].name} exceeds the headroom "
-                        f"{headroom[i]:.6g} V (limit {limit[i]:g} V - loaded operating voltage {v0[i]:.6g} V)")
     return CheckResult(
         passed=not problems,
         method=("PROVEN (exact), state feedback A(d) - B(d) F, nominal plant (floating point with a margin on the "
@@ -606,12 +626,14 @@ def amplitude_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> Ch
                 "[A X - B M, E_w, X]] exactly positive definite per delay (nominal, rebuilt pairs, M = F X), in "
                 "floating point with a margin on the other design scenarios; F_i X F_i' <= r_max_i^2 exactly; "
                 "coil voltages v_j = (G_j - H_j F) xi at every fast step, G_j, H_j from the fast-rate rebuild, "
-                "(G_j - H_j F)_i X (G_j - H_j F)_i' + rounding bound <= v_max_i^2; v_max <= voltage_limit - "
-                "R dI, the coil voltage carrying the spec's load in steady state (worst delay)"),
+                "sqrt((G_j - H_j F)_i X (G_j - H_j F)_i' + rounding bound) + |J_j,i w| <= v_max_i with J_j the "
+                "load's direct effect inside the period (the rebuild's unit-load column, |w| <= 1), v_max <= "
+                "voltage_limit; the loaded steady-state voltage R dI (worst delay) is checked to lie within v_max"),
         tolerances={"scenario_margin_rel": SCENARIO_LMI_MARGIN,
                     "quadratic_form_rounding_factor": QUADRATIC_FORM_ROUNDING_FACTOR},
         numbers={"alpha": alpha, "ellipsoid_exact": ell, "scenario_ellipsoid_min_eig_rel": scen,
                  "r_max": r_max, "r_form": r_form, "r_bound_exact": r_ok, "v_max": v_max, "v_form": v_form,
+                 "v_load_direct": v_direct, "v_bound": v_bound,
                  "voltage_limit": limit, "operating_voltage": v0, "headroom": headroom, "problems": problems},
     )
 

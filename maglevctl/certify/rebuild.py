@@ -17,7 +17,8 @@ the state after ``N`` steps is a column of ``A*(d)``; started from zero with
 ``r_k`` a unit vector it is a column of ``B*(d)``; started from zero with a
 unit load it is the load column of ``E_w``.  All columns are simulated at
 once (one matrix of initial states).  The coil voltages met on the way give
-the maps ``v_j = G_j(d) Psi + H_j(d) r_k`` of the amplitude check.
+the maps ``v_j = G_j(d) Psi + H_j(d) r_k + J_j(d) w`` of the amplitude check
+(``J`` from the unit-load column: the load's direct effect inside the period).
 
 The integrator of remote integral action is the runtime's
 ``s_{k+1} = s_k - C_int y_k`` with ``y_k = C x`` at the start of the period.
@@ -52,9 +53,10 @@ class SimulatedFamily:
         y at the start of the period from Psi.
     E_load : ndarray, shape (n_psi,)
         State after one period from rest under the spec's load (zero without a load).
-    G, H : dict[int, ndarray]
+    G, H, J : dict[int, ndarray]
         Coil-voltage deviations at the N fast steps: ``G[d]`` has shape
-        (N, n, n_psi), ``H[d]`` (N, n, n): ``v_j = G[d][j] Psi + H[d][j] r_k``.
+        (N, n, n_psi), ``H[d]`` (N, n, n), ``J[d]`` (N, n):
+        ``v_j = G[d][j] Psi + H[d][j] r_k + J[d][j] w`` with ``w`` the spec's load (1: the load itself).
     A0, B0 : ndarray
         The fast-rate closed loop, one step from each unit chi at r = 0 and from rest with each unit
         reference (``chi+ = A0 chi + B0 r``).
@@ -70,6 +72,7 @@ class SimulatedFamily:
     A0: Array
     B0: Array
     N: int
+    J: dict[int, Array]
 
     @property
     def n_psi(self) -> int:
@@ -158,7 +161,7 @@ def simulate_lifted(spec: PlantSpec, controllers: Sequence[LocalController], del
     r_new[:, n_psi:n_psi + n] = np.eye(n)
     w = np.zeros(cols)
     w[-1] = 1.0
-    A_star, B_star, G, H = {}, {}, {}, {}
+    A_star, B_star, G, H, J = {}, {}, {}, {}, {}
     for d in ds:
         x, xc = chi0[:n_x].copy(), chi0[n_x:].copy()
         volts = np.zeros((N, n, cols))
@@ -173,6 +176,7 @@ def simulate_lifted(spec: PlantSpec, controllers: Sequence[LocalController], del
         B_star[d] = after[:, n_psi:n_psi + n]
         G[d] = volts[:, :, :n_psi]
         H[d] = volts[:, :, n_psi:n_psi + n]
+        J[d] = volts[:, :, -1]
         E_load = after[:, -1]
     if not ds:
         raise InputFileError("no delays given to rebuild")
@@ -183,4 +187,4 @@ def simulate_lifted(spec: PlantSpec, controllers: Sequence[LocalController], del
     e = u - C @ z[:n_x]
     v = Cc @ z[n_x:] + Dc @ e
     step = np.vstack([Ad @ z[:n_x] + Bd @ v, Ac @ z[n_x:] + Bc @ e])
-    return SimulatedFamily(A_star, B_star, C_star, E_load, G, H, step[:, :n_chi], step[:, n_chi:], N)
+    return SimulatedFamily(A_star, B_star, C_star, E_load, G, H, step[:, :n_chi], step[:, n_chi:], N, J)

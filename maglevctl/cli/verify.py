@@ -208,8 +208,9 @@ def _headline(c: dict) -> str:
         if name == "amplitude":
             return "; ".join(n["problems"][:3]) or (
                 "r_max " + ", ".join(fmt(x, 3, "g") for x in n["r_max"]) + " V, v_max "
-                + ", ".join(fmt(x, 3, "g") for x in n["v_max"]) + " V within headroom "
-                + ", ".join(fmt(x, 3, "g") for x in n["headroom"]) + " V; ellipsoid exact")
+                + ", ".join(fmt(x, 3, "g") for x in n["v_max"]) + " V (proven bound "
+                + ", ".join(fmt(x, 3, "g") for x in n["v_bound"]) + " V with the load's direct effect); "
+                "ellipsoid exact")
         if name == "spectral_radius":
             return ("rho per delay " + ", ".join(f"d={k}: {fmt(v, 4)}" for k, v in n["radii"].items())
                     + f" (bound {fmt(n['bound'], 4)})")
