@@ -350,3 +350,50 @@ def test_compare_json_has_one_row_per_policy_and_objective(tmp_path):
         assert 0.0 <= x["robust_share"] <= 1.0 and x["gain_norm"] > 0
         assert x["settling_time_s"] is None or x["settling_time_s"] >= 0
     assert rows[2]["theta_max"] >= rows[0]["theta_max"] - 0.1  # one pair is never harder than three
+
+
+# ---------------------------------------------------------------------------- late packets, gridded
+
+
+def _with_late_packets(src: Path, dst: Path, p: float) -> Path:
+    import yaml
+
+    data = yaml.safe_load(src.read_text())
+    data["network"]["late_probability"] = p
+    data["network"].pop("policy", None)  # the default: gridded
+    dst.write_text(yaml.safe_dump(data, sort_keys=False))
+    return dst
+
+
+def test_design_remote_refuses_late_packets_the_gridded_policy_does_not_model(tmp_path):
+    """A packet later than the largest delay is refused at design time under the gridded policy, with
+    its probability named; the buffered policy designs for it (its dropout mode)."""
+    from typer.testing import CliRunner
+
+    from maglevctl.cli.main import app
+
+    spec = _with_late_packets(PLANTS / "single_maglev.yaml", tmp_path / "late.yaml", 0.03)
+    out = tmp_path / "d.h5"
+    res = CliRunner().invoke(app, ["design-remote", str(spec), "-o", str(out)])
+    assert res.exit_code == 2, res.output
+    last = res.output.strip().splitlines()[-1]
+    assert last.startswith("Error: network.late_probability: 0.03 of the packets arrive after the largest delay")
+    assert "network.policy: buffered" in last
+    assert "Traceback" not in res.output
+    assert not out.exists()
+
+
+def test_verify_fails_a_gridded_design_against_a_spec_with_late_packets(paper_design, tmp_path):
+    """The rig's gridded design passes its own spec's gate; the same design against the spec with 2 % late
+    packets fails the required late_packet check, which names the share (not modelled, not ignored)."""
+    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.design_h5 import design_arrays_sha256, read_design
+
+    spec = load_spec_file(_with_late_packets(PLANTS / "triple_maglev.yaml", tmp_path / "late.yaml", 0.02))
+    res = verify_design(read_design(paper_design), design_arrays_sha256(paper_design), spec,
+                        required=DEFAULT_REQUIRED)
+    checks = {c["name"]: c for c in res.certificate["checks"]}
+    assert not res.passed
+    assert checks["late_packet"]["required"] and not checks["late_packet"]["passed"]
+    assert "network.late_probability 0.02" in checks["late_packet"]["numbers"]["reason"]

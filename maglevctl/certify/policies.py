@@ -54,13 +54,18 @@ LATE_TOLERANCE_RESOLUTION = 1e-3
 MS_EQUATION_MAX_STATES = 40
 
 
-def required_for(r: RemoteController, required: tuple[str, ...]) -> tuple[str, ...]:
+def required_for(r: RemoteController, required: tuple[str, ...], late_probability: float = 0.0
+                 ) -> tuple[str, ...]:
     """The gate of this design: a named gate (the deployed default or the state-feedback one) with the
     checks its policy, objective and certificate need instead of the worst-case common-P ones; any other
-    ``--require`` is kept as given."""
+    ``--require`` is kept as given.  ``late_probability`` is the spec's ``network.late_probability``:
+    a gridded design whose spec has late packets needs ``late_packet`` too, which it fails (the gridded
+    policy does not model a packet later than the largest delay)."""
     if tuple(required) not in (tuple(DEFAULT_REQUIRED), tuple(STATE_FEEDBACK_REQUIRED)):
         return tuple(required)
     out = list(required)
+    if r.policy == "gridded" and late_probability > 0:
+        out.append("late_packet")
     if r.objective == "mean-square":
         # theta is a mean-square rate: no per-delay radius or common P is claimed (fallback measures in it).
         out = [c for c in out if c not in ("spectral_radius", "lyapunov_exact", "fallback")] + ["mean_square_exact"]
@@ -113,6 +118,18 @@ def mean_square_exact(Acls_exact: Mapping[int, Any], probs: Mapping[int, float],
 
 def _second_moment_radius(Acls: Mapping[int, Array], probs: Mapping[int, float]) -> float:
     return float(mean_square_stability(Acls, probs)["spectral_radius"])
+
+
+def gridded_late_check(late_probability: float, d_max: int) -> dict[str, Any]:
+    """A gridded design under a spec with late packets: not modelled, so it fails, naming the share."""
+    reason = (f"network.late_probability {late_probability:g}: packets later than the largest delay "
+              f"d_max = {d_max} are not modelled by the gridded policy (which applies every reference on "
+              "arrival within the period); design with network.policy: buffered, whose dropout mode is "
+              "designed and verified")
+    return {"passed": False,
+            "method": "NOT MODELLED: the gridded policy has no mode for a packet later than the largest delay",
+            "tolerances": {},
+            "numbers": {"reason": reason, "late_probability_spec": float(late_probability), "problems": [reason]}}
 
 
 def late_packet_check(r: RemoteController, fam: Any, Acl_on_time: Array, Acl_on_time_exact: Any,
@@ -236,6 +253,8 @@ def policy_checks(r: RemoteController, fam: Any, Acls: Mapping[int, Array], Acls
     if r.policy == "buffered":
         d = max(Acls)
         out["late_packet"] = late_packet_check(r, fam, Acls[d], Acls_exact[d], spec.network.late_probability)
+    elif spec.network.late_probability > 0:
+        out["late_packet"] = gridded_late_check(spec.network.late_probability, max(Acls))
     if r.objective == "mean-square":
         C_s = (r.integrator_map @ fam.C_star) if r.integral else None
         A, B = fam.pairs(r.integrator_map if r.integral else None)

@@ -159,7 +159,7 @@ def verify_design(
     r = design.remote
 
     default_gate = tuple(required) == tuple(DEFAULT_REQUIRED)
-    required = required_for(r, tuple(required))
+    required = required_for(r, tuple(required), spec.network.late_probability)
     if default_gate:
         required = robustness_gate(spec, required)
     checks: dict[str, CheckResult] = {}

@@ -228,6 +228,8 @@ def _headline(c: dict) -> str:
             return "min relative eigenvalue of lam P - A'PA: " + ", ".join(
                 f"d={k}: {fmt(v, 3, 'g')}" for k, v in n["decrease_min_eig_rel"].items())
         if name == "late_packet":
+            if "reason" in n:
+                return n["reason"]
             return (f"dropouts at p = {n['late_probability_checked']:g}: second-moment radius "
                     f"{n['second_moment_radius']:.4f}, exact {bool(n['exact'] and n['exact']['passed'])}; "
                     f"tolerates p <= {n['late_probability_tolerated']:.3f}")

@@ -99,8 +99,9 @@ def gate_checks(design: Design) -> tuple[str, ...]:
     without the robustness checks when the design's spec states no uncertainty, as verify does)."""
     if design.remote is None:
         return tuple(DEFAULT_REQUIRED)
-    return robustness_gate(validate_spec(json.loads(design.plant_json)),
-                           required_for(design.remote, tuple(DEFAULT_REQUIRED)))
+    spec = validate_spec(json.loads(design.plant_json))
+    return robustness_gate(spec, required_for(design.remote, tuple(DEFAULT_REQUIRED),
+                                              spec.network.late_probability))
 
 
 def _gate_text(design: Design) -> str:

@@ -92,6 +92,12 @@ def resolve(spec, policy: str | None = None, objective: str | None = None,
                                  ("certificate", cert, CERTIFICATES)):
         if value not in allowed:
             raise DesignError(f"{name}: unknown {name} '{value}' (choose {', '.join(allowed)})")
+    late = float(spec.network.late_probability)
+    if pol == "gridded" and late > 0:
+        raise DesignError(f"network.late_probability: {late:g} of the packets arrive after the largest delay, "
+                          "and the gridded policy does not model a packet later than the grid (it applies every "
+                          "reference on arrival within the period); set network.policy: buffered (or --policy "
+                          "buffered), whose dropout mode is designed and verified")
     if cert == "delay-dependent" and (pol != "gridded" or obj != "worst-case"):
         raise DesignError("certificate: the delay-dependent certificate is for the gridded worst-case design "
                           "(the buffered policy has one delay; the mean-square design has its own certificate)")
