@@ -65,8 +65,8 @@ from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
 
-__all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "vacuous_reason",
-           "ROBUST_REQUIRED_K"]
+__all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "fast_loop", "build_loop",
+           "vacuous_reason", "ROBUST_REQUIRED_K"]
 
 #: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
 ROBUST_REQUIRED_K = 1.0
@@ -264,6 +264,11 @@ def _runtime_maps(design: Design, delays: Sequence[int], n_psi: int, n_y: int
     return Phi, Gam, fields, sizes
 
 
+def build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
+    """The deployed loop's fixed parts (everything that does not move with the parameters)."""
+    return _build_loop(spec, design, delays)
+
+
 def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
 
     box = _parameter_box(spec)
@@ -313,7 +318,9 @@ def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop
 # the loop at a parameter point (floating point)
 
 
-def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[int, Array]]:
+def fast_loop(loop: _Loop, factors: Array) -> tuple[Array, Array, Array]:
+    """``(A, A0, B0)`` at one parameter vector: the continuous plant matrix and the fast-rate closed loop
+    of plant and local controllers (``chi+ = A0 chi + B0 r``), in floating point."""
     A_l, B_l = _platform_entries(loop.spec, list(factors), 1.0)
     A, B = np.array(A_l, dtype=float), np.array(B_l, dtype=float)
     n_x, n = loop.n_x, loop.n
@@ -324,6 +331,12 @@ def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[i
     C = loop.C
     A0 = np.block([[Ad - Bd @ loop.Dc @ C, Bd @ loop.Cc], [-loop.Bc @ C, loop.Ac]])
     B0 = np.vstack([Bd @ loop.Dc, loop.Bc])
+    return A, A0, B0
+
+
+def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[int, Array]]:
+    _, A0, B0 = fast_loop(loop, factors)
+    n = loop.n
     N = loop.N
     pw = [np.eye(A0.shape[0])]
     for _ in range(N):

@@ -48,6 +48,7 @@ from maglevctl.certify import checks as certify
 from maglevctl.certify.policies import policy_checks, required_for
 from maglevctl.certify.rebuild import simulate_lifted
 from maglevctl.certify.fallback import fallback_check
+from maglevctl.certify.offset import offset_sampled_check
 from maglevctl.certify.robust_proof import robust_proof_check, vacuous_reason
 from maglevctl.io.certificate import build_certificate
 
@@ -201,6 +202,7 @@ def verify_design(
     checks["observer"] = deployed.observer_check(design, fam)
     checks["robust_sampled"] = deployed.robust_check(spec, design)
     checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star))
+    checks["offset_sampled"] = offset_sampled_check(spec, design, sorted(fam.A_star))
     checks["attenuation"] = deployed.attenuation_check(spec, design, fam)
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 

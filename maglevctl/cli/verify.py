@@ -205,6 +205,12 @@ def _headline(c: dict) -> str:
             return "; ".join(n["problems"]) or (
                 f"gamma {fmt(n['gamma'], 4, 'g')} m (static offset bound); sweep peak per delay "
                 + ", ".join(f"d={k}: {fmt(v, 4, 'g')}" for k, v in n["sweep_peak"].items()) + "; bounded-real exact")
+        if name == "offset_sampled":
+            if n.get("worst_offset_m") is None:
+                return "; ".join(n["problems"]) or n.get("reason", "")
+            return (f"static offset of the deployed loop {fmt(n['nominal_offset_m'] * 1e3, 4, 'g')} mm nominal, "
+                    f"worst {fmt(n['worst_offset_m'] * 1e3, 4, 'g')} mm over {n['plants']} sampled plants "
+                    f"({n['plants_above_gamma']} above gamma {fmt(n['gamma'] * 1e3, 4, 'g')} mm)")
         if name == "amplitude":
             return "; ".join(n["problems"][:3]) or (
                 "r_max " + ", ".join(fmt(x, 3, "g") for x in n["r_max"]) + " V, v_max "

@@ -99,6 +99,8 @@ CHECK_NAMES: tuple[str, ...] = (
     "robust_sampled",
     "attenuation",
     "amplitude",
+    # the deployed loop's static offset over a sample of the box (certify/offset.py)
+    "offset_sampled",
     # delay policies, objectives and certificates (certify/policies.py)
     "late_packet",
     "mean_square_exact",
