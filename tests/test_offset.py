@@ -65,3 +65,22 @@ def test_offset_sampled_reports_the_worst_plant_against_gamma(rig):
     assert _settled_offset(spec, design, worst, n["worst_delay"]) == pytest.approx(n["worst_offset_m"], rel=1e-6)
     assert res.passed == (n["plants_above_gamma"] == 0)
     assert "SAMPLED, output feedback" in res.method
+
+
+def test_docs_quote_the_rigs_offset_numbers(rig):
+    """docs/verify.md's offset_sampled paragraph quotes the numbers this check gives on the rig's plain design."""
+    import re
+    from pathlib import Path
+
+    from maglevctl.certify.offset import offset_sampled_check
+
+    spec, design = rig
+    n = offset_sampled_check(spec, design).numbers
+    text = " ".join((Path(__file__).resolve().parent.parent / "docs" / "verify.md").read_text().split())
+    m = re.search(r"nominal ([0-9.]+) mm against gamma ([0-9.]+) mm, but the worst sampled plant reaches ([0-9.]+) mm "
+                  r"and (\d+) of the (\d+) plants exceed gamma", text)
+    assert m, "the paragraph's sentence changed"
+    assert m.group(1) == f"{n['nominal_offset_m'] * 1e3:.3f}"
+    assert m.group(2) == f"{n['gamma'] * 1e3:.4f}"
+    assert m.group(3) == f"{n['worst_offset_m'] * 1e3:.2f}"
+    assert int(m.group(4)) == n["plants_above_gamma"] and int(m.group(5)) == n["plants"]
