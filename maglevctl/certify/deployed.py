@@ -43,13 +43,12 @@ from maglevctl.lifted.stability import PRODUCT_LENGTHS, SwitchingStability
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.domain.linalg import pow2
 from maglevctl.plant.uncertainty import (
-    Scenario,
-    UNCERTAIN_ACTUATOR_PARAMETERS,
     axis_corners,
     nominal_scenario,
     one_at_a_time_points,
     perturbed_spec,
     sample_scenarios,
+    scenario_from_vector,
 )
 
 __all__ = [
@@ -110,14 +109,9 @@ def design_scenarios(spec: PlantSpec, remote: RemoteController) -> list[Any]:
     """The design's scenario set as :class:`maglevctl.plant.uncertainty.Scenario` objects (nominal if none)."""
     if remote.scenarios is None:
         return [nominal_scenario(spec)]
-    n = spec.n_actuators
     rows = np.atleast_2d(np.asarray(remote.scenarios, dtype=float))
     names = list(remote.scenario_names) or [f"design-{k}" for k in range(rows.shape[0])]
-    out = []
-    for name, v in zip(names, rows):
-        factors = {p: v[k * n:(k + 1) * n].copy() for k, p in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS)}
-        out.append(Scenario(str(name), factors, float(v[-1])))
-    return out
+    return [scenario_from_vector(spec, v, str(name)) for name, v in zip(names, rows)]
 
 
 def _scenario_family(spec: PlantSpec, design: Design, scenario: Any, delays: Sequence[int]) -> SimulatedFamily:
@@ -267,7 +261,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
         if not ok:
             failures.append({
                 "scenario": sc.name,
-                "factors": {p: sc.factors[p] for p in UNCERTAIN_ACTUATOR_PARAMETERS},
+                "factors": dict(sc.factors),
                 "mass": sc.mass,
                 "worst_radius": radii[d_worst], "worst_radius_delay": d_worst,
                 "worst_pair_radius": max(pairs.values()) if pairs else None,

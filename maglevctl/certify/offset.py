@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from maglevctl.certify.robust_proof import build_loop, deployed_loops, fast_loop
+from maglevctl.certify.robust_proof import build_loop, deployed_loops, fast_loop, measurement_maps
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
-from maglevctl.plant.uncertainty import nominal_scenario, perturbed_spec, sample_scenarios, scenario_from_xi
+from maglevctl.plant.uncertainty import nominal_scenario, perturbed_spec, sample_scenarios, scenario_from_vector
 
 __all__ = ["OFFSET_SAMPLES", "OFFSET_SEED", "offset_sampled_check", "static_offsets"]
 
@@ -57,10 +57,7 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
     delays = sorted(r.A_star) if delays is None else sorted(delays)
     loop = build_loop(spec, design, delays) if loop is None else loop
     factors = np.asarray(factors, dtype=float)
-    sigma = loop.box.sigma
-    xi = np.where(sigma > 0, (factors - 1.0) / np.where(sigma > 0, sigma, 1.0), 0.0)
-
-    pspec = perturbed_spec(spec, scenario_from_xi(spec, xi, "offset"))
+    pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "offset"))
     A, A0, _ = fast_loop(loop, factors)
     Ed = zoh_disturbance(A, platform_matrices(pspec).E, loop.T0) @ load_generalised_force(pspec)
     E0 = np.zeros(A0.shape[0])
@@ -71,12 +68,13 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
     e_psi = np.concatenate([over_period, np.zeros(loop.n)])
     K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
     M = deployed_loops(loop, factors)
+    H = measurement_maps(loop, factors)
     out: dict[int, float | None] = {}
     for d in delays:
         if not float(np.max(np.abs(np.linalg.eigvals(M[d])))) < 1.0:
             out[d] = None
             continue
-        z = np.linalg.solve(np.eye(M[d].shape[0]) - M[d], loop.H[d] @ e_psi)
+        z = np.linalg.solve(np.eye(M[d].shape[0]) - M[d], H[d] @ e_psi)
         out[d] = float(np.linalg.norm((loop.C_star @ (loop.Jp @ z)) / K3))
     return out
 

@@ -61,12 +61,13 @@ from scipy.linalg import block_diag, solve_discrete_lyapunov
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.plant.model import platform_matrices
+from maglevctl.plant.uncertainty import optional_parameters, spreads, vector_labels
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
 
 __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "fast_loop", "build_loop",
-           "vacuous_reason", "ROBUST_REQUIRED_K"]
+           "measurement_maps", "vacuous_reason", "ROBUST_REQUIRED_K"]
 
 #: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
 ROBUST_REQUIRED_K = 1.0
@@ -131,17 +132,26 @@ class _Box:
 
 def _parameter_box(spec: PlantSpec) -> _Box:
     acts = spec.actuators
-    labels = [f"{p}[{a.name}]" for p in PARAMETERS for a in acts] + ["mass"]
-    nominal = np.array([getattr(a, p) for p in PARAMETERS for a in acts] + [spec.platform.mass], dtype=float)
-    sigma = np.array([getattr(spec.uncertainty, p) for p in PARAMETERS for _ in acts] + [spec.uncertainty.mass],
-                     dtype=float)
-    return _Box(labels, nominal, sigma)
+    extra = optional_parameters(spec)
+    labels = vector_labels(spec)
+    nominal = np.array([getattr(a, p) for p in PARAMETERS for a in acts] + [spec.platform.mass]
+                       + [getattr(a, p) for p in extra for a in acts], dtype=float)
+    return _Box(labels, nominal, np.asarray(spreads(spec), dtype=float))
+
+
+def _sensor_factors(spec: PlantSpec, f: Sequence[Any], one: Any) -> list[Any]:
+    """The factors on each sensor gain K3 (1 where K3 has no spread), as numbers of ``one``'s type."""
+    n = len(spec.actuators)
+    if "K3" not in optional_parameters(spec):
+        return [one] * n
+    base = len(PARAMETERS) * n + 1
+    return [one * f[base + i] for i in range(n)]
 
 
 def _platform_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> tuple[list[list[Any]], list[list[Any]]]:
     """A and B of the platform (docs/method.md §2.2) as nested lists of numbers (float or arb).
 
-    ``f`` are the parameter *factors* in as_vector order (mass last); the
+    ``f`` are the parameter *factors* in as_vector order (mass after ``R, L, K1, K2, Q``); the
     nominal values are the spec's.  Same physics as
     :func:`maglevctl.plant.model.geometric_platform`, written for any number type.
     """
@@ -152,7 +162,7 @@ def _platform_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> tuple[list
     def par(p: str, i: int) -> Any:
         return one * getattr(acts[i], p) * f[PARAMETERS.index(p) * n + i]
 
-    mf = f[-1]
+    mf = f[len(PARAMETERS) * n]
     if spec.platform.kind == "single":
         R, L, K1, K2, Q = (par(p, 0) for p in PARAMETERS)
         m = one * spec.platform.mass * mf
@@ -204,7 +214,7 @@ class _Loop:
     Bc: Array
     Cc: Array
     Dc: Array
-    C: Array  # plant output map (does not move: K3 and the geometry have no spread)
+    C: Array  # nominal plant output map (rows scaled by the K3 factors when K3 has a spread; the geometry has none)
     # joint loop on the kept coordinates: M(d) = H Y(d) + K0(d), Y(d) = A*(d) Jp + B*(d) Er Jq
     H: dict[int, Array]
     K0: dict[int, Array]
@@ -328,10 +338,19 @@ def fast_loop(loop: _Loop, factors: Array) -> tuple[Array, Array, Array]:
     big[:n_x, :n_x], big[:n_x, n_x:] = A * loop.T0, B * loop.T0
     E = expm(big)
     Ad, Bd = E[:n_x, :n_x], E[:n_x, n_x:]
-    C = loop.C
+    C = np.array(_sensor_factors(loop.spec, list(factors), 1.0), dtype=float)[:, None] * loop.C
     A0 = np.block([[Ad - Bd @ loop.Dc @ C, Bd @ loop.Cc], [-loop.Bc @ C, loop.Ac]])
     B0 = np.vstack([Bd @ loop.Dc, loop.Bc])
     return A, A0, B0
+
+
+def measurement_maps(loop: _Loop, factors: Array) -> dict[int, Array]:
+    """``H(d) = Jp' + Gq(d) C*(p)``: the joint state after a period from the true lifted state (the runtime
+    controller reads ``y = C*(p) Psi``, with the true sensor gains)."""
+    k3 = np.array(_sensor_factors(loop.spec, list(factors), 1.0), dtype=float)
+    if np.all(k3 == 1.0):
+        return dict(loop.H)
+    return {d: loop.Jp.T + loop.Gq[d] @ (k3[:, None] * loop.C_star) for d in loop.delays}
 
 
 def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[int, Array]]:
@@ -354,7 +373,8 @@ def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[i
 def deployed_loops(loop: _Loop, factors: Array) -> dict[int, Array]:
     """The joint matrices ``M(d)`` of the deployed loop at one parameter vector (factors)."""
     As, Bs = _lifted_float(loop, factors)
-    return {d: loop.H[d] @ (As[d] @ loop.Jp + Bs[d] @ loop.ErJq) + loop.K0[d] for d in loop.delays}
+    H = measurement_maps(loop, factors)
+    return {d: H[d] @ (As[d] @ loop.Jp + Bs[d] @ loop.ErJq) + loop.K0[d] for d in loop.delays}
 
 
 def _sequences(delays: Sequence[int], length: int) -> list[tuple[int, ...]]:
@@ -483,6 +503,9 @@ class _Certificate:
     D0: dict[int, arb_mat]
     contraction: float
     how: str
+    #: W and the congruences Z(d) in balls, for the parts that move with the sensor gains (K3 with a spread)
+    Wa: arb_mat | None = None
+    Za: dict[int, arb_mat] | None = None
 
 
 def _max_norm(W: Array, mats: Sequence[Array]) -> float:
@@ -591,25 +614,43 @@ def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
         Za = _arb_mat(Z[d])
         # Y(d) = A*(d) Jp + B*(d) Er Jq with A* = Pchi' (A0^N Pchi + S_prev Pr), B* = Pchi' S_new + Pr'
         # H = Jp' + Gq C*, products in balls (Jp' Pchi', C* Pchi', Pr' Er Jq are selections: exact)
-        Ha = _arb_mat(loop.Jp.T) + _arb_mat(loop.Gq[d]) * _arb_mat(loop.C_star)
-        Lw[d] = Wa * (Ha * _arb_mat(Pchi.T))
-        C0[d] = Wa * (Ha * _arb_mat(Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za
+        Lw[d], C0[d] = _measured_parts(loop, d, Wa, Za, _arb_mat(loop.C_star))
         Ga[d] = _arb_mat(Pchi @ loop.Jp) * Za
         Gb[d] = _arb_mat(Pr @ loop.Jp) * Za
         Gc[d] = _arb_mat(loop.ErJq) * Za
         WZ = Wa * Za
         D0[d] = WZ.transpose() * WZ
-    return _Certificate(W, Z, Lw, C0, Ga, Gb, Gc, D0, worst, how)
+    return _Certificate(W, Z, Lw, C0, Ga, Gb, Gc, D0, worst, how, Wa,
+                        {d: _arb_mat(Z[d]) for d in loop.delays})
+
+
+def _measured_parts(loop: _Loop, d: int, Wa: arb_mat, Za: arb_mat, C_star: arb_mat) -> tuple[arb_mat, arb_mat]:
+    """``Lw(d) = W H Pchi'`` and ``C0(d) = W (H Pr' Er Jq + K0(d)) Z(d)`` with ``H = Jp' + Gq(d) C*`` (balls;
+    ``C*`` the true measurement map: the nominal one, or enclosed over a sub-box when K3 moves)."""
+    n_chi, n = loop.n_chi, loop.n
+    Pchi = np.hstack([np.eye(n_chi), np.zeros((n_chi, n))])
+    Pr = np.hstack([np.zeros((n, n_chi)), np.eye(n)])
+    Ha = _arb_mat(loop.Jp.T) + _arb_mat(loop.Gq[d]) * C_star
+    return (Wa * (Ha * _arb_mat(Pchi.T)),
+            Wa * (Ha * _arb_mat(Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za)
+
+
+def _scaled_rows(M: Array, k: Sequence[Any]) -> arb_mat:
+    """``diag(k) M`` with ``k`` balls (exact float ``M``)."""
+    return arb_mat([[k[i] * arb(float(M[i, j])) for j in range(M.shape[1])] for i in range(M.shape[0])])
 
 
 def _ball(lo: float, hi: float) -> arb:
     return arb(lo).union(arb(hi))
 
 
+def _box_factors(loop: _Loop, lo: Array, hi: Array) -> list[arb]:
+    return [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(loop.box.sigma, lo, hi)]
+
+
 def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
     """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u."""
-    sig = loop.box.sigma
-    f = [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(sig, lo, hi)]
+    f = _box_factors(loop, lo, hi)
     A_l, B_l = _platform_entries(loop.spec, f, arb(1))
     n_x, n = loop.n_x, loop.n
     T0 = arb(loop.T0)
@@ -622,10 +663,10 @@ def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array) -> tuple[arb_mat, dict[
     E = arb_mat(big).exp()
     Ad = arb_mat([[E[i, j] for j in range(n_x)] for i in range(n_x)])
     Bd = arb_mat([[E[i, n_x + j] for j in range(n)] for i in range(n_x)])
-    C, Dc = _arb_mat(loop.C), _arb_mat(loop.Dc)
+    C, Dc = _scaled_rows(loop.C, _sensor_factors(loop.spec, f, arb(1))), _arb_mat(loop.Dc)
     TL = Ad - Bd * Dc * C
     TR = Bd * _arb_mat(loop.Cc)
-    BL = _arb_mat(-loop.Bc @ loop.C)
+    BL = _arb_mat(-loop.Bc) * C
     nc = loop.Ac.shape[0]
     A0 = arb_mat([[TL[i, j] for j in range(n_x)] + [TR[i, j] for j in range(nc)] for i in range(n_x)]
                  + [[BL[i, j] for j in range(n_x)] + [arb(float(loop.Ac[i, j])) for j in range(nc)]
@@ -672,10 +713,18 @@ def _gershgorin_margin(S: arb_mat) -> tuple[bool, float]:
 def _box_margin(loop: _Loop, cert: _Certificate, lo: Array, hi: Array) -> tuple[bool, float]:
     """The proof on one sub-box: (proved for every delay, smallest Gershgorin lower bound)."""
     AN, S_prev, S_new = _enclosed_lifting(loop, lo, hi)
+    k3_moves = "K3" in optional_parameters(loop.spec)
+    C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, _box_factors(loop, lo, hi), arb(1))) \
+        if k3_moves else None
     proved, out = True, np.inf
     for d in loop.delays:
         X = AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d]
-        K = cert.Lw[d] * X + cert.C0[d]
+        if C_star is not None:
+            assert cert.Wa is not None and cert.Za is not None
+            Lw, C0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], C_star)
+        else:
+            Lw, C0 = cert.Lw[d], cert.C0[d]
+        K = Lw * X + C0
         S = cert.D0[d] - K.transpose() * K
         ok, v = _gershgorin_margin(S)
         proved, out = proved and ok, min(out, v)

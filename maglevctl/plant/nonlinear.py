@@ -193,7 +193,7 @@ def nonlinear_platform(
     ----------
     spec : PlantSpec
     factors : dict, optional
-        Multiplicative factors for ``R, L, K1, K2, Q`` (shape (n, runs)) and
+        Multiplicative factors for ``R, L, K1, K2, Q``, ``K3`` (shape (n, runs)) and
         ``mass`` (shape (runs,); it scales the inertia too).  Missing keys are 1.
     runs : int
         Number of runs when ``factors`` is not given.
@@ -220,7 +220,7 @@ def nonlinear_platform(
         inertia = np.array([[inr.Jxx], [inr.Jyy]]) * f.get("mass", np.ones(runs))[None, :]
     mass = spec.platform.mass * f.get("mass", np.ones(runs))
     R, L, K1, K2, Q = (per_act(k) for k in ("R", "L", "K1", "K2", "Q"))
-    K3 = np.array([a.K3 for a in acts], dtype=float)[:, None] * np.ones((1, runs))
+    K3 = per_act("K3")
     op = operating_point(J, K1, K2, R, mass)
     load = spec.disturbances.load
     return NonlinearPlatform(

@@ -1,8 +1,9 @@
 """The spec's parameter uncertainty as scenario plants.
 
 ``uncertainty`` in a plant spec gives one relative standard deviation per
-physical parameter (``R, L, K1, K2, Q`` of every actuator, and the platform
-mass, which scales the inertia with it).  A *scenario* is one set of
+physical parameter (``R, L, K1, K2, Q`` of every actuator, the platform
+mass, which scales the inertia with it, and optionally the sensor gain
+``K3``, drawn after the mass only when it has a spread).  A *scenario* is one set of
 multiplicative factors ``1 + sigma * xi``; applied to the spec it gives a
 plant that the fixed local controllers must still hold.  The same factors
 drive the nonlinear Monte Carlo (:mod:`maglevctl.simulate.engine`), the
@@ -36,6 +37,27 @@ FACTOR_CLIP_SIGMAS = 3.0
 #: draws are made (the Monte Carlo's seeded streams depend on this order).
 UNCERTAIN_ACTUATOR_PARAMETERS = ("R", "L", "K1", "K2", "Q")
 
+#: Actuator parameters drawn only when the spec gives them a spread, after the mass: a spec without
+#: them draws exactly what it drew before they existed (same vector, same seeded streams).
+OPTIONAL_ACTUATOR_PARAMETERS = ("K3",)
+
+
+def optional_parameters(spec: PlantSpec) -> tuple[str, ...]:
+    """The optional actuator parameters the spec gives a spread, in draw order (after the mass)."""
+    return tuple(p for p in OPTIONAL_ACTUATOR_PARAMETERS if getattr(spec.uncertainty, p) > 0)
+
+
+def vector_size(spec: PlantSpec) -> int:
+    """Length of :meth:`Scenario.as_vector` (and of one run's normal draws) for this spec."""
+    return (len(UNCERTAIN_ACTUATOR_PARAMETERS) + len(optional_parameters(spec))) * spec.n_actuators + 1
+
+
+def vector_labels(spec: PlantSpec) -> list[str]:
+    """``parameter[actuator]`` for every entry of :meth:`Scenario.as_vector` (``mass`` for the mass)."""
+    names = [a.name for a in spec.actuators]
+    return ([f"{p}[{a}]" for p in UNCERTAIN_ACTUATOR_PARAMETERS for a in names] + ["mass"]
+            + [f"{p}[{a}]" for p in optional_parameters(spec) for a in names])
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -46,7 +68,8 @@ class Scenario:
     name : str
         ``"nominal"``, ``"sample-<seed>-<k>"`` or a corner label.
     factors : dict[str, numpy.ndarray]
-        ``R, L, K1, K2, Q``: shape (n_actuators,), each ``1 + sigma xi``.
+        ``R, L, K1, K2, Q`` (and ``K3`` when the spec gives it a spread): shape (n_actuators,),
+        each ``1 + sigma xi``.
     mass : float
         Factor on the platform mass and inertia.
     """
@@ -56,15 +79,19 @@ class Scenario:
     mass: float
 
     def as_vector(self) -> Array:
-        """Factors flattened in draw order (parameter-major, then actuator), mass last."""
-        return np.concatenate([self.factors[p] for p in UNCERTAIN_ACTUATOR_PARAMETERS] + [np.array([self.mass])])
+        """Factors flattened in draw order (parameter-major, then actuator), the mass after ``R, L, K1,
+        K2, Q`` and the optional parameters (``K3``) after the mass."""
+        extra = [self.factors[p] for p in OPTIONAL_ACTUATOR_PARAMETERS if p in self.factors]
+        return np.concatenate([self.factors[p] for p in UNCERTAIN_ACTUATOR_PARAMETERS] + [np.array([self.mass])]
+                              + extra)
 
 
 def spreads(spec: PlantSpec) -> Array:
     """Per-draw relative standard deviations, in :meth:`Scenario.as_vector` order."""
     n = spec.n_actuators
     unc = spec.uncertainty
-    return np.concatenate([np.full(n, getattr(unc, p)) for p in UNCERTAIN_ACTUATOR_PARAMETERS] + [np.array([unc.mass])])
+    return np.concatenate([np.full(n, getattr(unc, p)) for p in UNCERTAIN_ACTUATOR_PARAMETERS] + [np.array([unc.mass])]
+                          + [np.full(n, getattr(unc, p)) for p in optional_parameters(spec)])
 
 
 def scenario_from_xi(spec: PlantSpec, xi: Array, name: str) -> Scenario:
@@ -72,19 +99,35 @@ def scenario_from_xi(spec: PlantSpec, xi: Array, name: str) -> Scenario:
     n = spec.n_actuators
     xi = np.clip(np.asarray(xi, dtype=float), -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
     f = 1.0 + spreads(spec) * xi
+    base = len(UNCERTAIN_ACTUATOR_PARAMETERS) * n
     factors = {p: f[k * n:(k + 1) * n].copy() for k, p in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS)}
-    return Scenario(name, factors, float(f[-1]))
+    for k, p in enumerate(optional_parameters(spec)):
+        factors[p] = f[base + 1 + k * n:base + 1 + (k + 1) * n].copy()
+    return Scenario(name, factors, float(f[base]))
+
+
+def scenario_from_vector(spec: PlantSpec, v: Array, name: str) -> Scenario:
+    """The scenario whose :meth:`Scenario.as_vector` is ``v`` (factors, not draws): its inverse."""
+    n = spec.n_actuators
+    v = np.asarray(v, dtype=float)
+    if v.shape != (vector_size(spec),):
+        raise ValueError(f"scenario vector of length {v.size} for a spec whose vectors have {vector_size(spec)}")
+    base = len(UNCERTAIN_ACTUATOR_PARAMETERS) * n
+    factors = {p: v[k * n:(k + 1) * n].copy() for k, p in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS)}
+    for k, p in enumerate(optional_parameters(spec)):
+        factors[p] = v[base + 1 + k * n:base + 1 + (k + 1) * n].copy()
+    return Scenario(name, factors, float(v[base]))
 
 
 def nominal_scenario(spec: PlantSpec) -> Scenario:
     """All factors 1."""
-    return scenario_from_xi(spec, np.zeros(len(UNCERTAIN_ACTUATOR_PARAMETERS) * spec.n_actuators + 1), "nominal")
+    return scenario_from_xi(spec, np.zeros(vector_size(spec)), "nominal")
 
 
 def sample_scenarios(spec: PlantSpec, count: int, seed: int) -> list[Scenario]:
     """``count`` seeded draws of the clipped normal spread (independent of any Monte Carlo stream)."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE7]))
-    size = len(UNCERTAIN_ACTUATOR_PARAMETERS) * spec.n_actuators + 1
+    size = vector_size(spec)
     return [scenario_from_xi(spec, rng.standard_normal(size), f"sample-{seed}-{k}") for k in range(count)]
 
 
@@ -94,9 +137,8 @@ def one_at_a_time_points(spec: PlantSpec, sigmas: float = FACTOR_CLIP_SIGMAS) ->
     These are the centres of the faces of the box ``|xi| <= sigmas``, not its
     vertices.  Parameters with no spread give no points.
     """
-    n = spec.n_actuators
     s = spreads(spec)
-    labels = [f"{p}[{spec.actuators[i].name}]" for p in UNCERTAIN_ACTUATOR_PARAMETERS for i in range(n)] + ["mass"]
+    labels = vector_labels(spec)
     for k, label in enumerate(labels):
         if s[k] == 0.0:
             continue
@@ -116,8 +158,9 @@ def perturbed_spec(spec: PlantSpec, scenario: Scenario) -> PlantSpec:
     An explicit ``platform.linear_model`` is not rebuilt from parameters, so
     only the geometric model responds to a scenario.
     """
+    moved = list(UNCERTAIN_ACTUATOR_PARAMETERS) + [p for p in OPTIONAL_ACTUATOR_PARAMETERS if p in scenario.factors]
     actuators = [
-        a.model_copy(update={p: getattr(a, p) * float(scenario.factors[p][i]) for p in UNCERTAIN_ACTUATOR_PARAMETERS})
+        a.model_copy(update={p: getattr(a, p) * float(scenario.factors[p][i]) for p in moved})
         for i, a in enumerate(spec.actuators)
     ]
     platform = spec.platform

@@ -67,7 +67,12 @@ from maglevctl.plant.nonlinear import (
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.spec.model import PlantSpec
 from maglevctl.lifted.prediction import LinearPlant, linear_plant
-from maglevctl.plant.uncertainty import FACTOR_CLIP_SIGMAS, UNCERTAIN_ACTUATOR_PARAMETERS
+from maglevctl.plant.uncertainty import (
+    FACTOR_CLIP_SIGMAS,
+    UNCERTAIN_ACTUATOR_PARAMETERS,
+    optional_parameters,
+    vector_size,
+)
 from maglevctl.simulate.streams import run_generator, run_streams
 from maglevctl.domain.controllers import most_probable_delay
 from maglevctl.network.grid import design_grid
@@ -133,7 +138,7 @@ class Experiment:
         i.i.d. draws (e.g. :class:`maglevctl.network.events.BusSimulator`, an
         event simulation of the fieldbus); ``delay_trace`` still wins.
     uncertainty : bool
-        Draw R, L, K1, K2, Q, mass per run from the spec's relative spreads.
+        Draw R, L, K1, K2, Q, mass (and K3 when it has a spread) per run from the spec's relative spreads.
     x0 : tuple of float, optional
         Initial deviation state (contract order); default the operating point.
     substeps : int
@@ -351,7 +356,7 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
     # Each run's numbers are drawn in the fixed order into per-run rows (``out=`` fills exactly what
     # ``standard_normal(size)`` returns); clipping, scaling and the transposition to the run-last layout
     # are done once for the batch, elementwise, so the values are those of a per-run computation.
-    xi = np.empty((K, len(UNCERTAIN_ACTUATOR_PARAMETERS) * n + 1))
+    xi = np.empty((K, vector_size(spec)))
     z = np.empty((K, exp.n_steps, n)) if exp.noise else None
     for col, rng in enumerate(run_streams(seed, runs)):
         rng.standard_normal(out=xi[col])
@@ -369,7 +374,11 @@ def _draws(exp: Experiment, runs: Sequence[int], seed: int
         xi = np.clip(xi, -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
         for p, name in enumerate(UNCERTAIN_ACTUATOR_PARAMETERS):
             factors[name] = np.ascontiguousarray((1.0 + getattr(unc, name) * xi[:, p * n:(p + 1) * n]).T)
-        factors["mass"] = 1.0 + unc.mass * xi[:, -1]
+        base = len(UNCERTAIN_ACTUATOR_PARAMETERS) * n
+        factors["mass"] = 1.0 + unc.mass * xi[:, base]
+        for k, name in enumerate(optional_parameters(spec)):  # drawn after the mass (plant/uncertainty.py)
+            cols = xi[:, base + 1 + k * n:base + 1 + (k + 1) * n]
+            factors[name] = np.ascontiguousarray((1.0 + getattr(unc, name) * cols).T)
     if z is not None:
         np.multiply(sigma_y, z.transpose(1, 2, 0), out=noise)
     if exp.delay_trace is not None:

@@ -640,10 +640,12 @@ class Uncertainty(_Frozen):
     K2: Spread = 0.0
     Q: Spread = 0.0
     mass: Spread = 0.0
+    K3: Spread = Field(0.0, description="Relative spread of each sensor gain K3 (the gap sensor's "
+                       "calibration); drawn after the mass, only when above 0.")
 
     @model_validator(mode="after")
     def _keeps_sign(self) -> Uncertainty:
-        for name in ("R", "L", "K1", "K2", "Q", "mass"):
+        for name in ("R", "L", "K1", "K2", "Q", "mass", "K3"):
             value = getattr(self, name)
             if not value < MAX_SPREAD:
                 raise _FieldError(name, f"must be < 1/{UNCERTAINTY_CLIP_SIGMAS:g} (got {value:g}): draws reach "
