@@ -1,6 +1,6 @@
 """maglevctl: hierarchical dual-rate control design for maglev platforms.
 
-The Python API is the pipeline's stage functions (:mod:`maglevctl.api`)::
+The Python API is the pipeline's stage functions (:mod:`maglevctl.api`, the library the CLI calls)::
 
     import maglevctl as mc
     spec = mc.load_spec("plants/triple_maglev.yaml")
@@ -19,7 +19,8 @@ from typing import Any
 
 from maglevctl._version import __version__
 
-_API = ("load_spec", "design_local", "design_remote", "design_sha256", "verify", "codegen")
+_API = ("load_spec", "design_local", "design_remote", "design_sha256", "verify", "codegen", "simulate", "bus",
+        "identify", "report")
 _ERRORS = ("MaglevError", "SpecError", "InputFileError", "DesignError", "InfeasibleError", "ArgumentError",
            "VerificationFailed", "GateError")
 

@@ -102,3 +102,35 @@ def test_no_import_circle_between_modules_or_packages():
             if package(i) != package(m):
                 edges.setdefault(package(m), set()).add(package(i))
     assert _cycles(sorted({package(m) for m in modules}), lambda p: sorted(edges.get(p, ()))) == []
+
+
+def _private_imports_across_packages(root: Path) -> list[str]:
+    """``from maglevctl.X... import _name`` where X is not the importing module's own package (``maglevctl.X``)."""
+    import ast
+
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        parts = path.relative_to(root.parent).with_suffix("").parts
+        module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        own = ".".join(module.split(".")[:2])
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if not isinstance(node, ast.ImportFrom) or node.level or not (node.module or "").startswith("maglevctl"):
+                continue
+            target = ".".join(node.module.split(".")[:2])
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__") and target != own:
+                    found.append(f"{module}:{node.lineno}: from {node.module} import {alias.name}")
+    return found
+
+
+def test_no_module_imports_a_private_name_from_another_package():
+    """A package's underscore names are its own: another package imports only what it made public."""
+    assert _private_imports_across_packages(ROOT / "maglevctl") == []
+
+
+def test_the_private_name_check_finds_an_injected_import(tmp_path):
+    shutil.copytree(ROOT / "maglevctl", tmp_path / "maglevctl", ignore=shutil.ignore_patterns("__pycache__"))
+    stages = tmp_path / "maglevctl" / "api" / "stages.py"
+    stages.write_text(stages.read_text() + "\nfrom maglevctl.export.gate import _field  # noqa: E402,F401\n")
+    (found,) = _private_imports_across_packages(tmp_path / "maglevctl")
+    assert found.startswith("maglevctl.api.stages:") and found.endswith("from maglevctl.export.gate import _field")

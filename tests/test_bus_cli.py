@@ -156,7 +156,7 @@ def test_pipeline_from_the_bus_model(tmp_path):
 def test_delays_bus_refuses_before_simulating(delays, has_trace, message):
     from types import SimpleNamespace
 
-    from maglevctl.cli.simulate import _delay_sampler
+    from maglevctl.api.simulation import delay_sampler as _delay_sampler
     from maglevctl.domain.errors import InputFileError
 
     spec = load_spec(PROFIBUS_SPEC)

@@ -284,7 +284,7 @@ def test_a_required_check_not_run_is_a_failure(runs):
 def test_junit_is_reproducible(runs):
     from maglevctl.io.certificate import read_certificate
     from maglevctl.io.junit import junit_xml
-    from maglevctl.cli.verify import _headline
+    from maglevctl.api.headlines import check_headline as _headline
 
     _, path, cert_path = runs["bad"]
     again = junit_xml(read_certificate(cert_path), describe=lambda c: _headline(c).splitlines()[0])

@@ -309,7 +309,7 @@ def test_gate_refuses_another_designs_or_a_failing_certificate(design_file, tmp_
 
 
 def test_gate_passes_with_certificate_beside_the_design_and_output_is_reproducible(paper_design, tmp_path):
-    from maglevctl.cli.verify import verify_command
+    from maglevctl.api.commands import verify as verify_command
     from maglevctl.io.design_h5 import design_arrays_sha256
 
     work = tmp_path / "work"

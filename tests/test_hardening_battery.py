@@ -252,7 +252,7 @@ def test_memory_estimate_bounds_what_the_arrays_take(work):
     """The estimate is not below the traces actually kept (counted from the written file)."""
     import h5py
 
-    from maglevctl.cli.simulate import estimate_memory
+    from maglevctl.api.simulation import estimate_memory
     from maglevctl.domain.spec import load_spec
     from maglevctl.io.design_h5 import read_design
     from maglevctl.simulate.scenarios import build_scenario
@@ -389,7 +389,7 @@ def test_search_bound_is_respected_and_the_result_named(tmp_path, paper_design):
 
 def test_zero_prints_as_zero_and_a_delay_without_limit_says_why(capsys):
     from maglevctl.cli.design_remote import print_remote_summary
-    from maglevctl.cli.format import fmt, fmt_mm
+    from maglevctl.domain.format import fmt, fmt_mm
 
     assert fmt(-0.0001, 3) == "0" and fmt(0.0) == "0" and fmt(-2.5, 1) == "-2.5"
     assert fmt_mm(8.75e-20) == "0 mm" and fmt_mm(2.17e-3) == "2.17 mm"
@@ -469,14 +469,13 @@ def test_pipeline_runs_the_single_commands_bodies(tmp_path):
 
 @pytest.mark.slow
 def test_pipeline_refuses_a_foreign_file_before_any_stage(tmp_path, monkeypatch):
-    import maglevctl.cli.check
-    import maglevctl.cli.design_local
+    import maglevctl.api.commands
 
     def no_stage(*_a, **_k):
         raise AssertionError("a stage ran before the output folder was checked")
 
-    monkeypatch.setattr(maglevctl.cli.check, "check_command", no_stage)
-    monkeypatch.setattr(maglevctl.cli.design_local, "design_local_command", no_stage)
+    monkeypatch.setattr(maglevctl.api.commands, "check", no_stage)
+    monkeypatch.setattr(maglevctl.api.commands, "design_local", no_stage)
     out = tmp_path / "build"
     (out / "codegen" / "plain" / "c").mkdir(parents=True)
     (out / "codegen" / "plain" / "c" / "triple_maglev_local.h").write_text("/* mine */\n")

@@ -1,6 +1,6 @@
 """What every command shares: one output policy, one error line, one exit code.
 
-Commands do ``parse -> stage -> print`` and nothing else; they call
+Commands do ``parse -> one call into maglevctl.api -> print`` and nothing else; they call
 :func:`run` around that body so a :class:`~maglevctl.domain.errors.MaglevError`
 becomes ``Error: <message>`` on stderr with its exit code, an interrupt
 becomes exit 130, and no traceback is shown unless ``--debug`` was given.
@@ -20,11 +20,12 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 import typer
 from typer.core import TyperGroup
+
+from maglevctl.domain.documents import stamped
 
 T = TypeVar("T")
 
@@ -32,22 +33,8 @@ T = TypeVar("T")
 #: for ``json``, by :class:`OneLineGroup` when the command line has ``--json``.
 STATE: dict[str, bool] = {"debug": False, "reported": False, "json": False}
 
-#: Version of the JSON documents the commands print and pipeline writes (docs/outputs.md):
-#: 2 added ``maglevctl_version`` / ``schema`` to each, errors as objects under ``--json``, and
-#: complex numbers as ``[re, im]`` pairs everywhere.  Bumped when a document's shape changes.
-JSON_SCHEMA_VERSION = 2
-
 #: Exit code of an interrupted run (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
-
-
-def stamped(payload: Any) -> Any:
-    """``payload`` (a JSON object) with ``maglevctl_version`` and ``schema`` added; other values as they are."""
-    from maglevctl._version import __version__
-
-    if not isinstance(payload, dict):
-        return payload
-    return {**payload, "maglevctl_version": __version__, "schema": JSON_SCHEMA_VERSION}
 
 
 def report_error(message: str, code: int, field: str | None = None) -> None:
@@ -176,23 +163,9 @@ def echo_json(payload: Any) -> None:
     sys.stdout.write(json.dumps(stamped(payload), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
-def guard_design_output(path: Path, force: bool = False) -> None:
-    """Refuse to replace a file at ``path`` that maglevctl did not write (see :mod:`maglevctl.io.output`)."""
-    from maglevctl.io.output import guard_output
-
-    guard_output(path, force=force, what="design file")
-
-
-def write_design_output(path: Path, design: Any, note_replaced: bool = True) -> None:
-    """Write a design file (atomically) and say so on stderr if it replaced an earlier one."""
-    from maglevctl.io.design_h5 import write_design
-
-    existed = path.exists()
-    write_design(path, design)
-    if existed and note_replaced:
-        from maglevctl.domain.text import shown
-
-        typer.echo(f"note: replaced the earlier {shown(path)}", err=True)
+def note(text: str) -> None:
+    """One note on stderr (a command replaced an earlier file): the API's ``note`` callback."""
+    typer.echo(text, err=True)
 
 
 #: Help text of the ``--force`` option, the same on every command that writes.

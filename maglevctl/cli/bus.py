@@ -9,11 +9,6 @@ import typer
 
 from maglevctl.cli._common import echo_json, run
 
-#: Periods of the event simulation ``bus`` runs beside the closed form (seed 0):
-#: enough for ~0.5 percentage point (one standard error) on each delay's share.
-EVENT_PERIODS = 10_000
-
-
 def bus(
     plant: Path = typer.Argument(..., help="Plant spec (YAML) with a network.profibus section."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary instead of text."),
@@ -28,7 +23,9 @@ def bus(
     """
 
     def body() -> None:
-        summary = bus_summary(plant)
+        from maglevctl import api
+
+        summary = api.bus(plant)
         if json_out:
             echo_json(summary)
         else:
@@ -37,88 +34,12 @@ def bus(
     run(body)
 
 
-def bus_summary(plant: Path) -> dict[str, Any]:
-    """Everything ``bus`` reports, JSON-ready (times in seconds, bus times also in bit times)."""
-    import numpy as np
-
-    from maglevctl.domain.errors import SpecError
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.network.delays import delay_model
-    from maglevctl.network.events import bus_simulator
-
-    loaded = load_spec_file(plant)
-    spec = loaded.spec
-    pb = spec.network.profibus
-    if pb is None:
-        raise SpecError("not given: `maglevctl bus` needs a Profibus-DP configuration", path="network.profibus")
-    T0, N = spec.sampling.T0, spec.sampling.N
-    model = delay_model(pb, T0)
-    b = model.bus
-    events = bus_simulator(pb, T0, N).run(np.random.default_rng(0), EVENT_PERIODS)
-    values, counts = np.unique(events.delays, return_counts=True)
-    event_dist = {int(v): float(c) / EVENT_PERIODS for v, c in zip(values, counts)}
-    net = spec.network
-    comparison = None
-    if net.delays is not None:
-        measured = dict(zip(net.delays, net.delay_probabilities))
-        modelled = model.distribution
-        keys = sorted(set(measured) | set(modelled))
-        comparison = {
-            "rows": [{"d": d, "measured": measured.get(d, 0.0), "model": modelled.get(d, 0.0)} for d in keys],
-            "total_variation": 0.5 * sum(abs(measured.get(d, 0.0) - modelled.get(d, 0.0)) for d in keys),
-            "same_set": set(measured) == set(modelled),
-        }
-    us = b.t_bit
-    return {
-        "plant": spec.name,
-        "plant_sha256": loaded.sha256,
-        "baud": b.baud,
-        "t_bit_s": us,
-        "parameters_bits": b.parameters,
-        "defaulted": list(b.defaulted),
-        "slaves": [{"name": m.slave, "inputs": m.inputs, "outputs": m.outputs, "tsdr_bits": m.tsdr,
-                    "message_cycle_bits": m.bits, "message_cycle_s": m.bits * us,
-                    "message_cycle_worst_bits": m.bits_worst, "message_cycle_worst_s": m.bits_worst * us}
-                   for m in b.message_cycles],
-        "token_bits": b.token_bits, "token_s": b.token_bits * us,
-        "gap_bits": b.gap_bits, "gap_s": b.gap_bits * us,
-        "global_control_bits": b.global_control_bits, "global_control_with_idle_s": b.global_control_with_idle_s,
-        "bus_cycle_bits": b.cycle_bits, "bus_cycle_s": b.cycle_s,
-        "bus_cycle_worst_bits": b.cycle_worst_bits, "bus_cycle_worst_s": b.cycle_worst_bits * us,
-        "bus_cycle_estimate_s": b.estimate_s,
-        "master": {"cycle_s": model.cycle, "spread_s": model.spread, "distribution": "uniform"},
-        "T0_s": T0,
-        "N": N,
-        "slave_clock": pb.slave_clock,
-        "freeze_to_unsync": [{"m": a.m, "D_s": a.D, "probability": a.probability,
-                              "delays": [{"d": d, "probability": q} for d, q in a.delays],
-                              "unsync_phase_in_T0": (a.D / T0) % 1.0} for a in model.atoms],
-        "delay_distribution": [{"d": d, "probability": p} for d, p in model.distribution.items()],
-        "event_simulation": {"periods": EVENT_PERIODS, "seed": 0,
-                             "delay_distribution": [{"d": d, "probability": p} for d, p in event_dist.items()],
-                             "freeze_lag_max_s": float(events.freeze_lag.max())},
-        "mean_delay_s": model.mean_delay_s,
-        "terms": [{"term": t.name, "owner": t.owner, "mean_s": t.mean_s} for t in model.terms],
-        "shares": model.shares,
-        "dominant": model.dominant,
-        "bus_only_delays": list(model.bus_only_delays),
-        "d_max": model.d_max,
-        "N_min": model.N_min,
-        "N_fits": N >= model.N_min,
-        "design_grid": {"source": "measured" if net.delays is not None else "profibus",
-                        "delays": list(net.delays) if net.delays is not None else list(model.delays),
-                        "probabilities": list(net.delay_probabilities) if net.delays is not None
-                        else list(model.probabilities)},
-        "comparison": comparison,
-    }
-
-
 def _rate(baud: int) -> str:
     return f"{baud / 1e6:g} Mbit/s" if baud >= 1_000_000 else f"{baud / 1e3:g} kbit/s"
 
 
 def print_bus(s: dict[str, Any]) -> None:
-    """The text form of :func:`bus_summary`."""
+    """The text form of :func:`maglevctl.api.bus`."""
     from maglevctl.domain.text import shown_all
 
     s = shown_all(s)  # names and paths from the input, non-printables escaped

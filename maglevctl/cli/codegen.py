@@ -46,38 +46,15 @@ def codegen(
     """
 
     def body() -> None:
-        summary = codegen_command(design, target, output, certificate, force=force, uncertified=uncertified)
+        from maglevctl.api import commands
+
+        summary = commands.codegen(design, target, output, certificate, force=force, uncertified=uncertified)
         if json_out:
             echo_json(summary)
         else:
             print_codegen(summary)
 
     run(body)
-
-
-def codegen_command(design: Path, target: str, output: Path, certificate: Path | None = None,
-                    force: bool = False, uncertified: bool = False) -> dict[str, Any]:
-    """Everything ``codegen`` does but printing; returns the JSON summary.
-
-    ``force`` replaces files maglevctl did not write; ``uncertified`` writes despite a failed gate.
-    """
-    from maglevctl.export.render import TARGETS, generate
-    from maglevctl.domain.errors import InputFileError
-
-    if target not in TARGETS:
-        raise InputFileError(f"--target: unknown target {target!r}; expected one of {', '.join(TARGETS)}")
-    result = generate(design, target, output, certificate=certificate, force=force, uncertified=uncertified)
-    return {
-        "output": str(output),
-        "target": target,
-        "files": list(result.files),
-        "certified": result.gate.certified,
-        "gate": result.gate.note,
-        "certificate": None if result.gate.certificate_path is None else str(result.gate.certificate_path),
-        "design_sha256": result.design_sha256,
-        "prefix": result.prefix,
-        "float_safety": result.float_safety.as_dict(),
-    }
 
 
 def print_codegen(s: dict[str, Any]) -> None:

@@ -7,7 +7,8 @@ from typing import Any
 
 import typer
 
-from maglevctl.cli._common import FORCE_HELP, echo_json, guard_design_output, run, write_design_output
+from maglevctl.cli._common import FORCE_HELP, echo_json, note, run
+from maglevctl.cli.compare import print_comparison
 
 
 def design_remote(
@@ -64,150 +65,27 @@ def design_remote(
     """
 
     def body() -> None:
-        from maglevctl.domain.errors import InputFileError
+        from maglevctl.api import commands
 
-        for name, value, allowed in (("--policy", policy, ("gridded", "buffered")),
-                                     ("--objective", objective, ("worst-case", "mean-square")),
-                                     ("--certificate", certificate, ("common", "delay-dependent"))):
-            if value is not None and value not in allowed:
-                raise InputFileError(f"{name}: unknown value '{value}' (choose {' or '.join(allowed)})")
         if compare:
-            _compare(plant, design, integral, solver, json_out)
+            doc = commands.compare(plant, design, integral=integral, solver=solver, policy=policy,
+                                   objective=objective, certificate=certificate)
+            if json_out:
+                echo_json(doc)
+            else:
+                print_comparison(doc["plant"], doc["rows"])
             return
-        summary = design_remote_command(plant, design, output, integral=integral, solver=solver,
-                                        per_delay=per_delay, tradeoff=tradeoff, progress=not json_out, force=force,
-                                        policy=policy, objective=objective, certificate=certificate,
-                                        gate_check=gate_check)
+        summary = commands.design_remote(plant, design, output, integral=integral, solver=solver,
+                                         per_delay=per_delay, tradeoff=tradeoff, force=force, policy=policy,
+                                         objective=objective, certificate=certificate, gate_check=gate_check,
+                                         note=note, on_step=None if json_out else _progress,
+                                         on_estimate=None if json_out else _estimate)
         if json_out:
             echo_json(summary)
         else:
             print_remote_summary(summary)
 
     run(body)
-
-
-def design_remote_command(
-    plant: Path, design: Path | None, output: Path | None, *, integral: bool | None = None,
-    solver: str | None = None, per_delay: bool = True, tradeoff: int = 0, progress: bool = False,
-    force: bool = False, loaded: Any = None, note_replaced: bool = True,
-    policy: str | None = None, objective: str | None = None, certificate: str | None = None,
-    gate_check: bool = True,
-) -> dict[str, Any]:
-    """Everything ``design-remote`` does but printing; returns the JSON summary.
-
-    ``note_replaced=False`` omits the stderr note when the output replaces an
-    earlier design (``pipeline`` extends design-local's file in place on purpose).
-    ``gate_check``: run verify's default gate before writing (:func:`gate_preflight`);
-    ``pipeline`` runs verify itself right after, with its rollback, and skips it.
-    """
-    from maglevctl.domain.errors import InputFileError
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.design_h5 import read_design
-    from maglevctl.local.stage import run_design_local
-    from maglevctl.remote.stage import run_design_remote
-
-    from maglevctl.domain.solvers import solver_names
-
-    names = solver_names("margin")
-    if solver is not None and solver.upper() not in ("AUTO", *names):
-        raise InputFileError(f"--solver: unknown solver '{solver}' (choose auto, {', '.join(names[:-1])} "
-                             f"or {names[-1]})")
-    loaded = loaded if loaded is not None else load_spec_file(plant)
-    out = output if output is not None else (design if design is not None else Path("design.h5"))
-    from maglevctl.io.output import guard_not_inputs
-
-    # The input design may be extended in place (the default: design-local's file gains /remote and /kalman).
-    guard_not_inputs([out], [("plant spec", plant)])
-    guard_design_output(out, force=force)
-    if design is not None:
-        base = read_design(design)
-        if base.plant_sha256 != loaded.sha256:
-            raise InputFileError(
-                f"{design}: made from another plant spec (sha256 {base.plant_sha256[:12]}..., "
-                f"{plant} is {loaded.sha256[:12]}...); re-run design-local with {plant}"
-            )
-    else:
-        base = run_design_local(loaded).design
-    stage = run_design_remote(
-        loaded.spec, base, integral=integral,
-        solver=None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper()),
-        per_delay=per_delay, on_step=_progress if progress else None,
-        policy=policy, objective=objective, certificate=certificate,
-        on_estimate=_estimate if progress else None,
-    )
-    # A decay-rate design (remote_design.deployable false, theta_design, another policy's objective) carries
-    # no attenuation or amplitude certificate, so verify's default gate refuses it by construction
-    # (export.gate.design_problem, codegen's own test of that): the user asked for it, and the summary says
-    # so instead of refusing to write it.
-    from maglevctl.export.gate import design_problem
-
-    certifiable = design_problem(stage.design) is None
-    if gate_check and certifiable:
-        gate_preflight(loaded, stage.design)
-    write_design_output(out, stage.design, note_replaced=note_replaced)
-    summary = remote_summary(loaded.spec, stage)
-    if not certifiable:
-        summary["gate_check"] = ("not run: a decay-rate design, which verify's default gate refuses (it needs the "
-                                 "deployable design's attenuation and amplitude certificates)")
-    else:
-        summary["gate_check"] = "passed" if gate_check else "not run (--no-gate-check)"
-    if tradeoff:
-        from maglevctl.remote.stage import rate_tradeoff
-
-        summary["tradeoff"] = rate_tradeoff(loaded.spec, stage, tradeoff, stage.design.remote.solver)
-    summary["output"] = str(out)
-    return summary
-
-
-#: The design hash a preflight certificate names: the design is not written yet, and the
-#: certificate is not kept (verify writes the one that counts).
-PREFLIGHT_DESIGN_SHA256 = "0" * 64
-
-
-def gate_preflight(loaded: Any, design: Any) -> None:
-    """Verify's default gate on the design about to be written; VerificationFailed (exit 1) naming what fails.
-
-    The same function as ``verify`` (:func:`maglevctl.certify.stage.verify_design`) with the same
-    required checks, scenarios, seeds and tolerances: a design that design-remote writes passes
-    verify's default gate, or design-remote says which check refuses it and writes nothing.
-    """
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.cli.verify import _headline
-    from maglevctl.domain.errors import VerificationFailed
-
-    pre = verify_design(design, PREFLIGHT_DESIGN_SHA256, loaded, DEFAULT_REQUIRED)
-    if pre.passed:
-        return
-    bad = [c for c in pre.certificate["checks"] if c["name"] in pre.failed]
-    detail = "; ".join(f"{c['name']}: {_headline(c)}" for c in bad)
-    raise VerificationFailed(
-        f"the design fails verify's default gate ({detail}); nothing written. Re-run with --no-gate-check to "
-        "write it anyway (verify will refuse it), or change the spec (docs/remote-design.md: what each "
-        "requirement costs)")
-
-
-def _compare(plant: Path, design: Path | None, integral: bool | None, solver: str | None, json_out: bool) -> None:
-    """``--compare``: every policy/objective designed and measured; prints, writes nothing."""
-    from maglevctl.cli.compare import print_comparison
-    from maglevctl.domain.errors import InputFileError
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.design_h5 import read_design
-    from maglevctl.local.stage import run_design_local
-    from maglevctl.remote.compare import compare_policies
-
-    loaded = load_spec_file(plant)
-    if design is not None:
-        base = read_design(design)
-        if base.plant_sha256 != loaded.sha256:
-            raise InputFileError(f"{design}: made from another plant spec; re-run design-local with {plant}")
-    else:
-        base = run_design_local(loaded).design
-    use_solver = None if solver is None else (solver.lower() if solver.upper() == "AUTO" else solver.upper())
-    rows = compare_policies(loaded.spec, base, integral=integral, solver=use_solver)
-    if json_out:
-        echo_json({"plant": loaded.spec.name, "rows": rows})
-    else:
-        print_comparison(loaded.spec.name, rows)
 
 
 def _estimate(estimate: Any) -> None:
@@ -220,90 +98,13 @@ def _progress(step: Any) -> None:
     typer.echo(f"  solve: theta {step.theta:8.3f} 1/s  {mark:<9} (solver: {step.status}{cert})", err=True)
 
 
-def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
-    """Centre-of-mass gap offset [m] the linear model predicts under the spec's load, per delay."""
-    if spec.disturbances.load is None:
-        return None
-    from maglevctl.lifted.prediction import static_prediction
-
-    p = static_prediction(spec, design.local, design.remote, design.kalman)
-    return {"local_only": p.local_only_z, "hierarchical": {str(d): z for d, z in sorted(p.hierarchical_z.items())}}
-
-
 def _times(ratio: float) -> str:
     return "" if ratio == 1 else f"{ratio:g} x "
 
 
-def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
-    """JSON-ready summary of a remote design stage."""
-    import numpy as np
-
-    from maglevctl.remote.family import per_delay_cap
-
-    r = stage.design.remote
-    res = stage.result
-    return {
-        "plant": spec.name,
-        "N": r.N,
-        "T": r.T,
-        "delays": list(r.delays),
-        "integral": r.integral,
-        "n_states": int(r.F.shape[1]),
-        "F_shape": list(r.F.shape),
-        "theta_max": r.theta_max,
-        "theta_search_bounds": [spec.remote_design.theta_search_min, spec.remote_design.theta_search_max],
-        "theta_used": r.theta,
-        "theta_certified": r.theta_certified,
-        "backoff": r.backoff,
-        "spectral_radius": {str(d): v for d, v in sorted(res.spectral_radii.items())},
-        "bound_exp_minus_theta_T": float(__import__("math").exp(-r.theta * r.T)),
-        "theta_open_loop": r.theta_open_loop,
-        # null: that delay alone cannot be stabilised (no verified gain even at theta = 0)
-        "theta_per_delay_alone": {str(d): (v.theta_max if np.isfinite(v.theta_max) else None)
-                                  for d, v in sorted(stage.per_delay.items())},
-        # the per-delay searches stop here: a value at the cap means "at least"
-        "theta_per_delay_cap": per_delay_cap(r.theta_max, r.T) if stage.per_delay else None,
-        "per_delay_gain_radii": {
-            str(d): {str(k): x for k, x in sorted(v.spectral_radii.items())} for d, v in sorted(stage.per_delay.items())
-        },
-        "gain_norm": float(np.linalg.norm(r.F, 2)),
-        "static_load_offset_m": _static_offsets(spec, stage.design),
-        "symmetry": None if stage.symmetry is None else {
-            "group": f"C{stage.symmetry.n}", "frequencies": list(stage.symmetry.frequencies),
-            "block_states": list(stage.symmetry.sizes)},
-        "deployable": None if stage.deployable is None else {
-            "theta": stage.deployable.theta,
-            "gamma_m": stage.deployable.gamma,
-            "gamma_required_m": stage.deployable.requirements.gamma,
-            "gamma_ratio": stage.deployable.requirements.gamma_ratio,
-            "amplitude_margin": stage.deployable.amplitude_margin,
-            "r_max_V": [float(v) for v in stage.deployable.requirements.r_max],
-            "v_max_V": [float(v) for v in stage.deployable.requirements.v_max],
-            "alpha": stage.deployable.requirements.alpha,
-            "design_scenarios": [m.scenario.name for m in stage.deployable.models],
-            "rounds": stage.deployable.rounds,
-            "checked_scenarios": stage.deployable.checked,
-            "failing_scenarios": list(stage.deployable.failures),
-            "common_x_scenarios": stage.deployable.common_x,
-            "solves": stage.deployable.n_solves,
-        },
-        "observer_error_decay": None if stage.observer_decay is None else {
-            str(d): v for d, v in sorted(stage.observer_decay.items())},
-        "policy": r.policy,
-        "objective": r.objective,
-        "certificate": r.certificate,
-        "late_probability": r.late_probability if r.policy == "buffered" else None,
-        # the common worst-case design's rate, when the written gain is another objective's / certificate's
-        "theta_max_worst_case": stage.theta_worst_case,
-        "solver": r.solver,
-        "n_solves": r.n_solves,
-        "solve_time_s": round(res.solve_time_s, 3),
-    }
-
-
 def print_remote_summary(s: dict[str, Any]) -> None:
     """The human-readable design-remote summary (the same for ``design-remote`` and ``pipeline``)."""
-    from maglevctl.cli.format import fmt, fmt_mm
+    from maglevctl.domain.format import fmt, fmt_mm
     from maglevctl.domain.text import shown_all
 
     s = shown_all(s)  # names and paths from the input, non-printables escaped

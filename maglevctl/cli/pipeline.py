@@ -1,40 +1,18 @@
 """``maglevctl pipeline``: every stage on one plant spec, artefacts under one directory.
 
-Each stage is the same function its own command runs (``check_command``,
-``design_local_command``, ...) and prints through the same formatter; this
-module only chooses the paths, the order and the summary.  The run is all
-or nothing: every output is checked against the output policy before any
-stage runs, and if a stage fails (an infeasible integral design, a failed
-verification, Ctrl-C) what the run wrote is removed and the earlier
-artefacts are put back (:class:`maglevctl.io.transaction.OutputTransaction`).
+The run is :func:`maglevctl.api.pipeline.pipeline`, composed of the commands' API calls
+(:mod:`maglevctl.api.commands`); this module prints each stage's summary through the command's own
+printer, and the closing table.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from maglevctl.cli._common import FORCE_HELP, echo_json, run, stamped
-
-#: The two remote variants: (tag, integral action, design file stem).
-VARIANTS = (("plain", False, "design"), ("integral", True, "design_integral"))
-
-#: The simulated experiment of each variant.
-SCENARIOS = {"plain": "hierarchical", "integral": "hierarchical-integral"}
-
-#: Code generation targets, each into codegen/<variant>/<target>/.
-TARGETS = ("c", "labview")
-
-#: Certified gains tabulated per remote design for the review's trade-off
-#: table (design-remote --tradeoff; one LMI solve each).
-PIPELINE_TRADEOFF_POINTS = 6
-
-#: The paper's Experiment 2 (local integral controllers alone), simulated for
-#: the review's reproduction section on platforms (not on a single maglev).
-EXPERIMENT_2 = "local-only-integral"
+from maglevctl.cli._common import FORCE_HELP, echo_json, note, run
 
 
 def pipeline(
@@ -65,168 +43,39 @@ def pipeline(
     run(body)
 
 
-def planned_outputs(out: Path, integral: bool) -> list[Path]:
-    """Every file or folder under ``out`` the pipeline writes (the transaction's paths)."""
-    tags = [t for t, i, _ in VARIANTS if integral or not i]
-    paths = [out / "check.json", out / "plots" / "local", out / "design_local.json"]
-    for tag, _i, stem in VARIANTS:
-        if tag in tags:
-            paths += [out / f"{stem}.h5", out / f"{stem}.certificate.json", out / "codegen" / tag,
-                      out / "traces" / f"{SCENARIOS[tag]}.h5", out / "plots" / SCENARIOS[tag],
-                      out / f"{stem.replace('design', 'design_remote')}.json"]
-    paths += [out / "traces" / f"{EXPERIMENT_2}.h5", out / "plots" / EXPERIMENT_2, out / "report.html"]
-    return paths
+def _printers() -> dict[str, Any]:
+    """The printer of each kind of :func:`maglevctl.api.pipeline.pipeline`'s ``on_stage`` (the command's own)."""
+    from maglevctl.cli.check import print_check
+    from maglevctl.cli.codegen import print_codegen
+    from maglevctl.cli.design_local import print_local_summary
+    from maglevctl.cli.design_remote import print_remote_summary
+    from maglevctl.cli.simulate import print_summary
+    from maglevctl.cli.verify import print_verify
 
-
-def write_stage_summary(path: Path, summary: dict[str, Any]) -> None:
-    """A stage's JSON summary as an artefact the report reads: sorted keys, no NaN, nothing run-dependent."""
-    from maglevctl.io.atomic import atomic_write_text
-
-    # Solve times vary between runs and the output path is the caller's: the file must be reproducible.
-    # maglevctl_version is also the output policy's marker (a rerun replaces the file).
-    payload = stamped({k: v for k, v in summary.items() if k not in ("output", "solve_time_s")})
-    atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=True, allow_nan=False) + "\n")
-
-
-def _preflight(out: Path, paths: list[Path], force: bool) -> None:
-    """Refuse before any stage runs: an output folder that is a file, or any foreign file in the way."""
-    from maglevctl.io.output import guard_directory, guard_output
-
-    guard_directory(out, "pipeline output directory")
-    for p in paths:
-        if p.is_dir():
-            for f in sorted(p.rglob("*")):
-                if f.is_file() or f.is_symlink():
-                    guard_output(f, force=force)
-        elif p.suffix:
-            guard_output(p, force=force)
-        elif p.exists():
-            guard_directory(p)
+    return {"say": typer.echo, "check": print_check, "design_local": print_local_summary,
+            "design_remote": print_remote_summary, "verify": print_verify, "codegen": print_codegen,
+            "simulate": print_summary}
 
 
 def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool = False,
                      quiet: bool = False) -> dict[str, Any]:
-    """Run every stage through the commands' own functions; returns the JSON summary.
+    """:func:`maglevctl.api.pipeline.pipeline` with each stage printed as its command prints it; the summary.
 
     ``quiet`` suppresses the per-stage printouts (``--json``: stdout carries only the summary).
     """
-    from maglevctl.cli.check import check_command, print_check
-    from maglevctl.cli.codegen import codegen_command, print_codegen
-    from maglevctl.cli.design_local import design_local_command, print_local_summary
-    from maglevctl.cli.design_remote import design_remote_command, print_remote_summary
-    from maglevctl.cli.simulate import print_summary, simulate_command
-    from maglevctl.cli.verify import print_verify, raise_if_failed, verify_command
-    from maglevctl.domain.errors import DesignError
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.atomic import atomic_write_text
-    from maglevctl.io.transaction import OutputTransaction
+    from maglevctl.api.pipeline import pipeline as run_pipeline
 
-    def say(text: str) -> None:
-        if not quiet:
-            typer.echo(text)
+    printers = _printers()
 
-    def show(printer: Any, summary: dict[str, Any]) -> None:
-        if not quiet:
-            printer(summary)
+    def on_stage(kind: str, payload: Any) -> None:
+        printers[kind](payload)
 
-    loaded = load_spec_file(plant)
-    paths = planned_outputs(out, integral)
-    _preflight(out, paths, force)
-    variants = [(t, i, out / f"{stem}.h5") for t, i, stem in VARIANTS if integral or not i]
-    stages: dict[str, Any] = {}
-    with OutputTransaction(out, paths):
-        say(f"== check {plant}")
-        stages["check"] = check_command(plant, loaded=loaded)
-        show(print_check, stages["check"])
-        atomic_write_text(out / "check.json", json.dumps(stamped(stages["check"]), indent=2, sort_keys=True,
-                                                         allow_nan=False) + "\n")
-
-        say("== design-local")
-        local_path = out / "design.h5"
-        stages["design_local"] = design_local_command(plant, local_path, out / "plots" / "local", force=True,
-                                                      loaded=loaded)
-        show(print_local_summary, stages["design_local"])
-        write_stage_summary(out / "design_local.json", stages["design_local"])
-
-        # Both remote designs before anything downstream: the integral stage is
-        # the one that can be infeasible (theta_design above its certified rate).
-        for tag, with_integral, path in variants:
-            say(f"== design-remote ({'with' if with_integral else 'without'} integral action) -> {path.name}")
-            try:
-                stages[f"design_remote_{tag}"] = design_remote_command(
-                    plant, local_path, path, integral=with_integral, progress=False, force=True, loaded=loaded,
-                    note_replaced=False, tradeoff=PIPELINE_TRADEOFF_POINTS,
-                    gate_check=False)  # verify runs next, on the written file, with the rollback
-            except DesignError as exc:
-                hint = " (pipeline --no-integral skips this stage)" if with_integral else ""
-                raise type(exc)(f"design-remote {'with' if with_integral else 'without'} integral action: "
-                                f"{exc}{hint}") from exc
-            show(print_remote_summary, stages[f"design_remote_{tag}"])
-            write_stage_summary(path.with_name(path.stem.replace("design", "design_remote") + ".json"),
-                                stages[f"design_remote_{tag}"])
-
-        for tag, _i, path in variants:
-            say(f"== verify {path.name}")
-            result = verify_command(path, None, None, force=True, loaded=loaded)
-            stages[f"verify_{tag}"] = {k: v for k, v in result.items() if k != "certificate"}
-            stages[f"verify_{tag}"]["checks"] = {c["name"]: c["passed"] for c in result["certificate"]["checks"]}
-            show(print_verify, result)
-            raise_if_failed(result)
-            for target in TARGETS:
-                say(f"== codegen --target {target} ({tag})")
-                stages[f"codegen_{tag}_{target}"] = codegen_command(path, target, out / "codegen" / tag / target,
-                                                                    force=True)
-                show(print_codegen, stages[f"codegen_{tag}_{target}"])
-
-        for tag, _i, path in variants:
-            scenario = SCENARIOS[tag]
-            say(f"== simulate --scenario {scenario}")
-            stages[f"simulate_{tag}"] = simulate_command(
-                plant, path, scenario, out / "traces" / f"{scenario}.h5", None, 0, 0, None, "nonlinear", None,
-                True, out / "plots" / scenario, force=True, loaded=loaded)
-            show(print_summary, stages[f"simulate_{tag}"])
-        if loaded.spec.platform.kind != "single":
-            say(f"== simulate --scenario {EXPERIMENT_2} (the paper's Experiment 2, for the report)")
-            stages["simulate_experiment_3"] = simulate_command(
-                plant, local_path, EXPERIMENT_2, out / "traces" / f"{EXPERIMENT_2}.h5", None, 0, 0, None,
-                "nonlinear", None, True, out / "plots" / EXPERIMENT_2, force=True, loaded=loaded)
-            show(print_summary, stages["simulate_experiment_3"])
-
-        say("== report")
-        from maglevctl.report import write_report
-
-        say(f"   wrote {write_report(out, out / 'report.html')}")
-    rows = [_row(tag, stages) for tag, _i, _p in variants]
-    return {"plant": loaded.spec.name, "plant_sha256": loaded.sha256, "output": str(out), "integral": integral,
-            "summary": rows, "stages": stages}
-
-
-def _row(tag: str, stages: dict[str, Any]) -> dict[str, Any]:
-    """One line of the summary table: what a reader wants to know about a variant."""
-    remote = stages[f"design_remote_{tag}"]
-    sim = stages[f"simulate_{tag}"]
-    offsets = remote.get("static_load_offset_m") or {}
-    hier = offsets.get("hierarchical") or {}
-    subject = sim["variants"][0]
-    return {
-        "variant": tag,
-        "theta_max_per_s": remote["theta_max"],
-        "theta_used_per_s": remote["theta_used"],
-        "gain_norm": remote["gain_norm"],
-        "verified": stages[f"verify_{tag}"]["passed"],
-        "certified_codegen": all(stages[f"codegen_{tag}_{t}"]["certified"] for t in TARGETS),
-        "predicted_offset_m": subject.get("predicted_offset_m"),
-        "predicted_offset_per_delay_m": hier,
-        "final_offset_m": subject["final_position_error_m"],
-        "stays_up": subject["stays_up"],
-        "fall_time_s": subject["fall_time_s"],
-        "agrees_with_paper": sim.get("agrees_with_paper"),
-    }
+    return run_pipeline(plant, out, integral=integral, force=force, on_stage=None if quiet else on_stage, note=note)
 
 
 def print_pipeline_summary(s: dict[str, Any]) -> None:
     """The closing table of ``pipeline``."""
-    from maglevctl.cli.format import fmt, fmt_mm
+    from maglevctl.domain.format import fmt, fmt_mm
 
     typer.echo(f"== summary for {s['plant']} in {s['output']}")
     head = (f"  {'variant':<9} {'theta_max':>9} {'theta':>7} {'||F||':>8} {'verify':>6} {'codegen':>9} "

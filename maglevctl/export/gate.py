@@ -37,7 +37,7 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.errors import GateError
 from maglevctl.certify.policies import required_for
 from maglevctl.certify.stage import DEFAULT_REQUIRED, robustness_gate, verify_design
-from maglevctl.domain.spec import validate_spec
+from maglevctl.domain.spec import LoadedSpec, sha256_text, validate_spec
 from maglevctl.io.certificate import read_certificate
 
 __all__ = [
@@ -49,6 +49,7 @@ __all__ = [
     "certificate_problem",
     "design_problem",
     "recheck_problem",
+    "reuse_verification",
     "gate_result",
     "check_gate",
     "check_verification",
@@ -186,12 +187,51 @@ def recheck_problem(design: Design, design_sha256: str) -> str | None:
     key = (design_sha256, checks)
     if key not in _RECHECKED:
         result = verify_design(design, design_sha256, None, checks)
-        if len(_RECHECKED) >= _RECHECKED_MAX:
-            _RECHECKED.pop(next(iter(_RECHECKED)))
-        _RECHECKED[key] = None if result.passed else (
-            f"re-running {_gate_text(design)} on this design failed ({', '.join(result.failed)}), whatever "
-            "the certificate says")
+        _remember(key, design, result.passed, result.failed)
     return _RECHECKED[key]
+
+
+def _remember(key: tuple[str, tuple[str, ...]], design: Design, passed: bool, failed: Sequence[str]) -> None:
+    if len(_RECHECKED) >= _RECHECKED_MAX:
+        _RECHECKED.pop(next(iter(_RECHECKED)))
+    _RECHECKED[key] = None if passed else (
+        f"re-running {_gate_text(design)} on this design failed ({', '.join(failed)}), whatever "
+        "the certificate says")
+
+
+def reuse_verification(design: Design, design_sha256: str, plant: LoadedSpec | None,
+                       certificate: Mapping[str, Any]) -> bool:
+    """Take a verify run as the gate's re-run of ``design`` when its inputs provably equal the re-run's.
+
+    The re-run (:func:`recheck_problem`) is :func:`maglevctl.certify.stage.verify_design` on the design's
+    stored arrays, with the design's embedded spec copy, gating on :func:`gate_checks`.  A verify run
+    that produced ``certificate`` from ``design`` with ``plant`` (None: the embedded copy) was the same
+    computation when
+
+    1. it named the same arrays: the certificate's ``hashes.design_sha256`` is ``design_sha256``, the
+       key the re-run is looked up by;
+    2. it read the same spec: the embedded copy is the spec text the design records (its sha256), and
+       ``plant`` has that sha256 and validates to the same model as the embedded copy;
+    3. it gated on the same checks: the certificate's required checks are the gate's.
+
+    verify_design is a function of these (its scenarios are seeded, nothing reads a clock), so its
+    verdict is the re-run's, which is then not made again in this process.  If any condition fails,
+    nothing is recorded and the gate re-runs the checks itself.  Returns whether the run was recorded.
+    """
+    if design_problem(design) is not None or _field(certificate, "hashes", "design_sha256") != design_sha256:
+        return False
+    if sha256_text(design.plant_text) != design.plant_sha256:
+        return False
+    if plant is not None and (plant.sha256 != design.plant_sha256
+                              or plant.spec != validate_spec(json.loads(design.plant_json))):
+        return False
+    checks = tuple(gate_checks(design))
+    required = {e.get("name") for e in certificate.get("checks") or [] if isinstance(e, Mapping) and e.get("required")}
+    if required != set(checks) or set(_field(certificate, "verdict", "failed_required") or []) - set(checks):
+        return False
+    passed = _field(certificate, "verdict", "passed") is True
+    _remember((design_sha256, checks), design, passed, list(_field(certificate, "verdict", "failed_required") or []))
+    return True
 
 
 def gate_result(design: Design, problem: str | None, path: Path | None, cert_sha: str | None,

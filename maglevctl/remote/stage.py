@@ -8,7 +8,7 @@ import numpy as np
 
 from maglevctl.domain.threads import small_dense_blas
 from maglevctl.domain.design import Design
-from maglevctl.domain.spec import PlantSpec
+from maglevctl.domain.spec import LoadedSpec, PlantSpec
 from maglevctl.local.closed_loop import spectral_radius
 from maglevctl.local.design import local_loop_of
 from maglevctl.remote.family import _per_delay_limits, lift_design, symmetry_blocks
@@ -76,7 +76,7 @@ class RemoteStage:
 
 @small_dense_blas
 def run_design_remote(
-    spec: PlantSpec,
+    spec: LoadedSpec | PlantSpec,
     design: Design,
     *,
     integral: bool | None = None,
@@ -97,7 +97,12 @@ def run_design_remote(
     ``policy``, ``objective``, ``certificate`` default to the spec's
     ``network.policy``, ``remote_design.objective`` and
     ``remote_design.certificate`` (docs/policies.md).
+
+    ``spec`` is the loaded spec, as for :func:`maglevctl.local.stage.run_design_local` and
+    :func:`maglevctl.certify.stage.verify_design` (the stages' one spec type); its validated
+    model alone (a :class:`PlantSpec`) is accepted too, since the remote design reads nothing else.
     """
+    spec = spec.spec if isinstance(spec, LoadedSpec) else spec
     opts = spec.remote_design
     use_integral = opts.integral if integral is None else integral
     use_solver = opts.solver if solver is None else solver
@@ -313,7 +318,8 @@ TRADEOFF_TOP_FRACTION = 0.98
 
 
 @small_dense_blas
-def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str | None = None) -> list[dict]:
+def rate_tradeoff(spec: LoadedSpec | PlantSpec, stage: RemoteStage, points: int,
+                  solver: str | None = None) -> list[dict]:
     """Gain and static load offset of the certified gain at ``points`` rates, for choosing theta_design.
 
     Rates evenly spaced from just above the open-loop rate (or 0) to
@@ -323,6 +329,7 @@ def rate_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int, solver: str 
     computed with the stage's Kalman gains.  Rates whose solve fails the
     check are left out.
     """
+    spec = spec.spec if isinstance(spec, LoadedSpec) else spec
     if stage.deployable is not None:
         return deployable_tradeoff(spec, stage, points)
     design = stage.design

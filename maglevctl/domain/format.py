@@ -1,9 +1,8 @@
-"""Small text formatters shared by the commands' human-readable output."""
+"""Small text formatters: the commands' human-readable output and the numbers in their messages."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
 
 
 def format_complex(value: complex, digits: int = 4) -> str:

@@ -1,0 +1,319 @@
+"""The commands' work on files: what each CLI command does but parse and print.
+
+Each function reads the command's input files, refuses outputs the output policy forbids (before
+anything is computed), runs the stage through :mod:`maglevctl.api.stages` (or
+:mod:`maglevctl.api.simulation`), writes the outputs and returns the command's JSON summary
+(:mod:`maglevctl.api.summaries`): the document ``--json`` prints and ``pipeline`` writes.  The CLI
+(:mod:`maglevctl.cli`) calls one of them per command and prints the summary; ``pipeline``
+(:func:`maglevctl.api.pipeline.pipeline`) is composed of them.
+
+What a command would print while it runs (a replaced file, the rate search's progress, the Monte
+Carlo's progress bar) is handed to the caller's callbacks: ``note`` (one line for stderr),
+``on_step`` and ``on_estimate`` (design-remote), ``progress`` (simulate); without them nothing is
+printed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from maglevctl.api import stages
+from maglevctl.api.headlines import check_headline
+from maglevctl.api.simulation import Progress, check_simulate_options, simulate as simulate_design
+from maglevctl.api.summaries import (
+    check_summary,
+    local_summary,
+    monte_carlo_summary,
+    remote_summary,
+    scenario_summary,
+)
+from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+from maglevctl.domain.design import Design
+from maglevctl.domain.errors import InputFileError, OutputError, VerificationFailed
+from maglevctl.domain.parallel import default_workers, fork_map
+from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec_file
+from maglevctl.domain.text import shown
+from maglevctl.export.gate import design_problem, reuse_verification
+from maglevctl.export.render import TARGETS, generate
+from maglevctl.io.certificate import CHECK_NAMES, with_array_hashes, write_certificate
+from maglevctl.io.design_h5 import design_array_digests, read_design, write_design
+from maglevctl.io.inputs import require_input_file
+from maglevctl.io.junit import write_junit_with
+from maglevctl.io.output import guard_directory, guard_not_inputs, guard_output, guard_outputs
+from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode
+from maglevctl.io.traces import plot_monte_carlo, plot_scenario, write_traces
+from maglevctl.local.design import actuator_discrete_model, design_local_controllers
+from maglevctl.local.stage import LocalStage
+
+#: A callback for one line the caller may show (on stderr, in the CLI).
+Note = Callable[[str], None]
+
+
+def _loaded(plant: Path, loaded: LoadedSpec | None) -> LoadedSpec:
+    return loaded if loaded is not None else load_spec_file(plant)
+
+
+def write_design_output(path: Path, design: Design, note: Note | None = None) -> None:
+    """Write a design file (atomically); ``note`` is told when it replaced an earlier one."""
+    existed = path.exists()
+    write_design(path, design)
+    if existed and note is not None:
+        note(f"note: replaced the earlier {shown(path)}")
+
+
+def check(plant: Path, loaded: LoadedSpec | None = None) -> dict[str, Any]:
+    """``check``: the JSON summary of the spec's model (``pipeline`` writes it as check.json).
+
+    ``loaded`` (a LoadedSpec) may stand in for ``plant`` when the caller already loaded it.
+    """
+    return check_summary(_loaded(plant, loaded))
+
+
+def local_plot_paths(spec: PlantSpec, directory: Path) -> list[Path]:
+    """The PNG files :func:`write_local_plots` writes."""
+    return [directory / f"{a.name}_{kind}.png" for a in spec.actuators for kind in ("additive_sensitivity", "loop_bode")]
+
+
+def write_local_plots(spec: PlantSpec, stage: LocalStage, directory: Path) -> None:
+    """Per actuator: |K/(1+KG)| at T0 and N*T0 on one figure, and the loop-gain Bode plot."""
+    slow_T = spec.sampling.N * spec.sampling.T0
+    slow = design_local_controllers(spec, T0=slow_T)
+
+    def plots(i: int) -> None:
+        act, fast = spec.actuators[i], stage.syntheses[i]
+        G_fast = actuator_discrete_model(spec, i)
+        G_slow = actuator_discrete_model(spec, i, slow_T)
+        plot_additive_sensitivity(act.name, [
+            (f"designed at T0 = {spec.sampling.T0 * 1e3:g} ms", fast.controller, G_fast),
+            (f"designed at N T0 = {slow_T * 1e3:g} ms", slow[i].controller, G_slow),
+        ], directory / f"{act.name}_additive_sensitivity.png")
+        plot_loop_bode(act.name, fast.controller, G_fast, directory / f"{act.name}_loop_bode.png")
+
+    # matplotlib is most of this: the actuators' figures are drawn in forked workers
+    fork_map(plots, range(len(spec.actuators)), default_workers())
+
+
+def design_local(plant: Path, output: Path, plots: Path | None = None, force: bool = False,
+                 loaded: LoadedSpec | None = None, note: Note | None = None) -> dict[str, Any]:
+    """``design-local``: design, write the design file (and the plots); returns the JSON summary.
+
+    Every output path is checked before anything is computed.
+    """
+    loaded = _loaded(plant, loaded)
+    plot_files = [] if plots is None else local_plot_paths(loaded.spec, plots)
+    guard_not_inputs([output, *plot_files], [("plant spec", plant)])
+    guard_output(output, force=force, what="design file")
+    if plots is not None:
+        guard_directory(plots, "--plots directory")
+        guard_outputs(local_plot_paths(loaded.spec, plots), force=force, what="plot")
+    stage = stages.design_local(loaded)
+    write_design_output(output, stage.design, note)
+    if plots is not None:
+        write_local_plots(loaded.spec, stage, plots)
+    summary = local_summary(loaded.spec, stage)
+    summary["output"] = str(output)
+    return summary
+
+
+def base_design(plant: Path, design: Path | None, loaded: LoadedSpec) -> Design:
+    """The design design-remote extends: ``design`` (made from this very spec), or the local level designed now."""
+    if design is None:
+        return stages.design_local(loaded).design
+    base = read_design(design)
+    if base.plant_sha256 != loaded.sha256:
+        raise InputFileError(
+            f"{design}: made from another plant spec (sha256 {base.plant_sha256[:12]}..., "
+            f"{plant} is {loaded.sha256[:12]}...); re-run design-local with {plant}"
+        )
+    return base
+
+
+def design_remote(
+    plant: Path, design: Path | None, output: Path | None, *, integral: bool | None = None,
+    solver: str | None = None, per_delay: bool = True, tradeoff: int = 0, force: bool = False,
+    loaded: LoadedSpec | None = None, policy: str | None = None, objective: str | None = None,
+    certificate: str | None = None, gate_check: bool = True, note: Note | None = None,
+    on_step: Callable[[Any], None] | None = None, on_estimate: Callable[[Any], None] | None = None,
+) -> dict[str, Any]:
+    """``design-remote``: design, check against verify's gate, write; returns the JSON summary.
+
+    ``design`` None: the local level is designed first.  The output defaults to ``design`` (extended
+    in place) or design.h5.  ``gate_check``: run verify's default gate before writing
+    (:func:`maglevctl.api.stages.gate_preflight`); ``pipeline`` runs verify itself right after, with
+    its rollback, and skips it.  ``tradeoff``: also tabulate that many rates
+    (:func:`maglevctl.api.stages.tradeoff`).
+    """
+    stages.check_remote_choices(policy, objective, certificate)
+    solver = stages.solver_choice(solver)
+    loaded = _loaded(plant, loaded)
+    out = output if output is not None else (design if design is not None else Path("design.h5"))
+    # The input design may be extended in place (the default: design-local's file gains /remote and /kalman).
+    guard_not_inputs([out], [("plant spec", plant)])
+    guard_output(out, force=force, what="design file")
+    base = base_design(plant, design, loaded)
+    stage = stages.design_remote(loaded, base, integral=integral, solver=solver, per_delay=per_delay,
+                                 policy=policy, objective=objective, certificate=certificate,
+                                 on_step=on_step, on_estimate=on_estimate)
+    # A decay-rate design (remote_design.deployable false, theta_design, another policy's objective) carries
+    # no attenuation or amplitude certificate, so verify's default gate refuses it by construction
+    # (export.gate.design_problem, codegen's own test of that): the user asked for it, and the summary says
+    # so instead of refusing to write it.
+    certifiable = design_problem(stage.design) is None
+    if gate_check and certifiable:
+        stages.gate_preflight(loaded, stage)
+    write_design_output(out, stage.design, note)
+    summary = remote_summary(loaded.spec, stage)
+    if not certifiable:
+        summary["gate_check"] = ("not run: a decay-rate design, which verify's default gate refuses (it needs the "
+                                 "deployable design's attenuation and amplitude certificates)")
+    else:
+        summary["gate_check"] = "passed" if gate_check else "not run (--no-gate-check)"
+    if tradeoff:
+        summary["tradeoff"] = stages.tradeoff(loaded, stage, tradeoff)
+    summary["output"] = str(out)
+    return summary
+
+
+def compare(plant: Path, design: Path | None, *, integral: bool | None = None, solver: str | None = None,
+            policy: str | None = None, objective: str | None = None,
+            certificate: str | None = None) -> dict[str, Any]:
+    """``design-remote --compare``: every policy/objective designed and measured; writes nothing.
+
+    ``policy``, ``objective``, ``certificate`` are only checked (the comparison designs every row).
+    Returns ``{"plant": name, "rows": [...]}``.
+    """
+    stages.check_remote_choices(policy, objective, certificate)
+    loaded = load_spec_file(plant)
+    base = base_design(plant, design, loaded)
+    return {"plant": loaded.spec.name,
+            "rows": stages.compare_policies(loaded, base, integral=integral, solver=solver)}
+
+
+def default_certificate_path(design: Path) -> Path:
+    """``<design stem>.certificate.json`` beside the design: two designs in one folder never share one."""
+    return design.with_name(f"{design.stem}.certificate.json")
+
+
+def parse_required(require: str | None) -> tuple[str, ...]:
+    """The gating checks of ``--require`` (comma-separated; default: the certify stage's DEFAULT_REQUIRED)."""
+    if require is None:
+        return tuple(DEFAULT_REQUIRED)
+    required = tuple(x.strip() for x in require.split(",") if x.strip())
+    unknown = [x for x in required if x not in CHECK_NAMES]
+    if unknown or not required:
+        raise InputFileError(f"--require: unknown check(s) {unknown or [require]}; names: {', '.join(CHECK_NAMES)}")
+    return required
+
+
+def verify(design: Path, output: Path | None, plant: Path | None, require: str | None = None,
+           force: bool = False, loaded: LoadedSpec | None = None, junit: Path | None = None,
+           share_with_gate: bool = False) -> dict[str, Any]:
+    """``verify``: check, write the certificate; returns the summary (it does not raise on a failed check).
+
+    The summary has ``certificate`` (the document written), ``output``, ``passed``, ``failed`` and
+    ``required``; :func:`raise_if_failed` turns a failed one into the exit code.  ``loaded`` (a
+    LoadedSpec) may stand in for ``plant`` when the caller already loaded it.  ``junit``: also write the
+    checks as JUnit XML there (:mod:`maglevctl.io.junit`).  ``share_with_gate``: hand the run to
+    codegen's gate in this process (:func:`maglevctl.export.gate.reuse_verification`, which takes it
+    only when it provably is the gate's own re-run), as ``pipeline`` does.
+    """
+    required = parse_required(require)
+    require_input_file(design, "design file")  # before naming its certificate after it
+    out = output if output is not None else default_certificate_path(design)
+    guard_not_inputs([out, junit], [("design file", design), ("plant spec", plant)])
+    guard_output(out, force=force, what="certificate")
+    if junit is not None:
+        if Path(junit).absolute() == Path(out).absolute():
+            raise OutputError(f"--junit {junit}: is the certificate's path; give the JUnit report its own file")
+        guard_output(junit, force=force, what="JUnit report")
+    d = read_design(design)
+    if loaded is None and plant is not None:
+        loaded = load_spec_file(plant)
+    total, each = design_array_digests(design)
+    result = verify_design(d, total, loaded, required)
+    cert = with_array_hashes(result.certificate, each)
+    if share_with_gate:
+        reuse_verification(d, total, loaded, cert)
+    if junit is None:
+        write_certificate(out, cert)
+    else:
+        write_junit_with(junit, cert, lambda: write_certificate(out, cert),
+                         describe=lambda c: check_headline(c).splitlines()[0])
+    return {"certificate": cert, "output": str(out), "design": str(design),
+            "junit": None if junit is None else str(junit),
+            "passed": result.passed, "failed": list(result.failed),
+            # the design's own gate (a policy, objective or certificate may change the default one)
+            "required": [c["name"] for c in cert["checks"] if c["required"]]}
+
+
+def raise_if_failed(result: dict[str, Any]) -> None:
+    """VerificationFailed (exit 1) naming the failed required checks of a :func:`verify` summary."""
+    if not result["passed"]:
+        raise VerificationFailed(f"verification failed: {', '.join(result['failed'])} ({result['design']})")
+
+
+def codegen(design: Path, target: str, output: Path, certificate: Path | None = None,
+            force: bool = False, uncertified: bool = False) -> dict[str, Any]:
+    """``codegen``: the gate (:mod:`maglevctl.export.gate`), render, write; returns the JSON summary.
+
+    ``force`` replaces files maglevctl did not write; ``uncertified`` writes despite a failed gate.
+    """
+    if target not in TARGETS:
+        raise InputFileError(f"--target: unknown target {target!r}; expected one of {', '.join(TARGETS)}")
+    result = generate(design, target, output, certificate=certificate, force=force, uncertified=uncertified)
+    return {
+        "output": str(output),
+        "target": target,
+        "files": list(result.files),
+        "certified": result.gate.certified,
+        "gate": result.gate.note,
+        "certificate": None if result.gate.certificate_path is None else str(result.gate.certificate_path),
+        "design_sha256": result.design_sha256,
+        "prefix": result.prefix,
+        "float_safety": result.float_safety.as_dict(),
+    }
+
+
+def simulate(
+    plant: Path, design_path: Path, scenario: str, output: Path, duration: float | None = None, seed: int = 0,
+    runs: int = 0, scheduler: str | None = None, plant_model: str = "nonlinear", delay_trace: Path | None = None,
+    noise: bool = True, plots: Path | None = None, delays: str = "design", force: bool = False,
+    loaded: LoadedSpec | None = None, progress: Progress | None = None,
+) -> dict[str, Any]:
+    """``simulate``: run the scenario (:func:`maglevctl.api.simulation.simulate`), write the traces and plots.
+
+    ``delays`` is 'design' (i.i.d. draws from the design's probabilities) or 'bus' (the event
+    simulation of the spec's ``network.profibus``).  Every argument, output path and resource limit is
+    checked before the simulation allocates anything.  Returns the JSON summary.
+    """
+    check_simulate_options(duration, seed, runs, scheduler, plant_model)
+    plot_files = [] if plots is None else [plots / f"{scenario}.png"] + (
+        [plots / f"{scenario}_monte_carlo.png"] if runs > 0 else [])
+    guard_not_inputs([output, *plot_files],
+                     [("plant spec", plant), ("design file", design_path), ("delay trace", delay_trace)])
+    guard_output(output, force=force, what="traces file")
+    if plots is not None:
+        guard_directory(plots, "--plots directory")
+        guard_output(plots / f"{scenario}.png", force=force, what="plot")
+        if runs > 0:
+            guard_output(plots / f"{scenario}_monte_carlo.png", force=force, what="plot")
+    loaded = _loaded(plant, loaded)
+    sim = simulate_design(loaded, read_design(design_path), scenario, duration=duration, seed=seed, runs=runs,
+                          scheduler=scheduler, plant_model=plant_model, delay_trace=delay_trace, noise=noise,
+                          delays=delays, progress=progress)
+    result, mc = sim.result, sim.monte_carlo
+    write_traces(output, result, plant_sha256=loaded.sha256, seed=seed, plant_model=plant_model, monte_carlo=mc)
+    summary = scenario_summary(result, seed, plant_model)
+    summary["delays"] = delays
+    summary["output"] = str(output)
+    if mc is not None:
+        summary["monte_carlo"] = monte_carlo_summary(mc, scheduler, plant_model)
+    if plots is not None:
+        plot_scenario(result, plots / f"{scenario}.png")
+        summary["plots"] = [str(plots / f"{scenario}.png")]
+        if mc is not None:
+            plot_monte_carlo(mc, f"{sim.spec.name}: {scenario}", plots / f"{scenario}_monte_carlo.png")
+            summary["plots"].append(str(plots / f"{scenario}_monte_carlo.png"))
+    return summary
