@@ -27,7 +27,7 @@ from maglevctl.domain.spec import load_spec_file
 from maglevctl.io.atomic import atomic_write_text
 from maglevctl.io.output import guard_directory, guard_output
 from maglevctl.io.transaction import OutputTransaction
-from maglevctl.report import write_report
+from maglevctl import report
 
 #: The two remote variants: (tag, integral action, design file stem).
 VARIANTS = (("plain", False, "design"), ("integral", True, "design_integral"))
@@ -168,7 +168,7 @@ def pipeline(plant: Path, out: Path, integral: bool = True, force: bool = False,
             show("simulate", stages["simulate_experiment_3"])
 
         say("== report")
-        say(f"   wrote {write_report(out, out / 'report.html')}")
+        say(f"   wrote {report.write_report(out, out / 'report.html')}")
     rows = [_row(tag, stages) for tag, _i, _p in variants]
     return {"plant": loaded.spec.name, "plant_sha256": loaded.sha256, "output": str(out), "integral": integral,
             "summary": rows, "stages": stages}

@@ -32,7 +32,8 @@ from typing import Any, Union
 
 import numpy as np
 
-from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification, verify_design
+from maglevctl.certify import stage as certify_stage
+from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification
 from maglevctl.domain.design import Design
 from maglevctl.api.headlines import check_headline
 from maglevctl.domain.errors import DesignError, InputFileError, SpecError, VerificationFailed
@@ -193,7 +194,7 @@ def gate_preflight(spec: SpecLike, remote: RemoteStage | Design) -> None:
     maglevctl.VerificationFailed
         A check of the gate fails (exit 1 in the CLI); the message names each with its headline.
     """
-    pre = verify_design(_design_of(remote), PREFLIGHT_DESIGN_SHA256, _loaded(spec), DEFAULT_REQUIRED)
+    pre = certify_stage.verify_design(_design_of(remote), PREFLIGHT_DESIGN_SHA256, _loaded(spec), DEFAULT_REQUIRED)
     if pre.passed:
         return
     bad = [c for c in pre.certificate["checks"] if c["name"] in pre.failed]
@@ -234,7 +235,7 @@ def verify(spec: SpecLike | None, remote: RemoteStage | Design, *,
     design = _design_of(remote)
     plant = None if spec is None else _loaded(spec)
     total, each = _design_digests(design)
-    result = verify_design(design, total, plant, DEFAULT_REQUIRED if required is None else required)
+    result = certify_stage.verify_design(design, total, plant, DEFAULT_REQUIRED if required is None else required)
     # The same per-array table as the CLI's certificate, so both are byte-identical.
     return replace(result, certificate=with_array_hashes(result.certificate, each))
 
