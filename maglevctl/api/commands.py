@@ -16,36 +16,54 @@ printed.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from maglevctl.api import stages
 from maglevctl.api.headlines import check_headline
+from maglevctl.api.stages import Identification
 from maglevctl.api.simulation import Progress, check_simulate_options, simulate as simulate_design
 from maglevctl.api.summaries import (
     check_summary,
+    identify_summary,
     local_summary,
     monte_carlo_summary,
     remote_summary,
     scenario_summary,
 )
-from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+from maglevctl.certify import stage as certify_stage
+from maglevctl.certify.stage import DEFAULT_REQUIRED
 from maglevctl.domain.design import Design
-from maglevctl.domain.errors import InputFileError, OutputError, VerificationFailed
+from maglevctl.domain.errors import DesignError, InputFileError, OutputError, SpecError, VerificationFailed
 from maglevctl.domain.parallel import default_workers, fork_map
-from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec_file
+from maglevctl.domain.threads import small_dense_blas
+from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec, load_spec_file
 from maglevctl.domain.text import shown
 from maglevctl.export.gate import design_problem, reuse_verification
 from maglevctl.export.render import TARGETS, generate
 from maglevctl.io.certificate import CHECK_NAMES, with_array_hashes, write_certificate
 from maglevctl.io.design_h5 import design_array_digests, read_design, write_design
+from maglevctl.identify.fit import QFit
+from maglevctl.io.atomic import atomic_path
 from maglevctl.io.inputs import require_input_file
 from maglevctl.io.junit import write_junit_with
-from maglevctl.io.output import guard_directory, guard_not_inputs, guard_output, guard_outputs
+from maglevctl.io.output import PNG_METADATA, guard_directory, guard_not_inputs, guard_output, guard_outputs
 from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode
+from maglevctl.io.spec_edit import set_actuator_q
 from maglevctl.io.traces import plot_monte_carlo, plot_scenario, write_traces
-from maglevctl.local.design import actuator_discrete_model, design_local_controllers
+from maglevctl.local.design import (
+    actuator_discrete_model,
+    design_local_controllers,
+    local_loop_of,
+    to_local_controller,
+)
+from maglevctl.local.period import period_sweep
 from maglevctl.local.stage import LocalStage
+from maglevctl.report.paper import margin_tables
+from maglevctl.report.reproduction import PAPER_VALUES
 
 #: A callback for one line the caller may show (on stderr, in the CLI).
 Note = Callable[[str], None]
@@ -232,7 +250,7 @@ def verify(design: Path, output: Path | None, plant: Path | None, require: str |
     if loaded is None and plant is not None:
         loaded = load_spec_file(plant)
     total, each = design_array_digests(design)
-    result = verify_design(d, total, loaded, required)
+    result = certify_stage.verify_design(d, total, loaded, required)
     cert = with_array_hashes(result.certificate, each)
     if share_with_gate:
         reuse_verification(d, total, loaded, cert)
@@ -317,3 +335,117 @@ def simulate(
             plot_monte_carlo(mc, f"{sim.spec.name}: {scenario}", plots / f"{scenario}_monte_carlo.png")
             summary["plots"].append(str(plots / f"{scenario}_monte_carlo.png"))
     return summary
+
+
+def write_identify_plot(path: Path, fit: QFit, actuator: str) -> None:
+    """Write the fit and its residuals as a PNG (matplotlib Agg), atomically."""
+    import matplotlib  # an optional heavy dependency: imported when a plot is asked for
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 7.0), layout="constrained")
+    ax1.plot(fit.velocity * 1e3, fit.voltage * 1e3, ".", ms=1.5, alpha=0.4, label="samples", rasterized=True)
+    vx = np.linspace(fit.velocity.min(), fit.velocity.max(), 2)
+    ax1.plot(vx * 1e3, (fit.Q * vx + (fit.offset or 0.0)) * 1e3, "r-", label=f"Q = {fit.Q:.5g} V s/m")
+    ax1.set_xlabel("dz/dt (Savitzky-Golay) [mm/s]")
+    ax1.set_ylabel("open-circuit voltage [mV]")
+    ax1.set_title(f"{actuator}: motional EMF fit, 95% CI [{fit.ci95[0]:.5g}, {fit.ci95[1]:.5g}]")
+    ax1.legend(loc="upper left")
+    ax2.plot(fit.time, fit.residuals * 1e3, lw=0.5)
+    ax2.axhline(0.0, color="k", lw=0.5)
+    ax2.set_xlabel("time [s]")
+    ax2.set_ylabel("residual [mV]")
+    ax2.set_title(f"residuals: RMS {fit.residual_rms * 1e3:.3g} mV" + ("  (warnings: see report)" if fit.warnings else ""))
+    with atomic_path(path, suffix=".png") as tmp:
+        # The maglevctl marker instead of matplotlib's version: reproducible, and recognised as ours.
+        fig.savefig(tmp, format="png", dpi=100, metadata=PNG_METADATA)
+    plt.close(fig)
+
+
+@dataclass(frozen=True)
+class IdentifyRun:
+    """What :func:`identify` did: the fit (:class:`maglevctl.api.stages.Identification`) and the spec edit.
+
+    ``written`` is None, or the edit of ``--write``: ``path``, ``backup``, and the ``old`` and ``new`` text
+    of the actuator's Q.
+    """
+
+    found: Identification
+    written: dict[str, str] | None
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The JSON document ``identify --json`` prints (:func:`maglevctl.api.summaries.identify_summary`)."""
+        return identify_summary(self.found, self.written)
+
+
+def identify(log: Path, plant: Path, actuator: str, *, position_units: str | None = None, offset: bool = False,
+             window: int | None = None, plot: Path | None = None, write: bool = False,
+             force: bool = False) -> IdentifyRun:
+    """``identify``: fit Q (:func:`maglevctl.api.stages.identify`), write the plot, set Q in the spec.
+
+    The plot path is checked before the log is read.  ``write``: the actuator's Q (and its standard
+    error) is set in the plant spec in place, a backup kept, and only if the edited spec validates.
+
+    Raises
+    ------
+    maglevctl.DesignError
+        ``write`` with a negative fitted Q (the signs of K3 or of the voltage channel are wrong).
+    maglevctl.SpecError
+        The edited spec would not validate (nothing written).
+    """
+    if plot is not None:
+        guard_not_inputs([plot], [("log", log), ("plant spec", plant)])
+        guard_output(plot, force=force, what="plot")
+    found = stages.identify(log, plant, actuator, position_units=position_units, offset=offset, window=window)
+    fit = found.fit
+    if plot is not None:
+        write_identify_plot(plot, fit, actuator)
+    written: dict[str, str] | None = None
+    if write:
+        if fit.Q < 0:
+            raise DesignError(
+                f"fitted Q is negative ({fit.Q:.6g} V s/m): check the signs of K3 and of the "
+                "voltage channel; plant spec not written"
+            )
+
+        def validate(edited: Path) -> None:
+            try:
+                load_spec(edited)
+            except SpecError as exc:
+                raise SpecError(f"{plant}: the edited spec would not validate ({exc}); not written") from exc
+
+        edit = set_actuator_q(plant, actuator, fit.Q, fit.stderr, validate=validate)
+        written = {"path": str(edit.path), "backup": str(edit.backup), "old": edit.old_text, "new": edit.new_text}
+    return IdentifyRun(found, written)
+
+
+def analyze_local_only(plant: Path, design_path: Path | None) -> dict[str, Any]:
+    """``analyze local-only``: destabilising margins of the local-only loop, the design's controllers or the
+    spec's (designed now), beside the paper's where its reference values are present; JSON-ready."""
+    spec = load_spec_file(plant).spec
+    if design_path is not None:
+        d = read_design(design_path)
+        local_loop_of(spec, d)  # the design's controllers match the spec's actuators
+        own = d.local
+    else:
+        own = tuple(to_local_controller(a.name, s, spec)
+                    for a, s in zip(spec.actuators, design_local_controllers(spec)))
+    reference = PAPER_VALUES.parent if PAPER_VALUES.parent.is_dir() else None
+    tables = small_dense_blas(margin_tables)(spec, own, reference)
+    return {"plant": spec.name, "load_kg": None if spec.disturbances.load is None else spec.disturbances.load.mass,
+            "tables": [{"controllers": t.controllers, "spectral_radius": t.rho_nominal,
+                        "margins": [{"candidate": m.candidate, "kind": m.kind, "direction": m.direction,
+                                     "value": m.value, "text": m.text} for m in t.margins]} for t in tables]}
+
+
+def analyze_period(plant: Path, periods: list[float], runs: int, seed: int) -> dict[str, Any]:
+    """``analyze period``: the local design and the local-only loop at each period [s] (and the share of
+    ``runs`` Monte Carlo draws of the spec's uncertainty that stays stable); JSON-ready."""
+    spec = load_spec_file(plant).spec
+    rows = small_dense_blas(period_sweep)(spec, periods, runs, seed)
+    return {"plant": spec.name, "runs": runs, "seed": seed,
+            "periods": [{"T0": r.T0, "designed": r.designed, "nominal_stable": r.nominal_stable,
+                         "spectral_radius": r.spectral_radius, "additive_margin": r.additive_margin,
+                         "monte_carlo_stable_share": r.mc_share, "note": r.note} for r in rows]}

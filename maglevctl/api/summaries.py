@@ -15,13 +15,20 @@ from typing import Any
 import numpy as np
 
 from maglevctl._version import __version__
+from maglevctl.api.stages import Identification
+from maglevctl.domain.design import Design
 from maglevctl.domain.format import complex_list
+from maglevctl.domain.spec import LoadedSpec, PlantSpec
 from maglevctl.lifted.prediction import static_prediction
+from maglevctl.local.stage import LocalStage
 from maglevctl.plant.analysis import summarise
 from maglevctl.remote.family import per_delay_cap
+from maglevctl.remote.stage import RemoteStage
+from maglevctl.simulate.engine import MonteCarloResult
+from maglevctl.simulate.scenarios import ScenarioResult
 
 
-def check_summary(loaded: Any) -> dict[str, Any]:
+def check_summary(loaded: LoadedSpec) -> dict[str, Any]:
     """The JSON summary of ``check``: the spec's model, its poles, controllability and observability.
 
     ``pipeline`` writes this document as check.json (``maglevctl_version``
@@ -50,7 +57,7 @@ def check_summary(loaded: Any) -> dict[str, Any]:
     }
 
 
-def local_summary(spec: Any, stage: Any) -> dict[str, Any]:
+def local_summary(spec: PlantSpec, stage: LocalStage) -> dict[str, Any]:
     """JSON-ready summary of a local design stage."""
     rows = []
     for act, d in zip(spec.actuators, stage.syntheses):
@@ -89,7 +96,7 @@ def _finite(value: float) -> float | str:
     return value if math.isfinite(value) else str(value)
 
 
-def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
+def _static_offsets(spec: PlantSpec, design: Design) -> dict[str, Any] | None:
     """Centre-of-mass gap offset [m] the linear model predicts under the spec's load, per delay."""
     if spec.disturbances.load is None:
         return None
@@ -97,7 +104,7 @@ def _static_offsets(spec: Any, design: Any) -> dict[str, Any] | None:
     return {"local_only": p.local_only_z, "hierarchical": {str(d): z for d, z in sorted(p.hierarchical_z.items())}}
 
 
-def remote_summary(spec: Any, stage: Any) -> dict[str, Any]:
+def remote_summary(spec: PlantSpec, stage: RemoteStage) -> dict[str, Any]:
     """JSON-ready summary of a remote design stage."""
     r = stage.design.remote
     res = stage.result
@@ -164,7 +171,7 @@ def _num(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def scenario_summary(result: Any, seed: int, plant_model: str) -> dict[str, Any]:
+def scenario_summary(result: ScenarioResult, seed: int, plant_model: str) -> dict[str, Any]:
     """JSON-ready summary of a simulated scenario."""
     rows = []
     for vr in result.variants:
@@ -201,7 +208,7 @@ def _dist(d: Any) -> dict[str, Any]:
     return {k: _num(getattr(d, k)) if k != "count" else d.count for k in ("count", "mean", "std", "p05", "p50", "p95", "max")}
 
 
-def monte_carlo_summary(mc: Any, scheduler: str | None, plant_model: str) -> dict[str, Any]:
+def monte_carlo_summary(mc: MonteCarloResult, scheduler: str | None, plant_model: str) -> dict[str, Any]:
     """JSON-ready Monte Carlo summary."""
     return {
         "runs": mc.runs,
@@ -212,4 +219,37 @@ def monte_carlo_summary(mc: Any, scheduler: str | None, plant_model: str) -> dic
         "peak_position_error_m": _dist(mc.peak),
         "final_position_error_m": _dist(mc.final),
         "fall_time_s": _dist(mc.falls),
+    }
+
+
+def identify_summary(found: Identification, written: dict[str, str] | None) -> dict[str, Any]:
+    """The JSON document of ``identify`` (SI units; key names carry them where ambiguous)."""
+    fit, log = found.fit, found.log
+    return {
+        "actuator": found.actuator.name,
+        "log": str(log.path),
+        "position_units": log.position_units,
+        "K3": found.actuator.K3,
+        "Q": fit.Q,
+        "Q_stderr": fit.stderr,
+        "Q_ci95": list(fit.ci95),
+        "offset_V": fit.offset,
+        "offset_stderr_V": fit.offset_stderr,
+        "r_squared": fit.r_squared,
+        "residual_rms_V": fit.residual_rms,
+        "n_samples": fit.n_samples,
+        "n_used": fit.n_used,
+        "n_effective": fit.n_effective,
+        "sample_rate_Hz": fit.sample_rate,
+        "savgol_window": fit.window,
+        "savgol_window_s": fit.window / fit.sample_rate,
+        "savgol_polyorder": fit.polyorder,
+        "position_noise_m": fit.position_noise,
+        "eiv_attenuation": fit.eiv_attenuation,
+        "filter_gain_error": fit.filter_gain_error,
+        "durbin_watson_decimated": fit.durbin_watson,
+        "lag_s": fit.lag,
+        "lag_z": fit.lag_z,
+        "warnings": list(fit.warnings),
+        "written": written,
     }

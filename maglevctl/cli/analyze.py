@@ -38,12 +38,13 @@ def analyze(
     """
 
     def body() -> None:
+        from maglevctl.api import commands
         from maglevctl.domain.errors import InputFileError
 
         if what not in ANALYSES:
             raise InputFileError(f"unknown analysis '{what}'; choose one of {', '.join(ANALYSES)}")
         if what == "local-only":
-            summary = local_only_summary(plant, design)
+            summary = commands.analyze_local_only(plant, design)
             echo_json(summary) if json_out else print_local_only(summary)
         else:
             try:
@@ -54,37 +55,10 @@ def analyze(
                 raise InputFileError("--periods: give at least one period > 0 [ms]")
             if runs < 0:
                 raise InputFileError(f"--runs: must be >= 0, got {runs}")
-            summary = period_summary(plant, Ts, runs, seed)
+            summary = commands.analyze_period(plant, Ts, runs, seed)
             echo_json(summary) if json_out else print_period(summary)
 
     run(body)
-
-
-def local_only_summary(plant: Path, design_path: Path | None) -> dict[str, Any]:
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.domain.threads import small_dense_blas
-    from maglevctl.report.paper import margin_tables
-    from maglevctl.report.reproduction import PAPER_VALUES
-
-    spec = load_spec_file(plant).spec
-    if design_path is not None:
-        from maglevctl.io.design_h5 import read_design
-        from maglevctl.local.design import local_loop_of
-
-        d = read_design(design_path)
-        local_loop_of(spec, d)  # the design's controllers match the spec's actuators
-        own = d.local
-    else:
-        from maglevctl.local.design import design_local_controllers, to_local_controller
-
-        own = tuple(to_local_controller(a.name, s, spec)
-                    for a, s in zip(spec.actuators, design_local_controllers(spec)))
-    reference = PAPER_VALUES.parent if PAPER_VALUES.parent.is_dir() else None
-    tables = small_dense_blas(margin_tables)(spec, own, reference)
-    return {"plant": spec.name, "load_kg": None if spec.disturbances.load is None else spec.disturbances.load.mass,
-            "tables": [{"controllers": t.controllers, "spectral_radius": t.rho_nominal,
-                        "margins": [{"candidate": m.candidate, "kind": m.kind, "direction": m.direction,
-                                     "value": m.value, "text": m.text} for m in t.margins]} for t in tables]}
 
 
 def print_local_only(s: dict[str, Any]) -> None:
@@ -96,19 +70,6 @@ def print_local_only(s: dict[str, Any]) -> None:
         for m in t["margins"]:
             label = f"{m['candidate']} {m['direction']}".strip()
             typer.echo(f"    {label:48s} {m['text']}")
-
-
-def period_summary(plant: Path, periods: list[float], runs: int, seed: int) -> dict[str, Any]:
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.domain.threads import small_dense_blas
-    from maglevctl.local.period import period_sweep
-
-    spec = load_spec_file(plant).spec
-    rows = small_dense_blas(period_sweep)(spec, periods, runs, seed)
-    return {"plant": spec.name, "runs": runs, "seed": seed,
-            "periods": [{"T0": r.T0, "designed": r.designed, "nominal_stable": r.nominal_stable,
-                         "spectral_radius": r.spectral_radius, "additive_margin": r.additive_margin,
-                         "monte_carlo_stable_share": r.mc_share, "note": r.note} for r in rows]}
 
 
 def print_period(s: dict[str, Any]) -> None:
