@@ -15,7 +15,7 @@ Two levels, the second built on the first:
   :func:`load_spec`, :func:`design_local`, :func:`design_remote` (with :func:`tradeoff`,
   :func:`compare_policies`, :func:`gate_preflight` for its ``--tradeoff``, ``--compare`` and
   ``--gate-check``), :func:`verify`, :func:`codegen`, :func:`simulate`, :func:`bus`,
-  :func:`identify`, :func:`report` and :func:`design_sha256`
+  :func:`identify`, :func:`report`, :func:`spec_schema` and :func:`design_sha256`
   (:mod:`maglevctl.api.stages`, :mod:`maglevctl.api.simulation`);
 - the commands' work on files, :mod:`maglevctl.api.commands` (read the inputs, refuse outputs the
   output policy forbids, run the stage, write, return the command's JSON summary) and
@@ -36,7 +36,7 @@ _NAMES = {
     **{name: "stages" for name in (
         "SpecLike", "load_spec", "design_local", "design_remote", "tradeoff", "compare_policies",
         "gate_preflight", "check_remote_choices", "solver_choice", "design_sha256", "verify", "codegen",
-        "Identification", "identify", "report", "bus")},
+        "Identification", "identify", "report", "bus", "spec_schema")},
     **{name: "simulation" for name in ("Simulation", "simulate")},
 }
 

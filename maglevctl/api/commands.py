@@ -15,13 +15,16 @@ printed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import shlex
+import subprocess
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from maglevctl._version import __version__
 from maglevctl.api import stages
 from maglevctl.api.headlines import check_headline
 from maglevctl.api.stages import Identification
@@ -35,22 +38,23 @@ from maglevctl.api.summaries import (
     scenario_summary,
 )
 from maglevctl.certify import stage as certify_stage
+from maglevctl.certify.files import FileVerdict, reverify_files
 from maglevctl.certify.stage import DEFAULT_REQUIRED
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import DesignError, InputFileError, OutputError, SpecError, VerificationFailed
 from maglevctl.domain.parallel import default_workers, fork_map
 from maglevctl.domain.threads import small_dense_blas
-from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec, load_spec_file
+from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec, load_spec_file, parse_spec
 from maglevctl.domain.text import shown
 from maglevctl.export.gate import design_problem, reuse_verification
 from maglevctl.export.render import TARGETS, generate
 from maglevctl.io.certificate import CHECK_NAMES, with_array_hashes, write_certificate
 from maglevctl.io.design_h5 import design_array_digests, read_design, write_design
 from maglevctl.identify.fit import QFit
-from maglevctl.io.atomic import atomic_path
+from maglevctl.io.atomic import atomic_path, atomic_write_text
 from maglevctl.io.inputs import require_input_file
 from maglevctl.io.junit import write_junit_with
-from maglevctl.io.output import PNG_METADATA, guard_directory, guard_not_inputs, guard_output, guard_outputs
+from maglevctl.io.output import PLANT_SPEC, PNG_METADATA, artefact_kind, guard_directory, guard_not_inputs, guard_output, guard_outputs
 from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode
 from maglevctl.io.spec_edit import set_actuator_q
 from maglevctl.io.traces import plot_monte_carlo, plot_scenario, write_traces
@@ -62,6 +66,7 @@ from maglevctl.local.design import (
 )
 from maglevctl.local.period import period_sweep
 from maglevctl.local.stage import LocalStage
+from maglevctl.plant.generator import PolygonOptions, polygon_plant, render_plant_yaml
 from maglevctl.report.paper import margin_tables
 from maglevctl.report.reproduction import PAPER_VALUES
 
@@ -449,3 +454,97 @@ def analyze_period(plant: Path, periods: list[float], runs: int, seed: int) -> d
             "periods": [{"T0": r.T0, "designed": r.designed, "nominal_stable": r.nominal_stable,
                          "spectral_radius": r.spectral_radius, "additive_margin": r.additive_margin,
                          "monte_carlo_stable_share": r.mc_share, "note": r.note} for r in rows]}
+
+
+def _items(text: str, option: str, kind: str) -> list[str]:
+    """The comma-separated items of an option's value; an empty item ('1,,2', '1,2,') is refused, not skipped."""
+    parts = [part.strip() for part in text.split(",")]
+    if any(not part for part in parts):
+        raise SpecError(f"empty item in {text!r} (expected comma-separated {kind})", path=option)
+    return parts
+
+
+def _int_list(text: str | None, option: str) -> tuple[int, ...] | None:
+    if text is None:
+        return None
+    parts = _items(text, option, "integers")
+    try:
+        return tuple(int(part) for part in parts)
+    except ValueError:
+        raise SpecError(f"expected comma-separated integers (got {text!r})", path=option) from None
+
+
+def _float_list(text: str | None, option: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    parts = _items(text, option, "numbers")
+    try:
+        return tuple(float(part) for part in parts)
+    except ValueError:
+        raise SpecError(f"expected comma-separated numbers (got {text!r})", path=option) from None
+
+
+def new_plant(output: Path, actuators: int, *, shape: str = "polygon", radius: float, mass: float | None = None,
+              armature_fraction: float, rate_ratio: int, delays: str | None = None,
+              probabilities: str | None = None, jitter: float = 0.0, seed: int = 0, name: str | None = None,
+              force: bool = False) -> dict[str, Any]:
+    """``new-plant``: write a valid plant spec for a regular polygon of ``actuators`` maglevs; its JSON summary.
+
+    ``delays`` and ``probabilities`` are the options' comma-separated texts.  The header names the command
+    line that reproduces the file; the exact text written is validated first (the same parser as every
+    reader), and the same arguments always give byte-identical YAML.
+    """
+    if not force and artefact_kind(output) == PLANT_SPEC:
+        # Stricter than other outputs: a generated spec is edited by hand afterwards.
+        raise OutputError(f"{output}: exists (a plant spec written by new-plant, perhaps edited since); "
+                          "refusing to overwrite it (use --force)")
+    guard_output(output, force=force, what="plant spec")
+    options = PolygonOptions(
+        n=actuators, radius=radius, mass=mass, N=rate_ratio, delays=_int_list(delays, "--delays"),
+        probabilities=_float_list(probabilities, "--probabilities"), jitter=jitter, seed=seed,
+        name=name, armature_fraction=armature_fraction, shape=shape,
+    )
+    data = polygon_plant(options)
+    args = ["maglevctl", "new-plant", "--actuators", str(actuators), "--shape", shape, "--radius", repr(radius)]
+    if mass is not None:
+        args += ["--mass", repr(mass)]
+    args += ["--armature-fraction", repr(armature_fraction), "--N", str(rate_ratio)]
+    if delays is not None:
+        args += ["--delays", delays]
+    if probabilities is not None:
+        args += ["--probabilities", probabilities]
+    if jitter:
+        args += ["--jitter", repr(jitter), "--seed", str(seed)]
+    if name is not None:
+        args += ["--name", name]
+    header = (
+        f"Generated by maglevctl {__version__}:\n  {shlex.join(args)} -o <file>\n"
+        "Regular-polygon platform; per-maglev parameters from the paper's maglev 1 (its appendix).\n"
+        "Inertia: uniform n-gon plate plus point masses at the vertices (maglevctl/plant/generator.py).\n"
+        "SI units throughout."
+    )
+    text = render_plant_yaml(data, header)
+    # Validate the exact text that is written (same path as every reader).
+    parse_spec(text, source=str(output))
+    atomic_write_text(output, text)
+    return {"output": str(output), "n_actuators": actuators, "N": rate_ratio,
+            "delays": data["network"]["delays"], "name": data["name"]}  # type: ignore[index]
+
+
+def tracked_specs() -> list[Path]:
+    """The YAML files git tracks (or, outside a git work tree, those under the working directory)."""
+    try:
+        proc = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard", "--",
+                               "*.yaml", "*.yml"], capture_output=True, check=True)
+        return [Path(p) for p in proc.stdout.decode("utf-8", "replace").split("\0") if p]
+    except (OSError, subprocess.CalledProcessError):
+        return sorted([*Path.cwd().rglob("*.yaml"), *Path.cwd().rglob("*.yml")])
+
+
+def reverify(files: Sequence[Path], plant: Path | None = None) -> list[FileVerdict]:
+    """``reverify``: verify's checks on each design file among ``files``, against its plant spec; no certificate.
+
+    ``plant`` None: each design's spec is the tracked YAML file (:func:`tracked_specs`) whose sha256 it
+    records.  One verdict per file (``passed``, ``failed`` or ``skipped`` for a file that is not a design).
+    """
+    return reverify_files(list(files), plant, [] if plant is not None else tracked_specs())

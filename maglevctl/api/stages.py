@@ -38,7 +38,7 @@ from maglevctl.domain.design import Design
 from maglevctl.api.headlines import check_headline
 from maglevctl.domain.errors import DesignError, InputFileError, SpecError, VerificationFailed
 from maglevctl.domain.solvers import solver_names
-from maglevctl.domain.spec import Actuator, LoadedSpec, load_spec_file
+from maglevctl.domain.spec import Actuator, LoadedSpec, PlantSpec, load_spec_file
 from maglevctl.export.gate import check_verification
 from maglevctl.export.render import CodegenResult, render, write_output_files
 from maglevctl.identify.fit import QFit, fit_motional_emf
@@ -265,6 +265,11 @@ def codegen(remote: RemoteStage | Design, cert: Verification, *, target: str = "
     result = render(design, target, sha, gate, uncertified=uncertified)
     write_output_files(Path(out), result.files)
     return result
+
+
+def spec_schema() -> dict[str, Any]:
+    """``schema``: the JSON schema of the plant spec (fields, types, units, bounds)."""
+    return PlantSpec.model_json_schema()
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import typer
@@ -26,11 +25,11 @@ def reverify(
     """
 
     def body() -> None:
-        from maglevctl.certify.files import reverify_files
+        from maglevctl.api import commands
         from maglevctl.domain.errors import VerificationFailed
         from maglevctl.domain.text import shown
 
-        verdicts = reverify_files(files or [], plant, [] if plant is not None else _tracked_specs())
+        verdicts = commands.reverify(files or [], plant)
         for v in verdicts:
             if v.status == "skipped":
                 continue
@@ -42,13 +41,3 @@ def reverify(
             raise VerificationFailed(f"design(s) failing verification: {', '.join(bad)}")
 
     run(body)
-
-
-def _tracked_specs() -> list[Path]:
-    """The YAML files git tracks (or, outside a git work tree, those under the working directory)."""
-    try:
-        proc = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard", "--",
-                               "*.yaml", "*.yml"], capture_output=True, check=True)
-        return [Path(p) for p in proc.stdout.decode("utf-8", "replace").split("\0") if p]
-    except (OSError, subprocess.CalledProcessError):
-        return sorted([*Path.cwd().rglob("*.yaml"), *Path.cwd().rglob("*.yml")])

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from maglevctl.cli._common import echo_json, run
 
 
@@ -10,8 +9,8 @@ def schema() -> None:
     """Print the JSON schema of the plant spec (fields, types, units, bounds)."""
 
     def body() -> None:
-        from maglevctl.domain.spec.model import PlantSpec
+        from maglevctl import api
 
-        echo_json(PlantSpec.model_json_schema())
+        echo_json(api.spec_schema())
 
     run(body)
