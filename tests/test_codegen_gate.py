@@ -124,3 +124,33 @@ def test_uncertified_marks_every_generated_file(square, tmp_path, target):
             assert f.suffix == ".tsv" and f.name in json.loads((out / "float_safety.json").read_text())["files"]
     if target == "labview":
         assert "certified = false" in next(out.glob("*.ini")).read_text()
+
+
+def test_a_verify_run_stands_in_for_the_gate_rerun_only_when_provably_the_same(paper_design, tmp_path, monkeypatch):
+    """pipeline hands its verify run to codegen's gate (export.gate.reuse_verification): taken only for the same
+    arrays, the same spec and the same gating checks; then the gate's re-run is not made again."""
+    from maglevctl.api import commands
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.export import gate
+    from maglevctl.io.design_h5 import design_array_digests, read_design
+    from tests.conftest import PLANTS
+
+    monkeypatch.setattr(gate, "_RECHECKED", {})
+    design = read_design(paper_design)
+    sha, _ = design_array_digests(paper_design)
+    loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
+    cert = commands.verify(paper_design, tmp_path / "c.json", None, loaded=loaded)["certificate"]
+    assert cert["verdict"]["passed"]
+    narrower = {**cert, "checks": [c for c in cert["checks"] if c["name"] != "attenuation"]}
+    assert not gate.reuse_verification(design, "0" * 64, loaded, cert)  # other arrays
+    assert not gate.reuse_verification(design, sha, loaded, narrower)  # other checks
+    assert not gate.reuse_verification(design, sha, load_spec_file(PLANTS / "single_maglev.yaml"), cert)  # other spec
+    assert gate._RECHECKED == {}
+
+    assert gate.reuse_verification(design, sha, loaded, cert)
+
+    def rerun(*_a, **_k):
+        raise AssertionError("the gate re-ran a verification it was handed")
+
+    monkeypatch.setattr(gate, "verify_design", rerun)
+    assert gate.recheck_problem(design, sha) is None
