@@ -32,10 +32,10 @@ from typing import Any, Union
 
 import numpy as np
 
+from maglevctl.api.headlines import check_headline
 from maglevctl.certify import stage as certify_stage
 from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification
 from maglevctl.domain.design import Design
-from maglevctl.api.headlines import check_headline
 from maglevctl.domain.errors import DesignError, InputFileError, SpecError, VerificationFailed
 from maglevctl.domain.solvers import solver_names
 from maglevctl.domain.spec import Actuator, LoadedSpec, PlantSpec, load_spec_file
@@ -45,9 +45,9 @@ from maglevctl.identify.fit import QFit, fit_motional_emf
 from maglevctl.io.certificate import dumps_certificate, with_array_hashes
 from maglevctl.io.design_h5 import design_digests
 from maglevctl.io.logs import QLogData, read_q_log
+from maglevctl.local.stage import LocalStage, run_design_local
 from maglevctl.network.delays import delay_model
 from maglevctl.network.events import bus_simulator
-from maglevctl.local.stage import LocalStage, run_design_local
 from maglevctl.remote.compare import compare_policies as remote_compare
 from maglevctl.remote.stage import RemoteStage, rate_tradeoff, run_design_remote
 from maglevctl.report import write_report, write_reproduction_markdown
