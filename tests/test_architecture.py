@@ -134,3 +134,34 @@ def test_the_private_name_check_finds_an_injected_import(tmp_path):
     stages.write_text(stages.read_text() + "\nfrom maglevctl.export.gate import _field  # noqa: E402,F401\n")
     (found,) = _private_imports_across_packages(tmp_path / "maglevctl")
     assert found.startswith("maglevctl.api.stages:") and found.endswith("from maglevctl.export.gate import _field")
+
+
+#: What the CLI may import besides the API: itself, the version, the errors it raises for bad usage, the
+#: text formatting and the JSON stamp it prints with, and the certificate's serialiser (``verify --json``).
+CLI_MAY_IMPORT = ("maglevctl.api", "maglevctl.cli", "maglevctl._version", "maglevctl.domain.errors",
+                  "maglevctl.domain.text", "maglevctl.domain.format", "maglevctl.domain.documents",
+                  "maglevctl.io.certificate")
+
+
+def test_the_cli_reaches_the_library_only_through_the_api():
+    """The CLI translates: every stage, file and summary is behind maglevctl.api (type-only imports aside)."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "maglevctl" / "cli").glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                       and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+                       for n in ast.walk(node)}
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
+            if isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").startswith("maglevctl"):
+                names = [node.module] if node.module != "maglevctl" else [f"maglevctl.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names if a.name.startswith("maglevctl")]
+            else:
+                continue
+            found += [f"{path.name}:{node.lineno}: {n}" for n in names
+                      if not any(n == ok or n.startswith(ok + ".") for ok in CLI_MAY_IMPORT)]
+    assert found == []
