@@ -5,8 +5,8 @@ Usage (from the repository root)::
     .venv/bin/python benchmarks/bench_pipeline_stages.py [SPEC] [--out DIR]
 
 Runs :func:`maglevctl.cli.pipeline.pipeline_command` on SPEC (default: the
-rig, plants/triple_maglev.yaml) with each stage's command function wrapped by
-a timer.  CPU seconds count this process and its forked workers (the
+rig, plants/triple_maglev.yaml) with each stage's ``maglevctl.api.commands`` function wrapped
+by a timer.  CPU seconds count this process and its forked workers (the
 scenario plants, the per-delay searches), so on a loaded machine they say
 more than the wall time.  Printed per stage: wall [s], CPU [s] and the
 stage's share of the whole run's wall time (the ratio against the run, the
@@ -40,12 +40,7 @@ def main() -> None:
     args = ap.parse_args()
 
     t_import, c_import = time.perf_counter(), _cpu()
-    import maglevctl.cli.check as check
-    import maglevctl.cli.codegen as codegen
-    import maglevctl.cli.design_local as design_local
-    import maglevctl.cli.design_remote as design_remote
-    import maglevctl.cli.simulate as simulate
-    import maglevctl.cli.verify as verify
+    import maglevctl.api.commands as commands
     import maglevctl.report as report
     from maglevctl.cli import pipeline
 
@@ -64,10 +59,11 @@ def main() -> None:
 
         return wrapper
 
-    patches = [(check, "check_command", "check"), (design_local, "design_local_command", "design-local"),
-               (design_remote, "design_remote_command", "design-remote"),
-               (verify, "verify_command", "verify"), (codegen, "codegen_command", "codegen"),
-               (simulate, "simulate_command", "simulate"), (report, "write_report", "report")]
+    # the pipeline is composed of maglevctl.api.commands calls, looked up on the module at call time
+    patches = [(commands, "check", "check"), (commands, "design_local", "design-local"),
+               (commands, "design_remote", "design-remote"), (commands, "verify", "verify"),
+               (commands, "codegen", "codegen"), (commands, "simulate", "simulate"),
+               (report, "write_report", "report")]
     for mod, attr, name in patches:
         setattr(mod, attr, timed(name, getattr(mod, attr)))
     import maglevctl.remote.stage as remote_stage
