@@ -35,6 +35,28 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
+#: Speculative work (a search's look-ahead) runs side by side only while the 1-minute load
+#: average is below the cores plus this: the search's own two processes count in it, other
+#: jobs' do too, and on a machine already busy a guess that is thrown away only takes a core
+#: from useful work.
+SPECULATION_LOAD_MARGIN = 0.5
+
+
+def spare_workers(workers: int | None = None) -> int:
+    """Workers worth using for speculative work now: ``workers`` (default the cores), or 1 on a busy machine.
+
+    Busy: the 1-minute load average at or above the cores plus SPECULATION_LOAD_MARGIN.  What the
+    speculation computes never depends on this (its results are the serial ones), only how much of
+    it runs side by side.
+    """
+    w = default_workers() if workers is None else int(workers)
+    try:
+        load = os.getloadavg()[0]
+    except (OSError, AttributeError):  # no load average on this platform: do not speculate
+        return 1
+    return w if load < default_workers() + SPECULATION_LOAD_MARGIN else 1
+
+
 def fork_map(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
     """``[fn(x) for x in items]`` over ``workers`` processes (this one included).
 

@@ -32,7 +32,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from maglevctl.domain.design import Array
 from maglevctl.domain.errors import InfeasibleError
 from maglevctl.domain.lattice import RateLattice
-from maglevctl.domain.parallel import default_workers, fork_map
+from maglevctl.domain.parallel import default_workers, fork_map, spare_workers
 from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
 from maglevctl.remote.lmi import certified_decay
@@ -370,6 +370,9 @@ class DeployableResult:
     steps : list of (theta, feasible)
     n_solves : int
     solve_time_s : float
+    check_models : list of ScenarioModel
+        The scenario plants the gain was checked on (``checked`` of them), kept for the
+        Pareto table's robust share (:func:`maglevctl.remote.stage.deployable_tradeoff`).
     """
 
     F: Array
@@ -387,16 +390,62 @@ class DeployableResult:
     steps: list = field(default_factory=list)
     n_solves: int = 0
     solve_time_s: float = 0.0
+    check_models: list = field(default_factory=list, repr=False, compare=False)
 
 
-def _try(models, D, theta, T, req, steps) -> tuple[Array, Array] | None:
+def _attempt(models, D, theta, T, req) -> tuple[Array, Array] | None:
+    """One search probe: the solve at ``theta`` and its independent check; (F, X) if both pass."""
     got = solve_at_rate(models, D, theta, T, req, decide=True)
     ok = False
     if got is not None:
         F, X, t, _status = got
         ok = t > 0 and passes(check_design(models, F, X, theta, T, req, D))
-    steps.append((float(theta), bool(ok)))
     return (got[0], got[1]) if ok else None
+
+
+def _try(models, D, theta, T, req, steps) -> tuple[Array, Array] | None:
+    got = _attempt(models, D, theta, T, req)
+    steps.append((float(theta), got is not None))
+    return got
+
+
+class _Probes:
+    """The search's probes on one design set, some solved ahead in parallel.
+
+    A probe is a pure function of (design set, scaling, rate, requirements), so a
+    probe solved ahead of its turn in a forked worker
+    (:func:`maglevctl.domain.parallel.fork_map`) gives what the serial search would
+    get at its turn, bit for bit.  :meth:`ahead` solves the rates the search asks
+    next and a guess of the one after it side by side; :meth:`__call__` takes a
+    rate's answer (solving it if it was not solved ahead) and records it in
+    ``steps`` in the search's own order, so ``steps`` and ``n_solves`` count the
+    probes the search used, as without the look-ahead.  A guess that was not
+    asked for costs CPU only, and none is made while the machine has no core to
+    spare (:func:`maglevctl.domain.parallel.spare_workers`).
+    """
+
+    def __init__(self, models, D, T, req, steps: list, workers: int):
+        self.models, self.D, self.T, self.req, self.steps = models, D, T, req, steps
+        self.workers = workers
+        self.known: dict[float, tuple[Array, Array] | None] = {}
+
+    def ahead(self, *thetas: float | None) -> None:
+        want = []
+        for th in thetas:
+            if th is not None and th not in self.known and th not in want:
+                want.append(th)
+        w = spare_workers(self.workers) if self.workers > 1 else 1
+        want = want[:w]
+        if len(want) < 2:
+            return  # nothing to run side by side (or no core to spare): the serial probe at its turn
+        got = fork_map(lambda th: _attempt(self.models, self.D, th, self.T, self.req), want, w)
+        self.known.update(zip(want, got))
+
+    def __call__(self, theta: float) -> tuple[Array, Array] | None:
+        got = self.known.pop(theta) if theta in self.known else _attempt(self.models, self.D, theta, self.T,
+                                                                         self.req)
+        self.steps.append((float(theta), got is not None))
+        return got
 
 
 #: A check of the designed gain on one scenario plant outside the design set:
@@ -469,7 +518,7 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
                       theta_hi: float, *, theta_lo: float = 0.0, theta_floor: float | None = None,
                       tol: float = 2.0, rounds: int = 3,
                       D: Array | None = None, scenario_check: ScenarioCheck | None = None,
-                      workers: int | None = None) -> DeployableResult:
+                      workers: int | None = None, lookahead: bool = True) -> DeployableResult:
     """Largest theta in [theta_floor, theta_hi] whose gain meets ``req`` on a scenario set found by constraint generation.
 
     Each round's search starts at the previous round's rate, else at
@@ -485,6 +534,9 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     ``common_x`` of the result counts the check plants on which the design's
     own certificates hold as well.  The check plants are split over ``workers``
     processes (default: the machine's cores; :func:`maglevctl.domain.parallel.fork_map`).
+    With ``lookahead`` (and more than one worker) the search solves the rate it asks
+    next side by side with its guess of the one after (:class:`_Probes`): the same
+    probes, answers and result as without it, in less wall time where a core is free.
 
     Raises
     ------
@@ -504,14 +556,24 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     best = None
     r = 0
     failures: list[str] = []
+    def after(base_: float, h_: float, failed_: float) -> float | None:
+        """The bisection's next probe on (base_, h_), or None if it ends or the rate fails unsolved."""
+        if not h_ - base_ > tol:
+            return None
+        m_ = L.mid(base_, h_)
+        return m_ if m_ < failed_ else None
+
     for r in range(1, rounds + 2):
         lo, lo_sol = None, None
         h = hi
         failed = np.inf  # the lowest rate known to fail on this round's set
+        probe = _Probes(models, D, T, req, steps, workers if lookahead else 1)
         # most solves are spent near the previous answer: probe it first
         start = best[0] if best is not None else None
         if start is not None:
-            got = _try(models, D, start, T, req, steps)
+            # side by side with the start: the first mid of the search from theta_lo, asked next if the start fails
+            probe.ahead(start, after(theta_lo, h, start))
+            got = probe(start)
             if got is not None:
                 lo, lo_sol = start, got
             else:
@@ -523,14 +585,19 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
         while True:
             while h - base > tol:
                 mid = L.mid(base, h)
-                got = _try(models, D, mid, T, req, steps) if mid < failed else None
+                if mid < failed:
+                    # side by side with mid: the probe after it if mid passes, else (at the last level above)
+                    # the one after it if mid fails; a wrong guess costs CPU only
+                    nxt = after(mid, h, failed)
+                    probe.ahead(mid, nxt if nxt is not None else after(base, mid, failed))
+                got = probe(mid) if mid < failed else None
                 if got is not None:
                     base, lo, lo_sol = mid, mid, got
                 else:
                     h = mid
             if lo is not None:
                 break
-            got = _try(models, D, base, T, req, steps)
+            got = probe(base)
             if got is not None:
                 lo, lo_sol = base, got
                 theta_lo = min(theta_lo, base)
@@ -568,4 +635,4 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
     return DeployableResult(F=F, X=X, theta=float(theta), theta_certified=float(theta_cert), gamma=float(gamma),
                             amplitude_margin=float(amp), requirements=req, models=models, rounds=r,
                             checked=len(check_models), failures=failures, common_x=int(common), steps=steps, n_solves=len(steps),
-                            solve_time_s=time.perf_counter() - t_start)
+                            solve_time_s=time.perf_counter() - t_start, check_models=list(check_models))
