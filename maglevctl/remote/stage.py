@@ -17,7 +17,7 @@ from maglevctl.domain.design import KalmanGains, RemoteController
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.limits import check_design_estimate, design_time_estimate
 from maglevctl.domain.linalg import frequency_peak
-from maglevctl.domain.parallel import default_workers, fork_map
+from maglevctl.domain.parallel import default_workers, fork_map, spare_workers
 from maglevctl.lifted.prediction import static_prediction
 from maglevctl.lifted.stability import PRODUCT_LENGTHS, product_norm_bound, switching_stability
 from maglevctl.network.grid import design_grid
@@ -398,18 +398,34 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
         return []
     opts = spec.remote_design
     scen = list(axis_corners(spec)) + sample_scenarios(spec, opts.robust_samples, opts.robust_seed)
-    checks = None  # the scenario plants, built on the first rate that has a gain to check
+    # The scenario plants: the deployable search's own check set (the same spec, local loop, variant
+    # and delays), else built on the first rate that has a gain to check.
+    checks = list(dep.check_models) if dep.check_models else None
+
+    def gain_at(theta: float):
+        got = dp.solve_at_rate(dep.models, D, theta, T, relaxed)
+        ok = got is not None and got[2] > 0 and dp.passes(dp.check_design(dep.models, got[0], got[1], theta, T,
+                                                                        relaxed, D))
+        return (got[0], got[1]) if ok else None
+
+    thetas = [float(th) for th in np.linspace(dep.theta, hi, points)]
+    gains: dict[float, tuple | None] = {}
     rows = []
     failed = False
-    for theta in np.linspace(dep.theta, hi, points):
-        row: dict = {"theta": float(theta), "gamma_m": None, "gain_norm": None, "static_load_offset_m": None,
+    for i, theta in enumerate(thetas):
+        row: dict = {"theta": theta, "gamma_m": None, "gain_norm": None, "static_load_offset_m": None,
                      "amplitude_margin": None, "robust_share": None, "solved": not failed}
         if failed:
             rows.append(row)
             continue
-        got = dp.solve_at_rate(dep.models, D, float(theta), T, relaxed)
-        failed = not (got is not None and got[2] > 0
-                      and dp.passes(dp.check_design(dep.models, got[0], got[1], float(theta), T, relaxed, D)))
+        if theta not in gains:
+            # Each rate's solve is independent of the others': the next ones run side by side where a
+            # core is free (the table is the same; a solve above the first failure is only thrown away).
+            w = spare_workers()
+            batch = thetas[i:i + w]
+            gains.update(zip(batch, fork_map(gain_at, batch, w) if len(batch) > 1 else [gain_at(theta)]))
+        got = gains[theta]
+        failed = got is None
         if not failed:
             F, X = got[0], got[1]
             row["gamma_m"] = max(dp.brl_gamma(m, d, X, F) for m in dep.models for d in m.A)
