@@ -46,6 +46,11 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve, eigh
 
 from maglevctl.remote.lmi_kernels import svec_xx
 
+try:  # numpy's batched Cholesky gufunc: a failed factor comes back as NaNs instead of an exception
+    from numpy.linalg import _umath_linalg
+except ImportError:  # pragma: no cover - another numpy layout: one factorisation at a time
+    _umath_linalg = None
+
 #: Print one line per iteration (development aid).
 _TRACE = False
 
@@ -151,6 +156,67 @@ def _factor_schur(H: np.ndarray):
     w, U = eigh(H)
     w = np.maximum(w, SCHUR_SHIFT * max(w[-1], 1.0))
     return None, w, U
+
+
+#: The shift that proves a matrix cannot hold the smallest eigenvalue (:func:`_min_eigenvalue`), relative
+#: to its Frobenius norm: far above the backward error of a Cholesky factorisation (~k^2 eps, 3e-13 at
+#: k = 52), so a factorisation that succeeds proves it whatever the rounding.
+EIG_PROOF_SHIFT = 1e-9
+
+
+def _cholesky_ok(a: np.ndarray) -> np.ndarray:
+    """Per matrix of the stack a (b, k, k): whether its Cholesky factorisation succeeds (no exception)."""
+    if _umath_linalg is not None:
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore", under="ignore"):
+            L = _umath_linalg.cholesky_lo(a, signature="d->d")
+        return ~np.isnan(L).any(axis=(1, 2))
+    ok = np.ones(len(a), dtype=bool)
+    for i, m in enumerate(a):
+        try:
+            np.linalg.cholesky(m)
+        except np.linalg.LinAlgError:
+            ok[i] = False
+    return ok
+
+
+def _min_eigenvalue(stacks: list[np.ndarray]) -> float:
+    """``min(0, smallest eigenvalue of every matrix of every stack)``, bit for bit as eigvalsh of every stack gives it.
+
+    Only the matrices that can hold the minimum are decomposed.  A candidate (the matrix with the most
+    negative diagonal entry, an upper bound of its smallest eigenvalue) is decomposed first, giving
+    tau = min(0, its smallest eigenvalue); a matrix Y for which ``Y - (tau + delta) I`` has a Cholesky
+    factor (delta = EIG_PROOF_SHIFT times its norm and |tau|) has every eigenvalue above tau and is left
+    out; the others are decomposed.  LAPACK decomposes each matrix of a stack on its own, so a matrix
+    gets the same eigenvalues in a sub-stack as in the whole one; a step-length rule needs only this
+    minimum, and about a tenth of the cost of the eigenvalues of every matrix.
+    """
+    emin = 0.0
+    flat, cand, best = [], None, np.inf
+    for Y in stacks:
+        Yf = Y.reshape(-1, Y.shape[-2], Y.shape[-1])
+        if not np.isfinite(Yf).all():  # as before: the whole stack's eigenvalues (nan is no minimum)
+            emin = min(emin, float(np.min(np.linalg.eigvalsh(Yf)[..., 0])))
+            continue
+        flat.append(Yf)
+        dmin = np.diagonal(Yf, axis1=1, axis2=2).min(axis=1)
+        j = int(np.argmin(dmin))
+        if dmin[j] < best:
+            best, cand = float(dmin[j]), (len(flat) - 1, j)
+    if cand is None:
+        return emin
+    e1 = float(np.linalg.eigvalsh(flat[cand[0]][cand[1]:cand[1] + 1])[0, 0])
+    tau = min(0.0, e1)
+    emin = min(emin, tau)
+    for i, Yf in enumerate(flat):
+        k = Yf.shape[-1]
+        delta = EIG_PROOF_SHIFT * (np.sqrt(np.einsum("bij,bij->b", Yf, Yf)) + abs(tau))
+        shifted = Yf - (tau + delta)[:, None, None] * np.eye(k)
+        need = ~_cholesky_ok(shifted)
+        if i == cand[0]:
+            need[cand[1]] = False
+        if need.any():
+            emin = min(emin, float(np.min(np.linalg.eigvalsh(Yf[need])[..., 0])))
+    return emin
 
 
 def _jordan_inv(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -467,14 +533,13 @@ class MarginSDP(_XMVariables):
                 return dx, dS, sh, zh
 
             def maxstep(sh, zh):
-                amax = np.inf
+                # min over the blocks of -1/e (e < 0 their smallest eigenvalues) is -1/(min e): -1/e rises with e
+                Ys = []
                 for lv, s_, z_ in zip(ls, sh, zh):
                     r = 1.0 / np.sqrt(lv)
-                    for y in (s_, z_):
-                        e = np.linalg.eigvalsh(r[:, None] * (0.5 * (y + y.T)) * r[None, :])[0]
-                        if e < 0:
-                            amax = min(amax, -1.0 / e)
-                return amax
+                    Ys += [(r[:, None] * (0.5 * (y + y.T)) * r[None, :])[None] for y in (s_, z_)]
+                emin = _min_eigenvalue(Ys)
+                return -1.0 / emin if emin < 0 else np.inf
 
             # predictor
             qa = [-np.diag(lv) for lv in ls]
@@ -809,11 +874,11 @@ class BlockSDP(_XMVariables):
                 return dx, sh, zh
 
             def maxstep(sh, zh):
-                emin = 0.0
+                Ys = []
                 for lv, s_, z_ in zip(ls, sh, zh):
                     r = 1.0 / np.sqrt(lv)
-                    Y = r[None, :, :, None] * _sym(np.stack([s_, z_])) * r[None, :, None, :]
-                    emin = min(emin, float(np.min(np.linalg.eigvalsh(Y)[..., 0])))
+                    Ys.append(r[None, :, :, None] * _sym(np.stack([s_, z_])) * r[None, :, None, :])
+                emin = _min_eigenvalue(Ys)
                 return np.inf if emin >= 0 else -1.0 / emin
 
             lams = [g.eye(lv) for g, lv in zip(groups, ls)]
