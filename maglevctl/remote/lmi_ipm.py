@@ -722,14 +722,17 @@ class BlockSDP(_XMVariables):
         term pairs is one matrix product over all groups.
         """
         A1, B1, A2, B2 = [], [], [], []
+        same = sv is sw  # a diagonal block of H (X-X, M-M): V P_w is V P_v and Q_w' V P_v is Q_v' V P_w
         for V, (Pv, Qv, nq), (Pw, Qw, nr) in zip(Vs, sv, sw):
             if nq == 0 or nr == 0:
                 continue
             G = V.shape[0]
-            VPv, VPw, VQw = V @ Pv, V @ Pw, V @ Qw
+            VPv, VQw = V @ Pv, V @ Qw
+            VPw = VPv if same else V @ Pw
             QvT, QwT, PwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2), np.swapaxes(Pw, 1, 2)
-            QvVPw = (QvT @ VPw).reshape(G, nq, cv, nr, rw)
-            QwVPv = (QwT @ VPv).reshape(G, nr, cw, nq, rv)
+            QvVPw_ = QvT @ VPw
+            QvVPw = QvVPw_.reshape(G, nq, cv, nr, rw)
+            QwVPv = (QvVPw_ if same else QwT @ VPv).reshape(G, nr, cw, nq, rv)
             QvVQw = (QvT @ VQw).reshape(G, nq, cv, nr, cw)
             PwVPv = (PwT @ VPv).reshape(G, nr, rw, nq, rv)
             A1.append(QvVPw.transpose(2, 4, 0, 1, 3).reshape(cv * rw, G * nq * nr))
