@@ -8,7 +8,8 @@ Builds the inputs of :func:`maglevctl.remote.deployable.design_deployable` the w
 ``design-remote`` does (``run_design_remote`` with the search stopped at that call),
 then runs the search ``K`` times each way, alternating: ``lookahead=False`` (one
 probe at a time, the serial search) and ``lookahead=True`` (the next probe and a
-guess of the one after solved side by side in forked workers).  Prints wall and
+guess of the one after solved side by side in forked workers, where the load average
+leaves a core free, or always with ``--force``).  Prints wall and
 CPU seconds (this process and its reaped workers) of each, their ratios, the
 load average, and whether the two give the same result bit for bit (F, X, theta,
 the probes).  Nothing is written into the tests.
@@ -44,6 +45,8 @@ def main() -> None:
     ap.add_argument("spec", nargs="?", default=str(ROOT / "plants" / "triple_maglev.yaml"))
     ap.add_argument("--integral", action="store_true")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--force", action="store_true",
+                    help="look ahead whatever the load average (the library does so only with a core to spare)")
     args = ap.parse_args()
 
     from maglevctl.domain.spec import load_spec_file
@@ -52,6 +55,8 @@ def main() -> None:
     from maglevctl.remote import deployable as dp
     from maglevctl.remote import stage as st
 
+    if args.force:
+        dp.spare_workers = lambda workers=None: workers or os.cpu_count() or 1
     loaded = load_spec_file(Path(args.spec))
     base = run_design_local(loaded).design
     captured: dict = {}
