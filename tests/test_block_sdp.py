@@ -111,3 +111,20 @@ def test_optimum_matches_cvxpy_clarabel(problem):
     for b in blocks:
         S = _definition(b, ours.X, ours.M, ours.t if b.margin else 0.0)
         assert np.linalg.eigvalsh(S)[0] > -1e-9 * max(1.0, np.abs(S).max())
+
+
+def test_the_step_rules_minimum_eigenvalue_is_eigvalsh_s_bit_for_bit():
+    """lmi_ipm._min_eigenvalue (most matrices proven above a candidate by Cholesky) against eigvalsh of everything."""
+    from maglevctl.remote.lmi_ipm import _min_eigenvalue
+
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        stacks = []
+        for k, g in ((7, 5), (12, 3), (3, 9)):
+            A = rng.standard_normal((2, g, k, k))
+            Y = 0.5 * (A + np.swapaxes(A, -1, -2)) * rng.uniform(0.01, 3.0) + rng.uniform(-1.0, 6.0) * np.eye(k)
+            stacks.append(Y)
+        expect = min(0.0, min(float(np.min(np.linalg.eigvalsh(Y)[..., 0])) for Y in stacks))
+        assert _min_eigenvalue(stacks) == expect  # exactly
+    pd = [np.broadcast_to(np.eye(4), (2, 3, 4, 4)).copy()]
+    assert _min_eigenvalue(pd) == 0.0

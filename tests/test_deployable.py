@@ -166,3 +166,22 @@ def test_physical_process_noise_leaves_the_sent_reference_unestimated(triple_spe
     ours, theirs = error_decay(fam.A_star, kal.C, kal.L), error_decay(fam.A_star, paper.C, paper.L)
     assert max(ours.values()) - min(ours.values()) < 1e-9
     assert max(ours.values()) < max(theirs.values())
+
+
+def test_the_search_look_ahead_gives_the_serial_search_bit_for_bit(toy, monkeypatch):
+    """Probes solved ahead in forked workers (a core to spare or not) change nothing: same probes, same gain."""
+    from dataclasses import replace
+
+    model, req, _, _ = toy
+    rng = np.random.default_rng(11)
+    checks = [replace(model, A={d: a + 0.03 * rng.standard_normal(a.shape) for d, a in model.A.items()})
+              for _ in range(6)]
+    kw = dict(theta_lo=0.0, tol=2.0, rounds=2, D=np.ones(4), workers=2)
+    serial = dp.design_deployable(model, checks, 0.02, req, 40.0, lookahead=False, **kw)
+    monkeypatch.setattr(dp, "spare_workers", lambda workers=None: 2)  # look ahead whatever the load
+    ahead = dp.design_deployable(model, checks, 0.02, req, 40.0, lookahead=True, **kw)
+    assert ahead.steps == serial.steps and ahead.n_solves == serial.n_solves
+    assert ahead.theta == serial.theta and ahead.rounds == serial.rounds
+    np.testing.assert_array_equal(ahead.F, serial.F)
+    np.testing.assert_array_equal(ahead.X, serial.X)
+    assert len(serial.steps) >= 3  # a bisection, not a single probe

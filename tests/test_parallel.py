@@ -59,3 +59,14 @@ def test_a_daemonic_process_runs_the_map_itself():
     got = q.get(timeout=30)
     p.join(timeout=30)
     assert got == [2, 4, 6] and p.exitcode == 0
+
+
+def test_speculative_work_runs_side_by_side_only_with_a_core_to_spare(monkeypatch):
+    from maglevctl.domain import parallel
+
+    cores = parallel.default_workers()
+    monkeypatch.setattr(parallel.os, "getloadavg", lambda: (cores + 3.0, 0.0, 0.0))
+    assert parallel.spare_workers(4) == 1
+    monkeypatch.setattr(parallel.os, "getloadavg", lambda: (0.2, 0.0, 0.0))
+    assert parallel.spare_workers(4) == 4
+    assert parallel.spare_workers() == cores

@@ -438,8 +438,15 @@ class _Probes:
         want = want[:w]
         if len(want) < 2:
             return  # nothing to run side by side (or no core to spare): the serial probe at its turn
-        got = fork_map(lambda th: _attempt(self.models, self.D, th, self.T, self.req), want, w)
-        self.known.update(zip(want, got))
+        def guarded(th):  # a probe the serial search might never ask must not raise where it would not
+            try:
+                return True, _attempt(self.models, self.D, th, self.T, self.req)
+            except Exception:  # noqa: BLE001 - solved again at its turn, raising there if it is asked
+                return False, None
+
+        for th, (ok, got) in zip(want, fork_map(guarded, want, w)):
+            if ok:
+                self.known[th] = got
 
     def __call__(self, theta: float) -> tuple[Array, Array] | None:
         got = self.known.pop(theta) if theta in self.known else _attempt(self.models, self.D, theta, self.T,

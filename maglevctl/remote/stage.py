@@ -408,6 +408,12 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
                                                                         relaxed, D))
         return (got[0], got[1]) if ok else None
 
+    def guarded_gain_at(theta: float):
+        try:
+            return True, gain_at(theta)
+        except Exception:  # noqa: BLE001
+            return False, None
+
     thetas = [float(th) for th in np.linspace(dep.theta, hi, points)]
     gains: dict[float, tuple | None] = {}
     rows = []
@@ -420,11 +426,14 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
             continue
         if theta not in gains:
             # Each rate's solve is independent of the others': the next ones run side by side where a
-            # core is free (the table is the same; a solve above the first failure is only thrown away).
+            # core is free (the table is the same; a solve above the first failure is only thrown away,
+            # and one that raises is solved again at its turn, raising there only if it is reached).
             w = spare_workers()
             batch = thetas[i:i + w]
-            gains.update(zip(batch, fork_map(gain_at, batch, w) if len(batch) > 1 else [gain_at(theta)]))
-        got = gains[theta]
+            if len(batch) > 1:
+                got_ = fork_map(lambda th: (True, gain_at(th)) if th == theta else guarded_gain_at(th), batch, w)
+                gains.update((th, val) for th, (ok, val) in zip(batch, got_) if ok)
+        got = gains.pop(theta) if theta in gains else gain_at(theta)
         failed = got is None
         if not failed:
             F, X = got[0], got[1]
