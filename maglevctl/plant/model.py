@@ -14,12 +14,16 @@ destabilising magnetic stiffness).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
 from maglevctl.domain.spec.model import Actuator, PlantSpec
+
+if TYPE_CHECKING:  # annotations only: python-control is imported where a system is built
+    import control
 
 #: Standard gravity [m/s^2], for load disturbances.
 GRAVITY = 9.80665

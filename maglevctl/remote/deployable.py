@@ -37,7 +37,7 @@ from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
 from maglevctl.remote.lmi import certified_decay
 
-__all__ = ["Requirements", "DeployableGain", "check_design", "solve_deployable", "state_scaling",
+__all__ = ["Requirements", "DeployableGain", "check_design", "state_scaling",
            "brl_gamma", "block_matrices"]
 
 #: The deployable search's rates are multiples of deployable_tolerance / 16
