@@ -124,3 +124,22 @@ def test_the_monte_carlo_draws_k3_after_the_mass_from_each_runs_stream(rig_k3):
         xi = np.clip(xi, -FACTOR_CLIP_SIGMAS, FACTOR_CLIP_SIGMAS)
         np.testing.assert_allclose(factors["K3"][:, col], 1.0 + K3_SPREAD * xi[5 * n + 1:], rtol=0, atol=1e-15)
         assert factors["mass"][col] == pytest.approx(1.0 + spec.uncertainty.mass * xi[5 * n], abs=1e-15)
+
+
+def test_the_performance_output_reads_the_physical_gaps_whatever_the_sensor_gain(rig_k3):
+    """The gaps in metres do not depend on the sensor's calibration: a scenario's C_z (design-remote's
+    scenario model) and verify's rebuilt one equal the nominal plant's, though its C* carries other K3s."""
+    from maglevctl.certify.deployed import performance_output
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
+    from maglevctl.remote.scenario_models import scenario_model
+
+    spec, design = rig_k3
+    sc = sample_scenarios(spec, 1, 11)[0]
+    nominal = scenario_model(spec, design.local, False)
+    moved = scenario_model(spec, design.local, False, sc)
+    np.testing.assert_allclose(moved.C_z, nominal.C_z, rtol=1e-12, atol=0)
+    fam = simulate_lifted(perturbed_spec(spec, sc), design.local, design.remote.delays)
+    assert not np.allclose(fam.C_star, simulate_lifted(spec, design.local, design.remote.delays).C_star)
+    Cz, _ = performance_output(perturbed_spec(spec, sc), fam, nominal.C_z.shape[1], 1)
+    np.testing.assert_allclose(Cz, nominal.C_z, rtol=1e-12, atol=0)

@@ -445,7 +445,9 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
         sfam = _scenario_family(spec, design, sc, sorted(A))
         As, Bs = sfam.pairs(_gain_map(r))
         Es = _with_scenario_load(r, E, sfam)
-        scen[sc.name] = min(_brl_float(As[d] - Bs[d] @ r.F, r.X, Es, Cz, D, gamma) for d in sorted(As))
+        # the scenario's own gaps: its C* carries its sensor gains, so divide by them (K3 with a spread)
+        Cz_s, _ = performance_output(perturbed_spec(spec, sc), sfam, E.shape[0], E.shape[1])
+        scen[sc.name] = min(_brl_float(As[d] - Bs[d] @ r.F, r.X, Es, Cz_s, D, gamma) for d in sorted(As))
         if not scen[sc.name] > SCENARIO_LMI_MARGIN:
             problems.append(f"bounded-real matrix fails on design scenario {sc.name} (min rel eig {scen[sc.name]:.3g})")
     return CheckResult(

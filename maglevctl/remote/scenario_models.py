@@ -159,7 +159,7 @@ def scenario_model(spec: PlantSpec, local: Sequence[LocalController], integral: 
     E0 = load_input_chi(pspec, n_chi)
     Ew = np.zeros((n_xi, 1))
     Ew[:n_chi] = sum(np.linalg.matrix_power(A0, j) for j in range(N)) @ E0
-    K3 = np.array([a.K3 for a in spec.actuators])
+    K3 = np.array([a.K3 for a in pspec.actuators])  # the scenario's sensor gains: C_z reads the physical gaps
     C_z = np.zeros((n, n_xi))
     C_z[:, :n_psi] = fam.C_star / K3[:, None]
     Kc, Dc = controller_output_map(C0, local, loop.n_plant)
