@@ -66,9 +66,10 @@ def main() -> None:
                (report, "write_report", "report")]
     for mod, attr, name in patches:
         setattr(mod, attr, timed(name, getattr(mod, attr)))
-    import maglevctl.remote.stage as remote_stage
+    import maglevctl.api.stages as api_stages
 
-    remote_stage.rate_tradeoff = timed("design-remote: Pareto table", remote_stage.rate_tradeoff)
+    # api.stages.tradeoff calls the rate_tradeoff it imported from remote.stage: patched where it is looked up
+    api_stages.rate_tradeoff = timed("design-remote: Pareto table", api_stages.rate_tradeoff)
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp) / "build"
