@@ -48,7 +48,7 @@ def main(argv: list[str]) -> None:
     rows = []
     for name, design in _designs(argv):
         # warm the imports and the runtime probe once, outside the timings
-        robust_proof._build_loop(spec, design, sorted(design.remote.A_star))
+        robust_proof.build_loop(spec, design, sorted(design.remote.A_star))
         t0 = time.perf_counter()
         deployed.robust_check(spec, design)
         t_sampled = time.perf_counter() - t0

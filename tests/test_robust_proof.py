@@ -49,22 +49,29 @@ def _growth(spec, design, scenario, sequence, periods: int = 400) -> float:
     return float((norms[-1] / norms[half - 1]) ** (1.0 / (periods - half)))
 
 
-def test_deployed_loop_is_the_runtime_on_the_rebuilt_perturbed_plant(rig):
-    """M(d; p) of the proof equals the runtime controller closed around the fast-rate rebuild of the plant."""
+def _assert_deployed_loop_is_the_runtime(spec, design, scenario) -> None:
+    """M(d; p) of the proof at the scenario equals the runtime controller closed around the fast-rate
+    rebuild of the perturbed plant, for every delay."""
     from maglevctl.certify import robust_proof
     from maglevctl.certify.deployed import _drop_inert, runtime_joint_loops
     from maglevctl.certify.rebuild import simulate_lifted
-    from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
+    from maglevctl.plant.uncertainty import perturbed_spec
 
-    spec, design = rig
-    loop = robust_proof._build_loop(spec, design, design.remote.delays)
-    sc = sample_scenarios(spec, 1, 11)[0]
-    fam = simulate_lifted(perturbed_spec(spec, sc), design.local, design.remote.delays)
+    loop = robust_proof.build_loop(spec, design, design.remote.delays)
+    fam = simulate_lifted(perturbed_spec(spec, scenario), design.local, design.remote.delays)
     ref, fields, sizes = runtime_joint_loops(design.remote, design.kalman, fam.A_star, fam.B_star, fam.C_star)
     ref, _, _, _ = _drop_inert(ref, fields, sizes, fam.n_psi)
-    got = robust_proof.deployed_loops(loop, sc.as_vector())
+    got = robust_proof.deployed_loops(loop, scenario.as_vector())
     for d in design.remote.delays:
         np.testing.assert_allclose(got[d], ref[d], rtol=0, atol=1e-9 * np.max(np.abs(ref[d])))
+
+
+def test_deployed_loop_is_the_runtime_on_the_rebuilt_perturbed_plant(rig):
+    """M(d; p) of the proof equals the runtime controller closed around the fast-rate rebuild of the plant."""
+    from maglevctl.plant.uncertainty import sample_scenarios
+
+    spec, design = rig
+    _assert_deployed_loop_is_the_runtime(spec, design, sample_scenarios(spec, 1, 11)[0])
 
 
 def test_counterexample_just_above_k_unstable_grows_in_simulation(rig):
@@ -94,7 +101,7 @@ def test_proven_box_holds_at_its_vertices(rig):
 
     spec, design = rig
     m = robust_proof.robust_margin(spec, design)
-    loop = robust_proof._build_loop(spec, design, design.remote.delays)
+    loop = robust_proof.build_loop(spec, design, design.remote.delays)
     rng = np.random.default_rng(3)
     seqs = robust_proof._sequences(loop.delays, 3)
     for _ in range(4):
@@ -116,7 +123,7 @@ def test_fragile_gain_fails_the_gate(rig):
 
     def nominal_growth(a):
         d = scaled(a)
-        loop = robust_proof._build_loop(spec, d, d.remote.delays)
+        loop = robust_proof.build_loop(spec, d, d.remote.delays)
         return robust_proof._worst_growth(robust_proof.deployed_loops(loop, np.ones(16)),
                                           robust_proof._sequences(loop.delays, 2))[0]
 
@@ -183,7 +190,7 @@ def test_ball_enclosure_contains_the_plants_of_its_box(rig):
     from maglevctl.certify import robust_proof
 
     spec, design = rig
-    loop = robust_proof._build_loop(spec, design, design.remote.delays)
+    loop = robust_proof.build_loop(spec, design, design.remote.delays)
     rng = np.random.default_rng(5)
     lo, hi = -0.5 * np.ones(16), 0.3 * np.ones(16)
     AN, S_prev, S_new = robust_proof._enclosed_lifting(loop, lo, hi)

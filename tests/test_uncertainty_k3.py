@@ -14,6 +14,7 @@ import yaml
 
 from maglevctl.io.design_h5 import read_design
 from tests.conftest import PLANTS
+from tests.test_robust_proof import _assert_deployed_loop_is_the_runtime, _growth
 
 K3_SPREAD = 0.05
 
@@ -65,28 +66,17 @@ def test_a_k3_spread_moves_the_sensor_gains_and_leaves_the_other_draws_as_they_w
 
 
 def test_deployed_loop_with_a_k3_spread_is_the_runtime_on_the_rebuilt_plant(rig_k3):
-    from maglevctl.certify import robust_proof
-    from maglevctl.certify.deployed import _drop_inert, runtime_joint_loops
-    from maglevctl.certify.rebuild import simulate_lifted
-    from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
+    from maglevctl.plant.uncertainty import sample_scenarios
 
     spec, design = rig_k3
-    loop = robust_proof.build_loop(spec, design, design.remote.delays)
     sc = sample_scenarios(spec, 1, 11)[0]
     assert np.any(np.abs(sc.factors["K3"] - 1.0) > 0.01)
-    fam = simulate_lifted(perturbed_spec(spec, sc), design.local, design.remote.delays)
-    ref, fields, sizes = runtime_joint_loops(design.remote, design.kalman, fam.A_star, fam.B_star, fam.C_star)
-    ref, _, _, _ = _drop_inert(ref, fields, sizes, fam.n_psi)
-    got = robust_proof.deployed_loops(loop, sc.as_vector())
-    for d in design.remote.delays:
-        np.testing.assert_allclose(got[d], ref[d], rtol=0, atol=1e-9 * np.max(np.abs(ref[d])))
+    _assert_deployed_loop_is_the_runtime(spec, design, sc)
 
 
 def test_the_bracket_moves_k3_and_its_counterexample_grows_in_simulation(rig_k3):
-    from maglevctl.certify.rebuild import simulate_lifted
     from maglevctl.certify.robust_proof import robust_margin
-    from maglevctl.domain.controllers import RemoteControllerState
-    from maglevctl.plant.uncertainty import perturbed_spec, scenario_from_vector, vector_labels
+    from maglevctl.plant.uncertainty import scenario_from_vector, vector_labels
 
     spec, design = rig_k3
     m = robust_margin(spec, design)
@@ -95,17 +85,7 @@ def test_the_bracket_moves_k3_and_its_counterexample_grows_in_simulation(rig_k3)
     v = np.array([m.unstable_factors[lab] for lab in vector_labels(spec)])
     # just beyond the counterexample (its deviations stretched by 3 %), by brute force
     sc = scenario_from_vector(spec, 1.0 + 1.03 * (v - 1.0), "beyond")
-    fam = simulate_lifted(perturbed_spec(spec, sc), design.local, design.remote.delays)
-    st = RemoteControllerState(design.remote, design.kalman)
-    psi = np.random.default_rng(7).standard_normal(fam.n_psi) * 1e-3
-    seq = m.unstable_sequence
-    norms = []
-    for k in range(400):
-        d = seq[k % len(seq)]
-        psi = fam.A_star[d] @ psi + fam.B_star[d] @ st.r_prev
-        st.step(fam.C_star @ psi, d)
-        norms.append(np.linalg.norm(np.concatenate([psi, st.psi_hat])))
-    assert (norms[-1] / norms[199]) ** (1.0 / 200) > 1.0
+    assert _growth(spec, design, sc, m.unstable_sequence) > 1.0
 
 
 def test_the_monte_carlo_draws_k3_after_the_mass_from_each_runs_stream(rig_k3):

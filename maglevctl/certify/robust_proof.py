@@ -276,11 +276,6 @@ def _runtime_maps(design: Design, delays: Sequence[int], n_psi: int, n_y: int
 
 def build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
     """The deployed loop's fixed parts (everything that does not move with the parameters)."""
-    return _build_loop(spec, design, delays)
-
-
-def _build_loop(spec: PlantSpec, design: Design, delays: Sequence[int]) -> _Loop:
-
     box = _parameter_box(spec)
     Ac, Bc, Cc, Dc = _local_blocks(design)
     C = np.asarray(platform_matrices(spec).C, dtype=float)
@@ -848,7 +843,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
     old = ctx.prec
     ctx.prec = ARB_PREC
     try:
-        loop = _build_loop(spec, design, delays)
+        loop = build_loop(spec, design, delays)
         M = deployed_loops(loop, np.ones(len(box.sigma)))
         vacuous = vacuous_reason(spec)
         nominal_stable = _worst_growth(M, _sequences(loop.delays, 2))[0] < 1.0
