@@ -464,24 +464,15 @@ def _items(text: str, option: str, kind: str) -> list[str]:
     return parts
 
 
-def _int_list(text: str | None, option: str) -> tuple[int, ...] | None:
+def _number_list(text: str | None, option: str, cast: Callable[[str], Any], kind: str) -> tuple[Any, ...] | None:
+    """The option's comma-separated ``kind`` ("integers", "numbers") as ``cast`` makes them; None if not given."""
     if text is None:
         return None
-    parts = _items(text, option, "integers")
+    parts = _items(text, option, kind)
     try:
-        return tuple(int(part) for part in parts)
+        return tuple(cast(part) for part in parts)
     except ValueError:
-        raise SpecError(f"expected comma-separated integers (got {text!r})", path=option) from None
-
-
-def _float_list(text: str | None, option: str) -> tuple[float, ...] | None:
-    if text is None:
-        return None
-    parts = _items(text, option, "numbers")
-    try:
-        return tuple(float(part) for part in parts)
-    except ValueError:
-        raise SpecError(f"expected comma-separated numbers (got {text!r})", path=option) from None
+        raise SpecError(f"expected comma-separated {kind} (got {text!r})", path=option) from None
 
 
 def new_plant(output: Path, actuators: int, *, shape: str = "polygon", radius: float, mass: float | None = None,
@@ -500,8 +491,8 @@ def new_plant(output: Path, actuators: int, *, shape: str = "polygon", radius: f
                           "refusing to overwrite it (use --force)")
     guard_output(output, force=force, what="plant spec")
     options = PolygonOptions(
-        n=actuators, radius=radius, mass=mass, N=rate_ratio, delays=_int_list(delays, "--delays"),
-        probabilities=_float_list(probabilities, "--probabilities"), jitter=jitter, seed=seed,
+        n=actuators, radius=radius, mass=mass, N=rate_ratio, delays=_number_list(delays, "--delays", int, "integers"),
+        probabilities=_number_list(probabilities, "--probabilities", float, "numbers"), jitter=jitter, seed=seed,
         name=name, armature_fraction=armature_fraction, shape=shape,
     )
     data = polygon_plant(options)
