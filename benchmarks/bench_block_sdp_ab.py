@@ -30,9 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-class _Captured(Exception):
-    pass
+from benchmarks._common import deployable_inputs  # noqa: E402 (after the path)
 
 
 def _old_module(rev: str):
@@ -54,32 +52,14 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
 
-    from maglevctl.domain.spec import load_spec_file
     from maglevctl.domain.threads import blas_threads
-    from maglevctl.local.stage import run_design_local
     from maglevctl.remote import deployable as dp
     from maglevctl.remote import lmi_ipm as new
-    from maglevctl.remote import stage as st
 
     old = _old_module(args.base)
-    loaded = load_spec_file(ROOT / "plants" / "triple_maglev.yaml")
-    base = run_design_local(loaded).design
-    captured: dict = {}
-
-    def capture(*a, **kw):
-        captured.update(args=a, kw=kw)
-        raise _Captured
-
-    real = st.design_deployable
-    st.design_deployable = capture
-    try:
-        st.run_design_remote(loaded.spec, base, integral=True, per_delay=False)
-    except _Captured:
-        pass
-    finally:
-        st.design_deployable = real
-    nominal, checks, T, req = captured["args"][:4]
-    D = captured["kw"]["D"]
+    inputs, kw = deployable_inputs(ROOT / "plants" / "triple_maglev.yaml", integral=True)
+    nominal, checks, T, req = inputs[:4]
+    D = kw["D"]
     cases = [([nominal], 16.125), ([nominal, checks[5]], 24.25), ([nominal, checks[5], checks[40]], 11.375)]
     tot = {"base": 0.0, "new": 0.0}
     same_all = True

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import sys
 import time
 from pathlib import Path
@@ -29,15 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-def _cpu() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
-
-
-class _Captured(Exception):
-    pass
+from benchmarks._common import cpu_seconds, deployable_inputs  # noqa: E402 (after the path)
 
 
 def main() -> None:
@@ -49,39 +40,21 @@ def main() -> None:
                     help="look ahead whatever the load average (the library does so only with a core to spare)")
     args = ap.parse_args()
 
-    from maglevctl.domain.spec import load_spec_file
     from maglevctl.domain.threads import blas_threads
-    from maglevctl.local.stage import run_design_local
     from maglevctl.remote import deployable as dp
-    from maglevctl.remote import stage as st
 
     if args.force:
         dp.spare_workers = lambda workers=None: workers or os.cpu_count() or 1
-    loaded = load_spec_file(Path(args.spec))
-    base = run_design_local(loaded).design
-    captured: dict = {}
-
-    def capture(*a, **kw):
-        captured.update(args=a, kw=kw)
-        raise _Captured
-
-    real = st.design_deployable
-    st.design_deployable = capture
-    try:
-        st.run_design_remote(loaded.spec, base, integral=args.integral, per_delay=False)
-    except _Captured:
-        pass
-    finally:
-        st.design_deployable = real
+    inputs, kw = deployable_inputs(Path(args.spec), integral=args.integral)
 
     results = {False: [], True: []}
     times = {False: [], True: []}
     with blas_threads():
         for _ in range(args.repeat):
             for look in (False, True):
-                w0, c0 = time.perf_counter(), _cpu()
-                res = dp.design_deployable(*captured["args"], **captured["kw"], lookahead=look)
-                times[look].append((time.perf_counter() - w0, _cpu() - c0))
+                w0, c0 = time.perf_counter(), cpu_seconds()
+                res = dp.design_deployable(*inputs, **kw, lookahead=look)
+                times[look].append((time.perf_counter() - w0, cpu_seconds() - c0))
                 results[look].append(res)
     a, b = results[False][0], results[True][0]
     same = all(np.array_equal(r.F, a.F) and np.array_equal(r.X, a.X) and r.theta == a.theta

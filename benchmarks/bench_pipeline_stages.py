@@ -16,7 +16,6 @@ baseline in the same process).
 from __future__ import annotations
 
 import argparse
-import resource
 import sys
 import tempfile
 import time
@@ -26,11 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-def _cpu() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+from benchmarks._common import cpu_seconds  # noqa: E402 (after the path)
 
 
 def main() -> None:
@@ -39,23 +34,23 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="output folder (default: a temporary one)")
     args = ap.parse_args()
 
-    t_import, c_import = time.perf_counter(), _cpu()
+    t_import, c_import = time.perf_counter(), cpu_seconds()
     import maglevctl.api.commands as commands
     import maglevctl.report as report
     from maglevctl.cli import pipeline
 
     wall: dict[str, float] = defaultdict(float)
     cpu: dict[str, float] = defaultdict(float)
-    wall["imports"], cpu["imports"] = time.perf_counter() - t_import, _cpu() - c_import
+    wall["imports"], cpu["imports"] = time.perf_counter() - t_import, cpu_seconds() - c_import
 
     def timed(name: str, fn):
         def wrapper(*a, **kw):
-            t, c = time.perf_counter(), _cpu()
+            t, c = time.perf_counter(), cpu_seconds()
             try:
                 return fn(*a, **kw)
             finally:
                 wall[name] += time.perf_counter() - t
-                cpu[name] += _cpu() - c
+                cpu[name] += cpu_seconds() - c
 
         return wrapper
 
@@ -73,9 +68,9 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.out) if args.out else Path(tmp) / "build"
-        t0, c0 = time.perf_counter(), _cpu()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         pipeline.pipeline_command(Path(args.spec), out, integral=True, force=True, quiet=True)
-        total, total_cpu = time.perf_counter() - t0, _cpu() - c0
+        total, total_cpu = time.perf_counter() - t0, cpu_seconds() - c0
     print(f"pipeline {args.spec}: {total:.1f} s wall, {total_cpu:.1f} s CPU (imports before it: "
           f"{wall['imports']:.1f} s)")
     print(f"  {'stage':<30} {'wall [s]':>9} {'CPU [s]':>8} {'share':>6}")
