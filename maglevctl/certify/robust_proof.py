@@ -643,9 +643,11 @@ def _box_factors(loop: _Loop, lo: Array, hi: Array) -> list[arb]:
     return [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(loop.box.sigma, lo, hi)]
 
 
-def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
-    """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u."""
-    f = _box_factors(loop, lo, hi)
+def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array, f: list[arb] | None = None
+                      ) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
+    """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u
+    (``f``: the sub-box's factor balls, if the caller has them already)."""
+    f = _box_factors(loop, lo, hi) if f is None else f
     A_l, B_l = _platform_entries(loop.spec, f, arb(1))
     n_x, n = loop.n_x, loop.n
     T0 = arb(loop.T0)
@@ -707,10 +709,10 @@ def _gershgorin_margin(S: arb_mat) -> tuple[bool, float]:
 
 def _box_margin(loop: _Loop, cert: _Certificate, lo: Array, hi: Array) -> tuple[bool, float]:
     """The proof on one sub-box: (proved for every delay, smallest Gershgorin lower bound)."""
-    AN, S_prev, S_new = _enclosed_lifting(loop, lo, hi)
+    f = _box_factors(loop, lo, hi)
+    AN, S_prev, S_new = _enclosed_lifting(loop, lo, hi, f)
     k3_moves = "K3" in optional_parameters(loop.spec)
-    C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, _box_factors(loop, lo, hi), arb(1))) \
-        if k3_moves else None
+    C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, f, arb(1))) if k3_moves else None
     proved, out = True, np.inf
     for d in loop.delays:
         X = AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d]
