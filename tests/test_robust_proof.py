@@ -202,3 +202,119 @@ def test_ball_enclosure_contains_the_plants_of_its_box(rig):
             assert AN.contains(arb_mat(As[d][:n_chi, :n_chi].tolist()))
             assert S_prev[d].contains(arb_mat(As[d][:n_chi, n_chi:].tolist()))
             assert S_new[d].contains(arb_mat(Bs[d][:n_chi, :].tolist()))
+
+
+def _box(loop, lo_value: float, hi_value: float):
+    moving = loop.box.sigma > 0
+    return np.where(moving, lo_value, 0.0), np.where(moving, hi_value, 0.0)
+
+
+def _within(ball, value: np.ndarray, tol: float) -> bool:
+    """Every entry of ``value`` within the ball's radius of its midpoint, plus ``tol`` (for the float side's
+    own rounding and truncation)."""
+    mid = np.array([[float(x.mid()) for x in row] for row in ball.tolist()])
+    rad = np.array([[float(x.rad()) for x in row] for row in ball.tolist()])
+    return bool(np.all(np.abs(value - mid) <= rad + tol))
+
+
+def test_lifting_slopes_enclose_finite_differences_of_the_float_lifting(rig):
+    """The mean-value form's slopes: central differences of the float lifting (scipy's expm) at points drawn
+    inside a sub-box lie inside the ball derivatives computed for that sub-box (to the differences' own
+    truncation error)."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify.dual_balls import dual_inputs
+
+    spec, design = rig
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    lo, hi = _box(loop, -0.2, 0.1)
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        f = rp._box_factors(loop, lo, hi)
+        fast = rp._enclosed_fast(loop, f)
+        _, _, _, pw, terms = rp._lift(loop, fast.A0, fast.B0)
+        slopes = rp._lifting_slopes(loop, dual_inputs(f, loop.box.sigma, moving), moving, fast, pw, terms)
+    finally:
+        ctx.prec = old
+    n_chi, h = loop.n_chi, 1e-5
+    rng = np.random.default_rng(17)
+    for i in rng.choice(moving, size=4, replace=False):
+        u = rng.uniform(lo + h, hi - h)
+        e = np.zeros_like(u)
+        e[i] = h
+        (Ap, Bp), (Am, Bm) = (rp._lifted_float(loop, 1.0 + loop.box.sigma * (u + s * e)) for s in (1, -1))
+        for d in loop.delays:
+            dA, dB = (Ap[d] - Am[d]) / (2 * h), (Bp[d] - Bm[d]) / (2 * h)
+            tol = 1e-6 * max(1.0, float(np.max(np.abs(dA))))
+            assert _within(slopes[i].AN, dA[:n_chi, :n_chi], tol)
+            assert _within(slopes[i].S_prev[d], dA[:n_chi, n_chi:], tol)
+            assert _within(slopes[i].S_new[d], dB[:n_chi, :], tol)
+
+
+def _assert_mean_value_encloses(spec, design) -> None:
+    """``W'W - M(d; p)'W'W M(d; p)`` in the congruence ``Z(d)``, computed in floating point at plants drawn
+    inside a sub-box (vertices and interior points), lies inside the ball matrix of the mean-value form
+    for the sub-box (to 1e-9 of the matrix's size, the float side's rounding)."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
+    cert = rp._certificate(loop, W, how)
+    lo, hi = _box(loop, -0.01, 0.03)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        S = rp._mean_value_S(loop, cert, lo, hi)
+    finally:
+        ctx.prec = old
+    rng = np.random.default_rng(23)
+    points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
+    for u in points:
+        Mp = rp.deployed_loops(loop, 1.0 + loop.box.sigma * u)
+        for d in loop.delays:
+            WZ = W @ cert.Z[d]
+            K = W @ Mp[d] @ cert.Z[d]
+            Sf = WZ.T @ WZ - K.T @ K
+            assert _within(S[d], Sf, 1e-9 * float(np.max(np.abs(Sf))))
+
+
+def test_mean_value_enclosure_contains_the_decrease_at_points_of_its_box(rig):
+    """Soundness of the mean-value form on the rig (see _assert_mean_value_encloses)."""
+    _assert_mean_value_encloses(*rig)
+
+
+def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
+    """On the rig at its reported k_proven the direct ball evaluation of the lifting fails and the mean-value
+    form proves the box (the reason k_proven is no longer at the 1e-5 floor); the vertices of that box
+    contract in floating point with the certificate's W (an independent evaluation by numpy)."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    m = rp.robust_margin(spec, design)
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
+    assert how == m.candidate
+    cert = rp._certificate(loop, W, how)
+    k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1)
+    lo, hi = _box(loop, -k, k)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        direct = rp._box_margin(loop, cert, lo, hi, mean_value=False)[0]
+        both = rp._box_margin(loop, cert, lo, hi)[0]
+    finally:
+        ctx.prec = old
+    assert both and not direct
+    rng = np.random.default_rng(29)
+    for _ in range(8):
+        u = np.where(rng.random(lo.size) < 0.5, lo, hi)
+        assert rp._max_norm(W, list(rp.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0

@@ -14,7 +14,7 @@ import yaml
 
 from maglevctl.io.design_h5 import read_design
 from tests.conftest import PLANTS
-from tests.test_robust_proof import _assert_deployed_loop_is_the_runtime, _growth
+from tests.test_robust_proof import _assert_deployed_loop_is_the_runtime, _assert_mean_value_encloses, _growth
 
 K3_SPREAD = 0.05
 
@@ -123,3 +123,9 @@ def test_the_performance_output_reads_the_physical_gaps_whatever_the_sensor_gain
     assert not np.allclose(fam.C_star, simulate_lifted(spec, design.local, design.remote.delays).C_star)
     Cz, _ = performance_output(perturbed_spec(spec, sc), fam, nominal.C_z.shape[1], 1)
     np.testing.assert_allclose(Cz, nominal.C_z, rtol=1e-12, atol=0)
+
+
+def test_the_mean_value_form_with_a_k3_spread_contains_the_decrease_at_points_of_its_box(rig_k3):
+    """The sensor gains' slopes (the measured parts Lw, C0 move with K3) in the mean-value enclosure: the
+    float decrease at plants of the sub-box lies inside it."""
+    _assert_mean_value_encloses(*rig_k3)

@@ -58,6 +58,7 @@ from scipy.linalg import expm
 
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
+from maglevctl.certify.dual_balls import DualBall, dual_inputs
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.plant.model import platform_matrices
@@ -73,13 +74,16 @@ __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loop
 ROBUST_REQUIRED_K = 1.0
 
 #: Sub-boxes one proof attempt at one ``k`` may examine before giving up.
-BOX_BUDGET = 4
+BOX_BUDGET = 2
+
+#: The bisection's upper end is at most this multiple of the candidate's first-order forecast.
+FORECAST_REACH = 1.6
 
 #: Proof attempts of the (geometric) bisection on ``k`` once a box is proved.
 K_BISECTIONS = 2
 
 #: Factor by which ``k`` is lowered while no box is proved, and the smallest ``k`` tried.
-K_DESCENT = 8.0
+K_DESCENT = 2.0
 K_FLOOR = 1e-5
 
 #: The bisection on ``k`` stops when ``k_unstable / k_proven`` is below this.
@@ -101,11 +105,14 @@ SEARCH_FIRST_K = 1.0 / 16
 #: Relative accuracy of the bisection along a direction (k_unstable is its upper end).
 SEARCH_TOLERANCE = 1e-2
 
-#: Probe plants for the Lyapunov candidate's choice: at this fraction of k_unstable along the search's directions.
-PROBE_FRACTION = 0.1
+#: Step in u of the central differences that forecast each candidate's reach (floating point, a choice only).
+SLOPE_STEP = 1e-6
 
 #: Rates at which the estimation error's Lyapunov equation is solved for the composed candidates.
 ERROR_RATES = (0.6,)
+
+#: Rates of the joint loop's Lyapunov equations in the estimator coordinates (candidates).
+JOINT_RATES = (0.65, 0.7, 0.75, 0.8)
 
 #: Candidates (best nominal contraction first) whose contraction is evaluated on the probe plants.
 CANDIDATES_PROBED = 64
@@ -499,8 +506,8 @@ class _Certificate:
     contraction: float
     how: str
     #: W and the congruences Z(d) in balls, for the parts that move with the sensor gains (K3 with a spread)
-    Wa: arb_mat | None = None
-    Za: dict[int, arb_mat] | None = None
+    Wa: arb_mat
+    Za: dict[int, arb_mat]
 
 
 def _max_norm(W: Array, mats: Sequence[Array]) -> float:
@@ -554,14 +561,52 @@ def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> li
                 W = W_of(a, b)
                 out.append((W @ T, f"chol(diag(X^-1, 2^{a} P_e({rho}), 2^{b} I)) in the estimator coordinates "
                                    f"(xi, e, delta)"))
+        # Lyapunov equations of the joint loop in those coordinates at unit weights: they couple xi and e,
+        # which the block-diagonal ones cannot, and so lose less of their decrease when the plant moves
+        W1 = W_of(0, 0) @ T
+        W1i = np.linalg.inv(W1)
+        Mw = [W1 @ A @ W1i for A in M.values()]
+        for rate in JOINT_RATES:
+            try:
+                P = sum(solve_discrete_lyapunov((A / rate).T, np.eye(loop.dim)) for A in Mw)
+                L = np.linalg.cholesky(0.5 * (P + P.T)).T
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+            out.append((L @ W1, f"sum of discrete Lyapunov equations at {rate} in the estimator coordinates "
+                                f"(xi, e, delta) scaled by chol(diag(X^-1, P_e({rho}), I))"))
     return out
 
 
-def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes: Sequence[dict[int, Array]]
-                        ) -> tuple[Array, str]:
-    """A float W (V = |W z|^2): among a few families of candidates, the one whose contraction
-    ``max_d ||W M(d) W^-1||_2`` leaves 1 at the largest extrapolated k along the probe plants (the
-    nominal loop first, then plants at a small k in the destabilising directions)."""
+def _slopes_float(loop: _Loop) -> list[dict[int, Array]]:
+    """``dM(d)/du_i`` at nominal for every moving parameter, by central differences (floating point: only
+    for choosing the candidate and the first ``k`` to try)."""
+    m = len(loop.box.sigma)
+    out = []
+    for i in np.flatnonzero(loop.box.sigma > 0):
+        e = np.zeros(m)
+        e[i] = SLOPE_STEP
+        Mp, Mm = deployed_loops(loop, _factors(loop, e)), deployed_loops(loop, _factors(loop, -e))
+        out.append({d: (Mp[d] - Mm[d]) / (2 * SLOPE_STEP) for d in loop.delays})
+    return out
+
+
+def _first_order_k(W: Array, M: dict[int, Array], slopes: Sequence[dict[int, Array]]) -> tuple[float, float]:
+    """``(c, k1)``: the contraction ``c = max_d ||W M(d) W^-1||`` and the first-order estimate
+    ``k1 = (1 - c) / max_d sum_i ||W dM(d)/du_i W^-1||`` of the ``k`` the mean-value form can reach with W
+    (floating point: a forecast, not a proof)."""
+    Wi = np.linalg.inv(W)
+    c = max(float(np.linalg.norm(W @ A @ Wi, 2)) for A in M.values())
+    if c >= 1.0:
+        return c, 0.0
+    sens = max(sum(float(np.linalg.norm(W @ s[d] @ Wi, 2)) for s in slopes) for d in M)
+    return c, (1.0 - c) / sens if sens > 0 else np.inf
+
+
+def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]]
+                        ) -> tuple[Array, str, float]:
+    """A float W (V = |W z|^2) and its forecast ``k1``: among a few families of candidates, the one whose
+    first-order forecast :func:`_first_order_k` is largest (the nominal contraction alone when nothing
+    moves)."""
 
     mats = list(M.values())
     dim = mats[0].shape[0]
@@ -575,20 +620,20 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], probes
     if not cands:
         # no candidate exists when some delay's loop is not Schur stable on its own (a mean-square or
         # delay-dependent design may have one): the identity, whose contraction then proves nothing
-        return np.eye(dim), "the identity (no Lyapunov candidate: some delay's loop is not stable on its own)"
-    best, score = 0, -np.inf
+        return np.eye(dim), "the identity (no Lyapunov candidate: some delay's loop is not stable on its own)", 0.0
     nominal = [_max_norm(W, mats) for W, _ in cands]
-    # the probes only for the candidates that contract best at nominal
+    # the forecast only for the candidates that contract best at nominal
     short = sorted(range(len(cands)), key=lambda i: nominal[i])[:CANDIDATES_PROBED]
+    if not slopes:
+        return cands[short[0]][0], cands[short[0]][1], 0.0
+    best, score = short[0], -1.0
     for i in short:
-        W, c0 = cands[i][0], nominal[i]
-        if c0 >= 1.0:
+        if nominal[i] >= 1.0:
             continue
-        c1 = max([c0] + [_max_norm(W, list(F.values())) for F in probes])
-        sc = np.inf if c1 <= c0 else (1.0 - c0) / (c1 - c0)
-        if sc > score:
-            best, score = i, sc
-    return cands[best]
+        k1 = _first_order_k(cands[i][0], M, slopes)[1]
+        if k1 > score:
+            best, score = i, k1
+    return cands[best][0], cands[best][1], max(score, 0.0)
 
 
 def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
@@ -619,15 +664,21 @@ def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
                         {d: _arb_mat(Z[d]) for d in loop.delays})
 
 
-def _measured_parts(loop: _Loop, d: int, Wa: arb_mat, Za: arb_mat, C_star: arb_mat) -> tuple[arb_mat, arb_mat]:
+def _measured_parts(loop: _Loop, d: int, Wa: arb_mat, Za: arb_mat, C_star: arb_mat, constant: bool = True
+                    ) -> tuple[arb_mat, arb_mat]:
     """``Lw(d) = W H Pchi'`` and ``C0(d) = W (H Pr' Er Jq + K0(d)) Z(d)`` with ``H = Jp' + Gq(d) C*`` (balls;
-    ``C*`` the true measurement map: the nominal one, or enclosed over a sub-box when K3 moves)."""
+    ``C*`` the true measurement map: the nominal one, or enclosed over a sub-box when K3 moves).  With
+    ``constant=False`` the parts without ``Jp'`` and ``K0`` (their derivative along a slope ``C*``)."""
     n_chi, n = loop.n_chi, loop.n
     Pchi = np.hstack([np.eye(n_chi), np.zeros((n_chi, n))])
     Pr = np.hstack([np.zeros((n, n_chi)), np.eye(n)])
-    Ha = _arb_mat(loop.Jp.T) + _arb_mat(loop.Gq[d]) * C_star
-    return (Wa * (Ha * _arb_mat(Pchi.T)),
-            Wa * (Ha * _arb_mat(Pr.T @ loop.ErJq) + _arb_mat(loop.K0[d])) * Za)
+    Ha = _arb_mat(loop.Gq[d]) * C_star
+    if constant:
+        Ha = _arb_mat(loop.Jp.T) + Ha
+    C0 = Ha * _arb_mat(Pr.T @ loop.ErJq)
+    if constant:
+        C0 = C0 + _arb_mat(loop.K0[d])
+    return Wa * (Ha * _arb_mat(Pchi.T)), Wa * C0 * Za
 
 
 def _scaled_rows(M: Array, k: Sequence[Any]) -> arb_mat:
@@ -643,12 +694,41 @@ def _box_factors(loop: _Loop, lo: Array, hi: Array) -> list[arb]:
     return [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(loop.box.sigma, lo, hi)]
 
 
-def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array, f: list[arb] | None = None
-                      ) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
-    """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u
-    (``f``: the sub-box's factor balls, if the caller has them already)."""
-    f = _box_factors(loop, lo, hi) if f is None else f
-    A_l, B_l = _platform_entries(loop.spec, f, arb(1))
+@dataclasses.dataclass
+class _Fast:
+    """The fast loop over a box (balls): the ZOH pair, the measured C, ``A0``, ``B0`` and ``T0 [A B; 0 0]``."""
+
+    Ad: arb_mat
+    Bd: arb_mat
+    Cm: arb_mat
+    A0: arb_mat
+    B0: arb_mat
+    big: list[list[arb]]
+
+
+def _fast_blocks(loop: _Loop, TL: arb_mat, TR: arb_mat, BL: arb_mat, top: arb_mat, constant: bool
+                 ) -> tuple[arb_mat, arb_mat]:
+    """``A0 = [[TL, TR], [BL, Ac]]`` and ``B0 = [[top], [Bc]]`` (``Ac``, ``Bc`` replaced by zeros for a
+    derivative: ``constant=False``)."""
+    n_x, nc, n = loop.n_x, loop.Ac.shape[0], loop.n
+    z = arb(0)
+    A0 = arb_mat([[TL[i, j] for j in range(n_x)] + [TR[i, j] for j in range(nc)] for i in range(n_x)]
+                 + [[BL[i, j] for j in range(n_x)]
+                    + [arb(float(loop.Ac[i, j])) if constant else z for j in range(nc)] for i in range(nc)])
+    B0 = arb_mat([[top[i, j] for j in range(n)] for i in range(n_x)]
+                 + [[arb(float(loop.Bc[i, j])) if constant else z for j in range(n)] for i in range(nc)])
+    return A0, B0
+
+
+def _block(E: arb_mat, r0: int, r1: int, c0: int, c1: int) -> arb_mat:
+    return arb_mat([[E[i, j] for j in range(c0, c1)] for i in range(r0, r1)])
+
+
+def _enclosed_fast(loop: _Loop, f: Sequence[Any]) -> _Fast:
+    """The fast loop of plant and local controllers enclosed over the parameter balls ``f`` (factors:
+    arb, or :class:`DualBall` whose values are used)."""
+    vals = [x.v if isinstance(x, DualBall) else x for x in f]
+    A_l, B_l = _platform_entries(loop.spec, vals, arb(1))
     n_x, n = loop.n_x, loop.n
     T0 = arb(loop.T0)
     big = [[arb(0)] * (n_x + n) for _ in range(n_x + n)]
@@ -658,28 +738,31 @@ def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array, f: list[arb] | None = N
         for j in range(n):
             big[i][n_x + j] = B_l[i][j] * T0
     E = arb_mat(big).exp()
-    Ad = arb_mat([[E[i, j] for j in range(n_x)] for i in range(n_x)])
-    Bd = arb_mat([[E[i, n_x + j] for j in range(n)] for i in range(n_x)])
-    C, Dc = _scaled_rows(loop.C, _sensor_factors(loop.spec, f, arb(1))), _arb_mat(loop.Dc)
-    TL = Ad - Bd * Dc * C
-    TR = Bd * _arb_mat(loop.Cc)
-    BL = _arb_mat(-loop.Bc) * C
-    nc = loop.Ac.shape[0]
-    A0 = arb_mat([[TL[i, j] for j in range(n_x)] + [TR[i, j] for j in range(nc)] for i in range(n_x)]
-                 + [[BL[i, j] for j in range(n_x)] + [arb(float(loop.Ac[i, j])) for j in range(nc)]
-                    for i in range(nc)])
-    top = Bd * Dc
-    B0 = arb_mat([[top[i, j] for j in range(n)] for i in range(n_x)]
-                 + [[arb(float(loop.Bc[i, j])) for j in range(n)] for i in range(nc)])
+    Ad, Bd = _block(E, 0, n_x, 0, n_x), _block(E, 0, n_x, n_x, n_x + n)
+    Cm, Dc = _scaled_rows(loop.C, _sensor_factors(loop.spec, vals, arb(1))), _arb_mat(loop.Dc)
+    A0, B0 = _fast_blocks(loop, Ad - Bd * Dc * Cm, Bd * _arb_mat(loop.Cc), _arb_mat(-loop.Bc) * Cm, Bd * Dc, True)
+    return _Fast(Ad, Bd, Cm, A0, B0, big)
+
+
+def _lift(loop: _Loop, A0: arb_mat, B0: arb_mat) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat],
+                                                          list[arb_mat], list[arb_mat]]:
+    """``A0^N``, ``S_prev(d)``, ``S_new(d)`` (sums of ``A0^(N-1-j) B0``), and the powers ``A0^k`` (k = 1..N,
+    index k) and terms ``A0^j B0`` (j = 0..N-1) they are made of."""
     N = loop.N
-    terms = [B0]  # A0^j B0, j = 0..N-1
+    pw = [A0, A0]  # pw[k] = A0^k for k >= 1 (pw[0] unused)
+    for _ in range(N - 1):
+        pw.append(A0 * pw[-1])
+    terms = [B0]
     for _ in range(N - 1):
         terms.append(A0 * terms[-1])
-    AN = A0
-    for _ in range(N - 1):
-        AN = A0 * AN
+    return (pw[N], *_delay_sums(loop, terms, arb_mat(A0.nrows(), loop.n)), pw, terms)
+
+
+def _delay_sums(loop: _Loop, terms: Sequence[arb_mat], zero: arb_mat
+                ) -> tuple[dict[int, arb_mat], dict[int, arb_mat]]:
+    """``S_prev(d) = sum_{j<d} terms[N-1-j]`` and ``S_new(d) = sum_{j>=d} terms[N-1-j]``."""
+    N = loop.N
     S_prev, S_new = {}, {}
-    zero = arb_mat(A0.nrows(), n)
     for d in loop.delays:
         sp, sn = zero, zero
         for j in range(N):
@@ -688,7 +771,70 @@ def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array, f: list[arb] | None = N
             else:
                 sn = sn + terms[N - 1 - j]
         S_prev[d], S_new[d] = sp, sn
+    return S_prev, S_new
+
+
+def _enclosed_lifting(loop: _Loop, lo: Array, hi: Array, f: list[arb] | None = None
+                      ) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat]]:
+    """Enclosures of A0^N and of S_prev(d), S_new(d) (sums of A0^(N-1-j) B0) over the sub-box of u
+    (``f``: the sub-box's factor balls, if the caller has them already)."""
+    f = _box_factors(loop, lo, hi) if f is None else f
+    fast = _enclosed_fast(loop, f)
+    AN, S_prev, S_new, _, _ = _lift(loop, fast.A0, fast.B0)
     return AN, S_prev, S_new
+
+
+@dataclasses.dataclass
+class _Slope:
+    """Enclosures over a box of the derivatives with respect to one ``u_i`` (the mean-value form's slopes)."""
+
+    AN: arb_mat
+    S_prev: dict[int, arb_mat]
+    S_new: dict[int, arb_mat]
+    C_star: arb_mat | None  # d C*/d u_i (exact rows) when u_i is a sensor gain, else None
+
+
+def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], fast: _Fast,
+                    pw: Sequence[arb_mat], terms: Sequence[arb_mat]) -> dict[int, _Slope]:
+    """For every moving parameter, the derivatives of ``A0^N``, ``S_prev(d)``, ``S_new(d)`` enclosed over the
+    box: the ZOH's by the exponential of ``[[T0 G, T0 dG], [0, T0 G]]`` (its upper right block is the
+    derivative of ``exp(T0 G)``, ``G = [A B; 0 0]``), the rest by the product rule, all in balls with the
+    parameters' balls (``f``: factors with their slopes ``sigma_i``) and the box's own enclosures."""
+    n_x, n = loop.n_x, loop.n
+    s = n_x + n
+    N = loop.N
+    A_l, B_l = _platform_entries(loop.spec, f, DualBall(arb(1)))
+    k3 = _sensor_factors(loop.spec, f, DualBall(arb(1)))
+    k3_moves = "K3" in optional_parameters(loop.spec)
+    T0 = arb(loop.T0)
+    Dc = _arb_mat(loop.Dc)
+    out = {}
+    for q, i in enumerate(moving):
+        big = [[arb(0)] * (2 * s) for _ in range(2 * s)]
+        for a in range(s):
+            for b in range(s):
+                big[a][b] = big[s + a][s + b] = fast.big[a][b]
+        for a in range(n_x):
+            for b in range(n_x):
+                big[a][s + b] = A_l[a][b].grad(q) * T0
+            for b in range(n):
+                big[a][s + n_x + b] = B_l[a][b].grad(q) * T0
+        E = arb_mat(big).exp()
+        dAd, dBd = _block(E, 0, n_x, s, s + n_x), _block(E, 0, n_x, s + n_x, 2 * s)
+        dk3 = [x.grad(q) for x in k3]
+        dCm = _scaled_rows(loop.C, dk3)
+        dA0, dB0 = _fast_blocks(loop, dAd - dBd * Dc * fast.Cm - fast.Bd * Dc * dCm, dBd * _arb_mat(loop.Cc),
+                                _arb_mat(-loop.Bc) * dCm, dBd * Dc, False)
+        dAN = dA0  # d(A0^k) = dA0 A0^(k-1) + A0 d(A0^(k-1))
+        for k in range(2, N + 1):
+            dAN = dA0 * pw[k - 1] + fast.A0 * dAN
+        dterms = [dB0]  # d(A0^j B0) = dA0 A0^(j-1) B0 + A0 d(A0^(j-1) B0)
+        for j in range(1, N):
+            dterms.append(dA0 * terms[j - 1] + fast.A0 * dterms[j - 1])
+        dS_prev, dS_new = _delay_sums(loop, dterms, arb_mat(fast.A0.nrows(), n))
+        dC = _scaled_rows(loop.C_star, dk3) if k3_moves and any(bool(x != 0) for x in dk3) else None
+        out[i] = _Slope(dAN, dS_prev, dS_new, dC)
+    return out
 
 
 def _gershgorin_margin(S: arb_mat) -> tuple[bool, float]:
@@ -707,23 +853,93 @@ def _gershgorin_margin(S: arb_mat) -> tuple[bool, float]:
     return proved, worst
 
 
-def _box_margin(loop: _Loop, cert: _Certificate, lo: Array, hi: Array) -> tuple[bool, float]:
-    """The proof on one sub-box: (proved for every delay, smallest Gershgorin lower bound)."""
-    f = _box_factors(loop, lo, hi)
-    AN, S_prev, S_new = _enclosed_lifting(loop, lo, hi, f)
+def _box_margin(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, mean_value: bool = True
+                ) -> tuple[bool, float]:
+    """The proof on one sub-box: (proved for every delay, smallest Gershgorin lower bound).
+
+    Two enclosures of ``S(d; p) = D0(d) - K(d; p)' K(d; p)``, ``K = W M(d; p) Z(d)``, over the box, each
+    sound on its own: the *direct* one (the lifting evaluated with the parameters' balls) and, when that
+    fails on a box of positive width, the *mean-value* one (:func:`_mean_value_S`), whose width is
+    first order in the box with the derivatives' own size where the direct one's carries the lifting's
+    overestimation.  The box is proved when either proves it."""
+    box = _BoxParts.of(loop, cert, lo, hi)
+    ok, v = _margin_of(loop, {d: cert.D0[d] - K.transpose() * K for d, K in box.K.items()})
+    if ok or not mean_value or not np.any(hi > lo):
+        return ok, v
+    ok2, v2 = _margin_of(loop, _mean_value_S(loop, cert, lo, hi, box))
+    return ok2, max(v, v2)
+
+
+@dataclasses.dataclass
+class _BoxParts:
+    """The direct enclosures over a box: factors, fast loop, lifting powers, X(d), (Lw, C0)(d) and K(d)."""
+
+    f: list[arb]
+    fast: _Fast
+    pw: list[arb_mat]
+    terms: list[arb_mat]
+    X: dict[int, arb_mat]
+    parts: dict[int, tuple[arb_mat, arb_mat]]
+    K: dict[int, arb_mat]
+
+    @classmethod
+    def of(cls, loop: _Loop, cert: _Certificate, lo: Array, hi: Array) -> _BoxParts:
+        f = _box_factors(loop, lo, hi)
+        fast = _enclosed_fast(loop, f)
+        AN, S_prev, S_new, pw, terms = _lift(loop, fast.A0, fast.B0)
+        k3_moves = "K3" in optional_parameters(loop.spec)
+        C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, f, arb(1))) if k3_moves else None
+        X = {d: AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d] for d in loop.delays}
+        parts = {d: _measured_parts(loop, d, cert.Wa, cert.Za[d], C_star) if C_star is not None
+                 else (cert.Lw[d], cert.C0[d]) for d in loop.delays}
+        return cls(f, fast, pw, terms, X, parts, {d: parts[d][0] * X[d] + parts[d][1] for d in loop.delays})
+
+
+def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+                  ) -> dict[int, arb_mat]:
+    """The mean-value enclosure of ``S(d; p) = D0 - K'K`` over the box, for every delay.
+
+    ``K(p) = K(c) + sum_i t_i G_i`` with ``c`` the box's centre, ``t_i = u_i - c_i`` in ``[-h_i, h_i]`` and
+    each entry of ``G_i`` in the enclosure of ``dK/du_i`` over the box (the mean-value theorem, entry by
+    entry; the slopes from :func:`_lifting_slopes`).  Then
+    ``K'K = K(c)'K(c) + sum_i t_i (K(c)' G_i + G_i' K(c)) + dK' dK``, ``dK = sum_i t_i G_i``, each product
+    formed before the scaling by the ball ``t_i`` so that the balls keep the products' cancellations."""
+    box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
     k3_moves = "K3" in optional_parameters(loop.spec)
-    C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, f, arb(1))) if k3_moves else None
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    slopes = _lifting_slopes(loop, dual_inputs(box.f, loop.box.sigma, moving), moving, box.fast, box.pw,
+                             box.terms)
+    c = 0.5 * (lo + hi)
+    fc = _box_factors(loop, c, c)
+    centre = _enclosed_fast(loop, fc)
+    ANc, Spc, Snc, _, _ = _lift(loop, centre.A0, centre.B0)
+    Cc = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, fc, arb(1))) if k3_moves else None
+    out = {}
+    for d in loop.delays:
+        Lw_c, C0_c = _measured_parts(loop, d, cert.Wa, cert.Za[d], Cc) if Cc is not None else box.parts[d]
+        Kc = Lw_c * (ANc * cert.Ga[d] + Spc[d] * cert.Gb[d] + Snc[d] * cert.Gc[d]) + C0_c
+        S = cert.D0[d] - Kc.transpose() * Kc
+        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        for i in moving:
+            sl = slopes[i]
+            G = box.parts[d][0] * (sl.AN * cert.Ga[d] + sl.S_prev[d] * cert.Gb[d] + sl.S_new[d] * cert.Gc[d])
+            if sl.C_star is not None:
+                # Lw and C0 are affine in C*: their slopes are the parts without the constants
+                dLw, dC0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], sl.C_star, constant=False)
+                G = G + dLw * box.X[d] + dC0
+            t = arb(0, float(0.5 * (hi[i] - lo[i])))
+            cross = Kc.transpose() * G
+            S = S - (cross + cross.transpose()) * t
+            dK = dK + G * t
+        out[d] = S - dK.transpose() * dK
+    return out
+
+
+def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
+    """Gershgorin on the enclosures ``S(d)`` for every delay (stops at the first delay not proved)."""
     proved, out = True, np.inf
     for d in loop.delays:
-        X = AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d]
-        if C_star is not None:
-            assert cert.Wa is not None and cert.Za is not None
-            Lw, C0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], C_star)
-        else:
-            Lw, C0 = cert.Lw[d], cert.C0[d]
-        K = Lw * X + C0
-        S = cert.D0[d] - K.transpose() * K
-        ok, v = _gershgorin_margin(S)
+        ok, v = _gershgorin_margin(S[d])
         proved, out = proved and ok, min(out, v)
         if not proved:
             break
@@ -758,12 +974,12 @@ def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: 
 def _split_order(loop: _Loop, cert: _Certificate, k: float) -> Array:
     """How much each parameter widens the enclosure (one-at-a-time sub-boxes of width 2k): the split order."""
     m = len(loop.box.sigma)
-    base = _box_margin(loop, cert, np.zeros(m), np.zeros(m))[1]
+    base = _box_margin(loop, cert, np.zeros(m), np.zeros(m), mean_value=False)[1]
     out = np.zeros(m)
     for i in np.flatnonzero(loop.box.sigma > 0):
         lo, hi = np.zeros(m), np.zeros(m)
         lo[i], hi[i] = -k, k
-        out[i] = max(base - _box_margin(loop, cert, lo, hi)[1], 1e-300) / (2 * k)
+        out[i] = max(base - _box_margin(loop, cert, lo, hi, mean_value=False)[1], 1e-300) / (2 * k)
     return out
 
 
@@ -857,11 +1073,8 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
             found = {"k": 0.0, "u": u0, "direction": u0, "growth": g, "sequence": list(seq), "evaluations": 1}
         t_search = time.perf_counter() - t_search
         t_cand = time.perf_counter()
-        probes = []
-        if found is not None and found["k"] > 0:
-            dk = PROBE_FRACTION * found["k"]
-            probes = [deployed_loops(loop, _factors(loop, sg * dk * found["direction"])) for sg in (1.0, -1.0)]
-        W, how = _lyapunov_candidate(loop, design, M, probes)
+        slopes = _slopes_float(loop) if vacuous is None and nominal_stable else []
+        W, how, k_forecast = _lyapunov_candidate(loop, design, M, slopes)
         cert = _certificate(loop, W, how)
         t_cand = time.perf_counter() - t_cand
         t_proof = time.perf_counter()
@@ -871,28 +1084,48 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
             order = _split_order(loop, cert, min(ROBUST_REQUIRED_K, k_hi))
-            # The gate's own k first, then down by factors of K_DESCENT until a box is proved (or
-            # K_FLOOR), then bisection between the proved and the failed k.
-            k_try, lo_k, hi_k = min(ROBUST_REQUIRED_K, 0.5 * k_hi), 0.0, k_hi
+            Wi = np.linalg.inv(W)
+
+            def screened(k: float) -> bool:
+                """A point of the box (along the search's destabilising direction, both signs) where V does
+                not decrease in floating point: no proof on that box can succeed, so none is attempted."""
+                if found is None or not np.any(found["direction"]):
+                    return False
+                return any(_max_norm(W, list(deployed_loops(loop, _factors(loop, sg * k * found["direction"])
+                                                           ).values())) >= 1.0 for sg in (1.0, -1.0))
+
+            # The gate's own k first, then the candidate's first-order forecast, then down by factors of
+            # K_DESCENT until a box is proved (or K_FLOOR), then bisection between the proved and the failed
+            # k.  A k that the float screen rejects costs no proof attempt and no bisection step.
+            k_gate = min(ROBUST_REQUIRED_K, 0.5 * k_hi)
+            k_try, lo_k, hi_k = k_gate, 0.0, k_hi
+            # the bisection's upper end: the failed k, and no more than FORECAST_REACH times the forecast
+            # (the mean-value form's reach is first order: far beyond the forecast a proof cannot succeed)
+            k_reach = FORECAST_REACH * k_forecast if k_forecast > 0 else k_hi
             bisections = 0
             while bisections <= K_BISECTIONS:
+                skip = screened(k_try)
                 # while descending, the whole box alone: subdivision is for the bisection's finer steps
-                ok, used = _prove_box(loop, cert, k_try, order, BOX_BUDGET if lo_k > 0 else 1)
+                ok, used = (False, 0) if skip else _prove_box(loop, cert, k_try, order,
+                                                              BOX_BUDGET if lo_k > 0 else 1)
                 boxes += used
-                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used})
+                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip})
                 if ok:
                     lo_k = k_proven = k_try
                 else:
-                    hi_k = k_try
+                    hi_k = min(hi_k, k_try)
                 if lo_k > 0:
-                    bisections += 1
+                    bisections += 0 if skip else 1
                     if hi_k / lo_k < BRACKET_RATIO_TARGET:
                         break
-                    k_try = float(np.sqrt(lo_k * hi_k))
-                elif k_try / K_DESCENT < K_FLOOR:
+                    k_try = float(np.sqrt(lo_k * min(hi_k, max(k_reach, BRACKET_RATIO_TARGET * lo_k))))
+                    continue
+                nxt = k_try / K_DESCENT
+                if k_try == k_gate and 0.0 < k_forecast < k_gate:
+                    nxt = k_forecast
+                if nxt < K_FLOOR:
                     break
-                else:
-                    k_try = k_try / K_DESCENT
+                k_try = nxt
         elif vacuous is not None:
             # Nothing moves: the nominal decrease alone (a point box).
             m = len(box.sigma)
