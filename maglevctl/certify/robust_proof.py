@@ -24,9 +24,21 @@ matrix exponential (``arb_mat.exp``), lifted over the period and closed with
 the observer, all in ball arithmetic; the congruence ``Z'(.)Z`` with a float
 ``Z`` (which makes the matrix nearly diagonal; positive definiteness of ``Z'SZ``
 for any ``Z`` implies that of ``S``) is then shown positive definite by
-Gershgorin's theorem on the enclosure.  A sub-box that fails is bisected along
-the parameter that widens the enclosure most, up to a budget; ``k`` is
-bisected between 0 and the destabilising ``k_unstable``.
+Gershgorin's theorem on the enclosure.  When that *direct* enclosure fails,
+the *mean-value* one is tried: ``K(p) = K(c) + sum_i (u_i - c_i) G_i`` with
+every entry of ``G_i`` in a ball enclosure of ``dK/du_i`` over the sub-box
+(forward-mode derivatives in balls, :mod:`maglevctl.certify.dual_balls`, and
+the ZOH's derivative as a block of the exponential of
+``[[T0 G, T0 dG], [0, T0 G]]``), expanded so that the first-order term is
+formed before it is scaled by the ball ``u_i - c_i``.  A sub-box that fails
+both is bisected along the parameter that widens the direct enclosure most,
+up to a budget.  ``k`` is tried at the gate's value, then at the candidate's
+first-order forecast, lowered by halves until a box is proved, then bisected
+geometrically; a ``k`` at which ``V`` does not decrease in floating point at
+the search's destabilising vertex (either sign) is skipped without a proof
+attempt (no proof could succeed there).  The candidate is the one with the
+largest forecast ``(1 - c) / max_d sum_i ||W dM/du_i W^-1||`` (``c`` the
+nominal contraction; central differences: a choice, never a proof).
 
 **k_unstable.**  The smallest ``k`` at which a search (directions of steepest
 increase of the worst spectral radius over constant and periodic delay
@@ -1084,7 +1096,6 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
             order = _split_order(loop, cert, min(ROBUST_REQUIRED_K, k_hi))
-            Wi = np.linalg.inv(W)
 
             def screened(k: float) -> bool:
                 """A point of the box (along the search's destabilising direction, both signs) where V does
