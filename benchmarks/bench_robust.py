@@ -2,9 +2,10 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/bench_robust.py [design.h5 ...]
+    .venv/bin/python benchmarks/bench_robust.py [--spec SPEC] [design.h5 ...]
 
-Without arguments the rig's plain and integral designs are built first (design-local and
+SPEC (default plants/triple_maglev.yaml) is the spec the designs were made from.
+Without designs the rig's plain and integral designs are built first (design-local and
 design-remote of plants/triple_maglev.yaml, about a minute each).  Per design, measured in this
 process: the proven bracket ([k_proven, k_unstable], sub-boxes, the time of each stage: the
 instability search, the Lyapunov candidate, the ball-arithmetic proof), and its time as a ratio to
@@ -44,7 +45,10 @@ def main(argv: list[str]) -> None:
     from maglevctl.certify import deployed, robust_proof
     from maglevctl.domain.spec import load_spec_file
 
-    spec = load_spec_file(SPEC).spec
+    spec_path = SPEC
+    if argv[:1] == ["--spec"]:
+        spec_path, argv = Path(argv[1]), argv[2:]
+    spec = load_spec_file(spec_path).spec
     rows = []
     for name, design in _designs(argv):
         # warm the imports and the runtime probe once, outside the timings
