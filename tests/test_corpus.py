@@ -29,8 +29,13 @@ from maglevctl.cli.main import app
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from bench_corpus import CORPUS  # noqa: E402
 
-#: The cheapest cases that still cover a generated polygon and an edited rig.
-IN_SUITE = ("polygon3", "rig-R+25%")
+#: The cheapest case that still covers a generated polygon (an edited rig is covered by the integral route).
+IN_SUITE = ("polygon3",)
+
+#: Edited rigs whose integral design needed more constraint-generation rounds than the old default 3
+#: allowed (4 rounds left 1-4 failing check plants, and verify refused the written design): the default
+#: route with --integral must converge and pass the gate.  The suite runs the first.
+INTEGRAL_CASES = ("rig-R-25%", "rig-L-25%", "rig-K1+25%")
 
 #: Platforms on which a requirement is unattainable (docs/remote-design.md, "Platforms beyond the
 #: rig"): design-remote must refuse them with the binding requirement named, exit 2, nothing written.
@@ -65,3 +70,19 @@ def test_the_default_route_passes_the_gate(name, tmp_path):
     assert code.exit_code == 0, code.output
     headers = sorted(p.name for p in (tmp_path / "c").glob("*.h"))
     assert headers and all("UNCERTIFIED" not in (tmp_path / "c" / h).read_text() for h in headers)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", INTEGRAL_CASES)
+def test_the_integral_route_of_edited_rigs_converges_and_passes_the_gate(name, tmp_path):
+    if not FULL and name != INTEGRAL_CASES[0]:
+        pytest.skip(f"{name}: in the full corpus only (MAGLEVCTL_CORPUS=full)")
+    spec = CORPUS[name](tmp_path)
+    design = tmp_path / "design.h5"
+    made = _cli(["design-remote", spec, "-o", design, "--integral", "--no-per-delay", "--json"])
+    assert made.exit_code == 0, made.output
+    out = json.loads(made.stdout)
+    assert out["gate_check"] == "passed"
+    assert out["deployable"]["failing_scenarios"] == []
+    checked = _cli(["verify", design, "--plant", spec])
+    assert checked.exit_code == 0, checked.output

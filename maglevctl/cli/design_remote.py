@@ -164,7 +164,8 @@ def print_remote_summary(s: dict[str, Any]) -> None:
                    f"({', '.join(dep['design_scenarios'])}) in {dep['rounds']} rounds; checked on "
                    f"{dep['checked_scenarios']} others: "
                    + ("all stable under delay switching and within their attenuation bounds"
-                      if not fail else f"{len(fail)} still fail ({', '.join(fail[:5])})")
+                      if not fail else f"{len(fail)} still fail ({', '.join(fail[:5])}): the search stopped at "
+                      "remote_design.robust_rounds; more rounds may converge (at most 10)")
                    + f"; the design's X certifies every block on {dep.get('common_x_scenarios', 0)} of them")
     typer.echo(f"  gain ||F||_2 = {s['gain_norm']:.4g}")
     if s.get("observer_error_decay"):

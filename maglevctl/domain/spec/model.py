@@ -596,7 +596,7 @@ class RemoteDesign(_Frozen):
         description="Decay rate every checked scenario plant must keep under delay switching, certified by the "
         "design's own Lyapunov function; a plant below it joins the design set [1/s].",
     )
-    robust_rounds: int = Field(3, ge=0, le=10, description="Most constraint-generation rounds (0: nominal only).")
+    robust_rounds: int = Field(8, ge=0, le=10, description="Most constraint-generation rounds after the first (0: nominal only); the search stops as soon as every check plant passes.")
     deployable_tolerance: PositiveFloat = Field(
         2.0, description="Bisection tolerance of the deployable search on theta [1/s]."
     )
