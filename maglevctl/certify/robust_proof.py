@@ -120,8 +120,12 @@ SEARCH_TOLERANCE = 1e-2
 #: Step in u of the central differences that forecast each candidate's reach (floating point, a choice only).
 SLOPE_STEP = 1e-6
 
-#: Rates at which the estimation error's Lyapunov equation is solved for the composed candidates.
+#: Rates at which the estimation error's Lyapunov equation is solved for the composed candidates (those
+#: above the error's own spectral radius; relative ones are added, see RATE_FRACTIONS).
 ERROR_RATES = (0.6,)
+
+#: Rates relative to a loop's own spectral radius rho also tried: rho + f (1 - rho) (candidates for any platform).
+RATE_FRACTIONS = (0.25, 0.5)
 
 #: Rates of the joint loop's Lyapunov equations in the estimator coordinates (candidates).
 JOINT_RATES = (0.65, 0.7, 0.75, 0.8)
@@ -527,6 +531,22 @@ def _max_norm(W: Array, mats: Sequence[Array]) -> float:
     return max(float(np.linalg.norm(W @ A @ Wi, 2)) for A in mats)
 
 
+def _radius(A: Array) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def _rates(fixed: Sequence[float], radius: float) -> list[float]:
+    """The rates of a family of Lyapunov equations for a loop of spectral radius ``radius``: the fixed ones
+    above it, and ``radius + f (1 - radius)`` for ``f`` in :data:`RATE_FRACTIONS` (so that a loop slower
+    than the fixed rates still gets candidates)."""
+    out = [r for r in fixed if r > radius]
+    for f in RATE_FRACTIONS:
+        r = radius + f * (1.0 - radius)
+        if r < 1.0 and all(abs(r - q) > 0.01 for q in out):
+            out.append(float(r))
+    return out
+
+
 def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> list[tuple[Array, str]]:
     """``W = chol(diag(X^-1, kappa P_e, mu I)) T`` in the estimator coordinates ``T`` = (xi, e, delta)
     (:func:`maglevctl.certify.estimator.estimator_coordinates`), weights from a scan on powers of 2."""
@@ -551,7 +571,7 @@ def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> li
     L1 = np.linalg.cholesky(P1).T
     E = [A[n_xi:n_xi + n_e, n_xi:n_xi + n_e] for A in Mt]
     out = []
-    for rho in ERROR_RATES:
+    for rho in _rates(ERROR_RATES, max(_radius(A) for A in E)):
         try:
             P2 = sum(solve_discrete_lyapunov((A / rho).T, np.eye(n_e)) for A in E)
             L2 = np.linalg.cholesky(0.5 * (P2 + P2.T) / np.linalg.norm(P2, 2)).T
@@ -571,21 +591,21 @@ def _composed_candidates(loop: _Loop, design: Design, M: dict[int, Array]) -> li
         for a in range(-12, 73, 4):
             for b in (a, a + 8):
                 W = W_of(a, b)
-                out.append((W @ T, f"chol(diag(X^-1, 2^{a} P_e({rho}), 2^{b} I)) in the estimator coordinates "
+                out.append((W @ T, f"chol(diag(X^-1, 2^{a} P_e({rho:.3g}), 2^{b} I)) in the estimator coordinates "
                                    f"(xi, e, delta)"))
         # Lyapunov equations of the joint loop in those coordinates at unit weights: they couple xi and e,
         # which the block-diagonal ones cannot, and so lose less of their decrease when the plant moves
         W1 = W_of(0, 0) @ T
         W1i = np.linalg.inv(W1)
         Mw = [W1 @ A @ W1i for A in M.values()]
-        for rate in JOINT_RATES:
+        for rate in _rates(JOINT_RATES, max(_radius(A) for A in M.values())):
             try:
                 P = sum(solve_discrete_lyapunov((A / rate).T, np.eye(loop.dim)) for A in Mw)
                 L = np.linalg.cholesky(0.5 * (P + P.T)).T
             except (np.linalg.LinAlgError, ValueError):
                 continue
-            out.append((L @ W1, f"sum of discrete Lyapunov equations at {rate} in the estimator coordinates "
-                                f"(xi, e, delta) scaled by chol(diag(X^-1, P_e({rho}), I))"))
+            out.append((L @ W1, f"sum of discrete Lyapunov equations at {rate:.3g} in the estimator coordinates "
+                                f"(xi, e, delta) scaled by chol(diag(X^-1, P_e({rho:.3g}), I))"))
     return out
 
 
