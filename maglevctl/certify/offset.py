@@ -58,7 +58,8 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
     loop = build_loop(spec, design, delays) if loop is None else loop
     factors = np.asarray(factors, dtype=float)
     pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "offset"))
-    A, A0, _ = fast_loop(loop, factors)
+    fast = fast_loop(loop, factors)
+    A, A0, _ = fast
     Ed = zoh_disturbance(A, platform_matrices(pspec).E, loop.T0) @ load_generalised_force(pspec)
     E0 = np.zeros(A0.shape[0])
     E0[:loop.n_x] = Ed
@@ -67,8 +68,8 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
         over_period = A0 @ over_period + E0
     e_psi = np.concatenate([over_period, np.zeros(loop.n)])
     K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
-    M = deployed_loops(loop, factors)
     H = measurement_maps(loop, factors)
+    M = deployed_loops(loop, factors, fast, H)
     out: dict[int, float | None] = {}
     for d in delays:
         if not float(np.max(np.abs(np.linalg.eigvals(M[d])))) < 1.0:

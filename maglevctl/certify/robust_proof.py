@@ -371,8 +371,9 @@ def measurement_maps(loop: _Loop, factors: Array) -> dict[int, Array]:
     return {d: loop.Jp.T + loop.Gq[d] @ (k3[:, None] * loop.C_star) for d in loop.delays}
 
 
-def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[int, Array]]:
-    _, A0, B0 = fast_loop(loop, factors)
+def _lifted_float(loop: _Loop, factors: Array, fast: tuple[Array, Array, Array] | None = None
+                  ) -> tuple[dict[int, Array], dict[int, Array]]:
+    _, A0, B0 = fast_loop(loop, factors) if fast is None else fast
     n = loop.n
     N = loop.N
     pw = [np.eye(A0.shape[0])]
@@ -388,10 +389,12 @@ def _lifted_float(loop: _Loop, factors: Array) -> tuple[dict[int, Array], dict[i
     return As, Bs
 
 
-def deployed_loops(loop: _Loop, factors: Array) -> dict[int, Array]:
-    """The joint matrices ``M(d)`` of the deployed loop at one parameter vector (factors)."""
-    As, Bs = _lifted_float(loop, factors)
-    H = measurement_maps(loop, factors)
+def deployed_loops(loop: _Loop, factors: Array, fast: tuple[Array, Array, Array] | None = None,
+                   H: dict[int, Array] | None = None) -> dict[int, Array]:
+    """The joint matrices ``M(d)`` of the deployed loop at one parameter vector (factors); ``fast`` and ``H``
+    are :func:`fast_loop`'s and :func:`measurement_maps`' results at those factors, if the caller has them."""
+    As, Bs = _lifted_float(loop, factors, fast)
+    H = measurement_maps(loop, factors) if H is None else H
     return {d: H[d] @ (As[d] @ loop.Jp + Bs[d] @ loop.ErJq) + loop.K0[d] for d in loop.delays}
 
 
