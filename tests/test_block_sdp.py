@@ -113,6 +113,28 @@ def test_optimum_matches_cvxpy_clarabel(problem):
         assert np.linalg.eigvalsh(S)[0] > -1e-9 * max(1.0, np.abs(S).max())
 
 
+#: A block counted twice against two copies of it: the same steps in exact arithmetic, sums formed in
+#: another order, so the iterates agree to rounding amplified over ~20 Newton steps.
+MULTIPLICITY_REL_TOL = 1e-7
+
+
+@pytest.mark.parametrize("decide", [False, True])
+def test_a_block_of_multiplicity_two_is_two_copies_of_it(problem, decide):
+    """LMIBlock.multiplicity: the copies' solve (operators, steps, stop) is the weighted one's."""
+    from dataclasses import replace
+
+    n, m, blocks, _ = problem
+    copies = blocks[:2] + [blocks[2], blocks[2]] + blocks[3:5] + [blocks[5]] * 3 + blocks[6:]
+    weighted = blocks[:2] + [replace(blocks[2], multiplicity=2)] + blocks[3:5] + [replace(blocks[5], multiplicity=3)] \
+        + blocks[6:]
+    a = BlockSDP(n, m, copies).solve(decide=decide)
+    b = BlockSDP(n, m, weighted).solve(decide=decide)
+    assert (a.status, a.iterations) == (b.status, b.iterations)
+    assert b.t == pytest.approx(a.t, rel=MULTIPLICITY_REL_TOL)
+    np.testing.assert_allclose(b.X, a.X, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.X).max())
+    np.testing.assert_allclose(b.M, a.M, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.M).max())
+
+
 def test_the_step_rules_minimum_eigenvalue_is_eigvalsh_s_bit_for_bit():
     """lmi_ipm._min_eigenvalue (most matrices proven above a candidate by Cholesky) against eigvalsh of everything."""
     from maglevctl.remote.lmi_ipm import _min_eigenvalue

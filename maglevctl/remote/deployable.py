@@ -275,6 +275,8 @@ def _blocks(models: Sequence[ScenarioModel], D: Array, theta: float, T: float, r
         nw = E.shape[1]
         Cz = sm.C_z / req.gamma_for(sm0)
         nz = Cz.shape[0]
+        rows: dict[tuple, int] = {}  # one plant's distinct amplitude rows -> their count
+        amplitude: list[tuple[tuple, LMIBlock]] = []
         for d in sorted(sm.A):
             A, B = sm.A[d], sm.B[d]
             # decay
@@ -309,13 +311,23 @@ def _blocks(models: Sequence[ScenarioModel], D: Array, theta: float, T: float, r
             elif d != min(sm.A):
                 g, h, c = g[:-m], h[:-m], c[:-m]
             for gi, hi, ci in zip(g, h, c):
+                key = (gi.tobytes(), hi.tobytes(), float(ci))
+                if key in rows:
+                    rows[key] += 1
+                    continue
+                rows[key] = 1
                 Q = np.zeros((n + 1, n)); Q[1:] = I_n
                 Pg = np.zeros((n + 1, n)); Pg[0] = gi / ci
                 Ph = np.zeros((n + 1, m)); Ph[0] = -hi / ci
                 C = np.zeros((n + 1, n + 1)); C[0, 0] = 1.0
                 xt = ((Pg, Q), (0.5 * Q, Q)) if np.any(gi) else ((0.5 * Q, Q),)
                 mt = ((Ph, Q),) if np.any(hi) else ()
-                blocks.append(LMIBlock(C, xt, mt))
+                amplitude.append((key, LMIBlock(C, xt, mt)))
+        # A voltage row of the fast steps before the delay's switch (j < d) reads only the held r_{k-1}:
+        # it is the same row, bit for bit, for every delay above j (9 of the rig's 36 per plant).  Each
+        # distinct row is one block counted with its multiplicity (the same problem and, in exact
+        # arithmetic, the same interior-point steps as with every copy: LMIBlock.multiplicity).
+        blocks.extend(replace(b, multiplicity=rows[key]) for key, b in amplitude)
     # normalisation X <= X_CAP I (no margin)
     blocks.append(LMIBlock(X_CAP * I_n, ((-0.5 * I_n, I_n),), (), margin=False))
     return blocks

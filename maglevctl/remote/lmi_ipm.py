@@ -590,12 +590,20 @@ class LMIBlock:
         Whether the common margin t is subtracted (``- t I``); a block without
         it (a normalisation such as ``X <= c I``) must hold strictly at the
         starting point.
+    multiplicity : int
+        How many identical copies of the block this one stands for.  The copies
+        of a block have the same slack and, from the same start, the same dual
+        iterate at every step, so the method with one copy weighted by the
+        count (in the dual residual, the Schur complement, the duality gap and
+        the barrier parameter) takes the steps of the method with every copy,
+        in exact arithmetic; the problem is the same, at the cost of one copy.
     """
 
     C: np.ndarray
     x_terms: tuple
     m_terms: tuple
     margin: bool = True
+    multiplicity: int = 1
 
     @property
     def size(self) -> int:
@@ -627,6 +635,11 @@ class _BlockGroup:
         self.PxT, self.QxT = np.swapaxes(self.Px, 2, 3).copy(), np.swapaxes(self.Qx, 2, 3).copy()
         self.PmT, self.QmT = np.swapaxes(self.Pm, 2, 3).copy(), np.swapaxes(self.Qm, 2, 3).copy()
         self.margin = np.array([1.0 if b.margin else 0.0 for b in blocks])
+        #: The blocks' multiplicities (:class:`LMIBlock`), or None when every one is 1 (then every sum
+        #: over the group's blocks is formed exactly as without multiplicities).
+        w = np.array([float(b.multiplicity) for b in blocks])
+        self.weight = w if np.any(w != 1.0) else None
+        self.count = float(np.sum(w))
         self.diag = np.arange(k)
         # the terms side by side per block (P_1 .. P_t): (G, k, t n) and (G, k, t m), for the Schur complement
         self.x_stacked = (self.Px.transpose(0, 2, 1, 3).reshape(G, k, tx * n),
@@ -646,12 +659,26 @@ class _BlockGroup:
         return S
 
     def adjoint(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """The group's share of A*(Z): (gX, gM, gt)."""
+        """The group's share of A*(Z): (gX, gM, gt), each block counted with its multiplicity."""
+        if self.weight is not None:
+            Z = Z * self.weight[:, None, None]
         Zb = Z[:, None]
         gX = 2.0 * (self.PxT @ Zb @ self.Qx).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
         gM = 2.0 * (self.PmT @ Zb @ self.Qm).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
         gt = -float(self.margin @ np.trace(Z, axis1=1, axis2=2))
         return gX, gM, gt
+
+    def inner(self, S: np.ndarray, Z: np.ndarray) -> float:
+        """The sum over the group's blocks of multiplicity * <S_b, Z_b>."""
+        if self.weight is None:
+            return float(np.vdot(S, Z))
+        return float(self.weight @ np.einsum("gij,gij->g", S, Z))
+
+    def total(self, Y: np.ndarray) -> float:
+        """The sum over the group's blocks of multiplicity * (the sum of Y_b's entries)."""
+        if self.weight is None:
+            return float(np.sum(Y))
+        return float(self.weight @ Y.sum(axis=(1, 2)))
 
     def eye(self, scale: np.ndarray | float = 1.0) -> np.ndarray:
         """(G, k, k) with ``scale`` (per block and diagonal entry, or a number) on the diagonals."""
@@ -709,21 +736,25 @@ class BlockSDP(_XMVariables):
         sizes: dict[int, list[int]] = {}
         for i, b in enumerate(self.blocks):
             sizes.setdefault(b.size, []).append(i)
-        merged = [LMIBlock(b.C, _merge_terms(b.x_terms), _merge_terms(b.m_terms), b.margin) for b in self.blocks]
+        merged = [LMIBlock(b.C, _merge_terms(b.x_terms), _merge_terms(b.m_terms), b.margin, b.multiplicity)
+                  for b in self.blocks]
         self.groups = [_BlockGroup(idx, [merged[i] for i in idx], n, m) for idx in sizes.values()]
 
     @staticmethod
-    def _pair_groups(Vs, sv, sw, rv, cv, rw, cw) -> np.ndarray:
+    def _pair_groups(Vs, sv, sw, rv, cv, rw, cw, weights=None) -> np.ndarray:
         """:meth:`MarginSDP._pair` batched over the blocks of each group.
 
         ``Vs``: one (G, k, k) stack per group; ``sv``, ``sw``: per group the
         terms side by side, (P (G, k, t r), Q (G, k, t c), t).  Every block's
         products are those of the per-block formula; the sum over blocks and
-        term pairs is one matrix product over all groups.
+        term pairs is one matrix product over all groups.  ``weights``: per
+        group the blocks' multiplicities (None: all 1), applied to the left
+        factor of each block's products.
         """
         A1, B1, A2, B2 = [], [], [], []
         same = sv is sw  # a diagonal block of H (X-X, M-M): V P_w is V P_v and Q_w' V P_v is Q_v' V P_w
-        for V, (Pv, Qv, nq), (Pw, Qw, nr) in zip(Vs, sv, sw):
+        weights = [None] * len(Vs) if weights is None else weights
+        for V, (Pv, Qv, nq), (Pw, Qw, nr), wg in zip(Vs, sv, sw, weights):
             if nq == 0 or nr == 0:
                 continue
             G = V.shape[0]
@@ -735,6 +766,9 @@ class BlockSDP(_XMVariables):
             QwVPv = (QvVPw_ if same else QwT @ VPv).reshape(G, nr, cw, nq, rv)
             QvVQw = (QvT @ VQw).reshape(G, nq, cv, nr, cw)
             PwVPv = (PwT @ VPv).reshape(G, nr, rw, nq, rv)
+            if wg is not None:  # the left factors only (QwVPv may share QvVPw_'s memory)
+                QvVPw = QvVPw * wg[:, None, None, None, None]
+                QvVQw = QvVQw * wg[:, None, None, None, None]
             A1.append(QvVPw.transpose(2, 4, 0, 1, 3).reshape(cv * rw, G * nq * nr))
             B1.append(QwVPv.transpose(0, 3, 1, 2, 4).reshape(G * nq * nr, cw * rv))
             A2.append(QvVQw.transpose(2, 4, 0, 1, 3).reshape(cv * cw, G * nq * nr))
@@ -779,9 +813,10 @@ class BlockSDP(_XMVariables):
         n, m, nX = self.n, self.m, self.nX
         xs = [g.x_stacked for g in self.groups]
         ms = [g.m_stacked for g in self.groups]
-        HXX = self._pair_groups(Vs, xs, xs, n, n, n, n)
-        HXM = self._pair_groups(Vs, xs, ms, n, n, m, n)
-        HMM = self._pair_groups(Vs, ms, ms, m, n, m, n)
+        ws = [g.weight for g in self.groups]
+        HXX = self._pair_groups(Vs, xs, xs, n, n, n, n, ws)
+        HXM = self._pair_groups(Vs, xs, ms, n, n, m, n, ws)
+        HMM = self._pair_groups(Vs, ms, ms, m, n, m, n, ws)
         r1, r2, off = self._r1, self._r2, self._off
         Hx = HXX[r1] + off[:, None] * HXX[r2]
         Hx = Hx[:, r1] + Hx[:, r2] * off[None, :]
@@ -820,14 +855,14 @@ class BlockSDP(_XMVariables):
         x[-1] = min(float(np.min(np.linalg.eigvalsh(S)[:, 0][g.margin > 0]))
                     for S, g in zip(Ss, groups) if np.any(g.margin > 0)) - 1.0
         Ss = self._slacks(x)
-        total = sum(g.k * float(np.sum(g.margin)) for g in groups)
+        total = sum(g.k * float(np.sum(g.margin if g.weight is None else g.margin * g.weight)) for g in groups)
         Zs = [g.eye(1.0 / total) for g in groups]
-        nu = sum(g.G * g.k for g in groups)
+        nu = sum(g.count * g.k for g in groups)
         status, it, gap = "maxiters", 0, float("inf")
         best = None
         for it in range(1, maxiters + 1):
             rd = -c + self._adjoint(Zs)
-            gap = float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
+            gap = float(sum(g.inner(S, Z) for g, S, Z in zip(groups, Ss, Zs)))
             t = float(x[-1])
             best = (x.copy(), gap)
             rdn = float(np.linalg.norm(rd))
@@ -887,7 +922,7 @@ class BlockSDP(_XMVariables):
             lams = [g.eye(lv) for g, lv in zip(groups, ls)]
             dxa, sha, zha = direction([-L for L in lams])
             aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(float(np.sum((L + aa * s_) * (L + aa * z_))) for L, s_, z_ in zip(lams, sha, zha))
+            gap_a = sum(g.total((L + aa * s_) * (L + aa * z_)) for g, L, s_, z_ in zip(groups, lams, sha, zha))
             sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
             qs = []
             for g, lv, s_, z_ in zip(groups, ls, sha, zha):
