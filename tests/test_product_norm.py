@@ -42,3 +42,20 @@ def test_a_switching_unstable_pair_is_not_certified_at_any_length():
     for length in (1, 2, 3, 4):
         bound = product_norm_bound({1: A1, 2: A2}, np.eye(2), length)
         assert bound > 1.0 and bound >= rho_pair ** 0.5 * (1 - 1e-12)  # here the alternating product attains it
+
+
+@pytest.mark.parametrize("rate", [1.0, 0.9])
+def test_switching_stability_keeps_the_product_norms_it_computed(rate):
+    """SwitchingStability.product_norms (read by design-remote's scenario check for its severity) holds
+    product_norm_bound's own value at every length the check computed, bit for bit."""
+    from maglevctl.lifted.stability import PRODUCT_LENGTHS, switching_stability
+
+    rng = np.random.default_rng(7)
+    n = 6
+    # spectral radius 0.3, but P = I contracts no product of up to PRODUCT_LENGTHS of them (large upper parts)
+    A = {d: 0.3 * np.eye(n) + 3.0 * np.triu(rng.standard_normal((n, n)), 1) for d in (1, 2, 3)}
+    st = switching_stability(A, np.eye(n), rate=rate)
+    assert st.product_length is None and PRODUCT_LENGTHS in st.product_norms
+    assert (st.lyapunov is None) == (rate < 1.0)
+    for k, value in st.product_norms.items():
+        assert value == product_norm_bound(A, np.eye(n), k)

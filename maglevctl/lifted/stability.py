@@ -15,7 +15,7 @@ square closed-loop matrix, ``lam`` is a per-period Lyapunov decrease factor.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -316,7 +316,9 @@ class SwitchingStability:
 
     radii: dict[int, float]
     pairs: dict[tuple[int, int], float]
-    lyapunov: CheckResult
+    #: The float check of ``P`` itself (:func:`lyapunov_check_float`); None when ``rate`` < 1, where the
+    #: P-norm contraction per step decides instead.
+    lyapunov: CheckResult | None
     own_P: Array | None
     #: Shortest product length whose P-norms all contract (1: P decreases on every member;
     #: None: no length up to PRODUCT_LENGTHS[-1] does).
@@ -325,6 +327,8 @@ class SwitchingStability:
     rate: float = 1.0
     #: Whether the own-P search went as far as the LMI (the Lyapunov equations gave no P).
     own_lmi_tried: bool = False
+    #: Product length -> :func:`product_norm_bound` of that length, for the lengths it was computed at.
+    product_norms: dict[int, float] = field(default_factory=dict, compare=False)
 
     @property
     def passed(self) -> bool:
@@ -358,15 +362,22 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, rate: float = 1.0,
     delays = sorted(Acl)
     radii = {d: spectral_radius(Acl[d]) for d in delays}
     pairs = {(i, j): spectral_radius(Acl[i] @ Acl[j]) for i in delays for j in delays if i < j}
-    lyap = lyapunov_check_float(Acl, P, 1.0)
     own, lmi_tried = None, False
-    length = 1 if lyap.passed else None
+    norms: dict[int, float] = {}
     if rate < 1.0:
-        length = 1 if product_norm_bound(Acl, P, 1) < rate * (1.0 - PRODUCT_NORM_MARGIN) else None
+        # P itself need only contract by rate per step: its P-norms decide (its float check would be unused)
+        check_P(P, next(iter(Acl.values())).shape[0])
+        lyap = None
+        norms[1] = product_norm_bound(Acl, P, 1)
+        length = 1 if norms[1] < rate * (1.0 - PRODUCT_NORM_MARGIN) else None
+    else:
+        lyap = lyapunov_check_float(Acl, P, 1.0)
+        length = 1 if lyap.passed else None
     if length is None and max(radii.values()) < rate:
         for k in range(2, PRODUCT_LENGTHS + 1):
             try:
-                if product_norm_bound(Acl, P, k) < rate * (1.0 - PRODUCT_NORM_MARGIN):
+                norms[k] = product_norm_bound(Acl, P, k)
+                if norms[k] < rate * (1.0 - PRODUCT_NORM_MARGIN):
                     length = k
                     break
             except np.linalg.LinAlgError:
@@ -379,4 +390,4 @@ def switching_stability(Acl: Mapping[int, Array], P: Array, rate: float = 1.0,
         if own is not None and not lyapunov_check_float(Acl, own, 1.0).passed:
             own = None
     return SwitchingStability(radii=radii, pairs=pairs, lyapunov=lyap, own_P=own, product_length=length,
-                              rate=rate, own_lmi_tried=lmi_tried)
+                              rate=rate, own_lmi_tried=lmi_tried, product_norms=norms)

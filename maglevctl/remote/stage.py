@@ -247,8 +247,12 @@ def deployed_scenario_check(req, T: float, decay_min: float = 0.0):
         Acl = {d: model.closed_loop(d, F) for d in sorted(model.A)}
         st = switching_stability(Acl, P, rate=rate)
         if not st.passed:
-            # worst first: the plant whose closed loops the design's P-norm contracts least
-            severity = 1.0 + (product_norm_bound(Acl, P, PRODUCT_LENGTHS) if st.worst < 1.0 else 10.0 * st.worst)
+            # worst first: the plant whose closed loops the design's P-norm contracts least (the norm of the
+            # longest products, computed by the check when it got that far)
+            longest = st.product_norms.get(PRODUCT_LENGTHS)
+            if st.worst < 1.0 and longest is None:
+                longest = product_norm_bound(Acl, P, PRODUCT_LENGTHS)
+            severity = 1.0 + (longest if st.worst < 1.0 else 10.0 * st.worst)
             return False, severity, f"decay under switching not certified at {decay_min:g} 1/s by the design's X"
         bound = req.gamma_for(model)
         peak = max(frequency_peak(A, model.E_w, model.C_z, model.D_zw, T, points=SCENARIO_SWEEP_POINTS,
