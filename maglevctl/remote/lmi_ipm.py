@@ -634,6 +634,7 @@ class _BlockGroup:
                 self.Pm[g, t], self.Qm[g, t] = P, Q
         self.PxT, self.QxT = np.swapaxes(self.Px, 2, 3).copy(), np.swapaxes(self.Qx, 2, 3).copy()
         self.PmT, self.QmT = np.swapaxes(self.Pm, 2, 3).copy(), np.swapaxes(self.Qm, 2, 3).copy()
+        self.x_rows, self.m_rows = _selector_rows(self.Qx), _selector_rows(self.Qm)
         self.margin = np.array([1.0 if b.margin else 0.0 for b in blocks])
         #: The blocks' multiplicities (:class:`LMIBlock`), or None when every one is 1 (then every sum
         #: over the group's blocks is formed exactly as without multiplicities).
@@ -642,18 +643,21 @@ class _BlockGroup:
         self.count = float(np.sum(w))
         self.diag = np.arange(k)
         # the terms side by side per block (P_1 .. P_t): (G, k, t n) and (G, k, t m), for the Schur complement
+        # (and, where every Q is a selector, the rows it picks, in the stacked order)
         self.x_stacked = (self.Px.transpose(0, 2, 1, 3).reshape(G, k, tx * n),
-                          self.Qx.transpose(0, 2, 1, 3).reshape(G, k, tx * n), tx)
+                          self.Qx.transpose(0, 2, 1, 3).reshape(G, k, tx * n), tx,
+                          None if self.x_rows is None or not tx else np.concatenate(self.x_rows))
         self.m_stacked = (self.Pm.transpose(0, 2, 1, 3).reshape(G, k, tm * m),
-                          self.Qm.transpose(0, 2, 1, 3).reshape(G, k, tm * n), tm)
+                          self.Qm.transpose(0, 2, 1, 3).reshape(G, k, tm * n), tm,
+                          None if self.m_rows is None or not tm else np.concatenate(self.m_rows))
 
     def linear(self, X: np.ndarray, M: np.ndarray, t: float) -> np.ndarray:
         """A(x) of every block of the group, (G, k, k)."""
         K = np.zeros((self.G, self.k, self.k))
         if self.Px.shape[1]:
-            K += ((self.Px @ X) @ self.QxT).sum(axis=1)
+            K += _times_qt(self.Px @ X, self.QxT, self.x_rows, self.k).sum(axis=1)
         if self.Pm.shape[1]:
-            K += ((self.Pm @ M) @ self.QmT).sum(axis=1)
+            K += _times_qt(self.Pm @ M, self.QmT, self.m_rows, self.k).sum(axis=1)
         S = K + np.swapaxes(K, 1, 2)
         S[:, self.diag, self.diag] -= t * self.margin[:, None]
         return S
@@ -663,8 +667,8 @@ class _BlockGroup:
         if self.weight is not None:
             Z = Z * self.weight[:, None, None]
         Zb = Z[:, None]
-        gX = 2.0 * (self.PxT @ Zb @ self.Qx).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
-        gM = 2.0 * (self.PmT @ Zb @ self.Qm).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
+        gX = 2.0 * _times_q(self.PxT @ Zb, self.Qx, self.x_rows).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
+        gM = 2.0 * _times_q(self.PmT @ Zb, self.Qm, self.m_rows).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
         gt = -float(self.margin @ np.trace(Z, axis1=1, axis2=2))
         return gX, gM, gt
 
@@ -685,6 +689,46 @@ class _BlockGroup:
         D = np.zeros((self.G, self.k, self.k))
         D[:, self.diag, self.diag] = scale
         return D
+
+
+def _selector_rows(Q: np.ndarray) -> list[np.ndarray] | None:
+    """Per term t of a group's stacked Q (G, t, k, c): the row of the single 1 in each column of Q_t, if
+    Q_t is the same for every block of the group and every column of it is a column of the identity
+    (no row used twice); else None.
+
+    Every Q of the deployable blocks is such a selector (it places X or M in a block row).  A product
+    with a selector only copies entries: each output entry is one entry times 1 plus exact zeros, so
+    :func:`_times_qt` and :func:`_times_q` copy them instead, with the same result bit for bit.
+    """
+    G, tq, k, c = Q.shape
+    rows = []
+    for t in range(tq):
+        Qt = Q[0, t]
+        if not np.all(Q[:, t] == Qt[None]):
+            return None
+        r = np.argmax(Qt != 0.0, axis=0)
+        if not (np.array_equal(Qt[r, np.arange(c)], np.ones(c)) and np.count_nonzero(Qt) == c
+                and len(np.unique(r)) == c):
+            return None
+        rows.append(r)
+    return rows
+
+
+def _times_qt(Y: np.ndarray, QT: np.ndarray, rows: list[np.ndarray] | None, k: int) -> np.ndarray:
+    """``Y @ QT`` for Y (G, t, k, c) and the stacked Q' (G, t, c, k): a copy into Q's rows for selectors."""
+    if rows is None:
+        return Y @ QT
+    out = np.zeros(Y.shape[:-1] + (k,))
+    for t, r in enumerate(rows):
+        out[:, t][:, :, r] = Y[:, t]
+    return out
+
+
+def _times_q(Y: np.ndarray, Q: np.ndarray, rows: list[np.ndarray] | None) -> np.ndarray:
+    """``Y @ Q`` for Y (G, t, c', k) and the stacked Q (G, t, k, c): Q's rows of Y's columns for selectors."""
+    if rows is None:
+        return Y @ Q
+    return np.stack([Y[:, t][:, :, r] for t, r in enumerate(rows)], axis=1)
 
 
 def _merge_terms(terms: tuple) -> tuple:
@@ -745,7 +789,9 @@ class BlockSDP(_XMVariables):
         """:meth:`MarginSDP._pair` batched over the blocks of each group.
 
         ``Vs``: one (G, k, k) stack per group; ``sv``, ``sw``: per group the
-        terms side by side, (P (G, k, t r), Q (G, k, t c), t).  Every block's
+        terms side by side, (P (G, k, t r), Q (G, k, t c), t, the rows Q selects
+        or None).  A product with a selector Q is the copy of the rows or columns
+        it selects (:func:`_selector_rows`: the same bits).  Every block's
         products are those of the per-block formula; the sum over blocks and
         term pairs is one matrix product over all groups.  ``weights``: per
         group the blocks' multiplicities (None: all 1), applied to the left
@@ -754,17 +800,26 @@ class BlockSDP(_XMVariables):
         A1, B1, A2, B2 = [], [], [], []
         same = sv is sw  # a diagonal block of H (X-X, M-M): V P_w is V P_v and Q_w' V P_v is Q_v' V P_w
         weights = [None] * len(Vs) if weights is None else weights
-        for V, (Pv, Qv, nq), (Pw, Qw, nr), wg in zip(Vs, sv, sw, weights):
+        for V, (Pv, Qv, nq, Rv), (Pw, Qw, nr, Rw), wg in zip(Vs, sv, sw, weights):
             if nq == 0 or nr == 0:
                 continue
             G = V.shape[0]
-            VPv, VQw = V @ Pv, V @ Qw
+            VPv = V @ Pv
             VPw = VPv if same else V @ Pw
-            QvT, QwT, PwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2), np.swapaxes(Pw, 1, 2)
-            QvVPw_ = QvT @ VPw
+            PwT = np.swapaxes(Pw, 1, 2)
+            if Rv is not None and Rw is not None:
+                QvVPw_ = VPw[:, Rv]
+                QwVPv_ = QvVPw_ if same else VPv[:, Rw]
+                QvVQw_ = V[:, Rv][:, :, Rw]
+            else:
+                VQw = V @ Qw
+                QvT, QwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2)
+                QvVPw_ = QvT @ VPw
+                QwVPv_ = QvVPw_ if same else QwT @ VPv
+                QvVQw_ = QvT @ VQw
             QvVPw = QvVPw_.reshape(G, nq, cv, nr, rw)
-            QwVPv = (QvVPw_ if same else QwT @ VPv).reshape(G, nr, cw, nq, rv)
-            QvVQw = (QvT @ VQw).reshape(G, nq, cv, nr, cw)
+            QwVPv = QwVPv_.reshape(G, nr, cw, nq, rv)
+            QvVQw = QvVQw_.reshape(G, nq, cv, nr, cw)
             PwVPv = (PwT @ VPv).reshape(G, nr, rw, nq, rv)
             if wg is not None:  # the left factors only (QwVPv may share QvVPw_'s memory)
                 QvVPw = QvVPw * wg[:, None, None, None, None]
