@@ -135,6 +135,35 @@ def test_a_block_of_multiplicity_two_is_two_copies_of_it(problem, decide):
     np.testing.assert_allclose(b.M, a.M, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.M).max())
 
 
+def test_products_with_selector_qs_are_copies_bit_for_bit():
+    """Blocks whose Qs place X or M in a block row (every deployable block's): the linear map, its
+    adjoint and the Schur complement with the copies are those of the plain products, bit for bit."""
+    rng = np.random.default_rng(3)
+    n, m, k = 5, 2, 11
+    E1 = np.zeros((k, n)); E1[:n] = np.eye(n)
+    E2 = np.zeros((k, n)); E2[n:2 * n] = np.eye(n)
+    blocks = []
+    for _ in range(4):
+        C = rng.standard_normal((k, k))
+        blocks.append(LMIBlock(C + C.T + 4 * k * np.eye(k), ((rng.standard_normal((k, n)), E1),
+                                                             (rng.standard_normal((k, n)), E2)),
+                               ((rng.standard_normal((k, m)), E1),)))
+    sel = BlockSDP(n, m, blocks)
+    plain = BlockSDP(n, m, blocks)
+    for g in plain.groups:  # the same group without the selector rows: every product a matmul
+        g.x_rows = g.m_rows = None
+        g.x_stacked, g.m_stacked = g.x_stacked[:3] + (None,), g.m_stacked[:3] + (None,)
+    assert all(g.x_rows is not None and g.m_rows is not None for g in sel.groups)
+    x = rng.standard_normal(sel.nv)
+    W = rng.standard_normal((4, k, k))
+    Vs = [W @ np.swapaxes(W, 1, 2)]
+    Zs = [Vs[0] + np.eye(k)]
+    for a, b in zip(sel._linear(x), plain._linear(x)):
+        assert np.array_equal(a, b)
+    assert np.array_equal(sel._adjoint(Zs), plain._adjoint(Zs))
+    assert np.array_equal(sel._schur(Vs), plain._schur(Vs))
+
+
 def test_the_step_rules_minimum_eigenvalue_is_eigvalsh_s_bit_for_bit():
     """lmi_ipm._min_eigenvalue (most matrices proven above a candidate by Cholesky) against eigvalsh of everything."""
     from maglevctl.remote.lmi_ipm import _min_eigenvalue
