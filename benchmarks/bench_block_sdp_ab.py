@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/bench_block_sdp_ab.py [--base REV] [--repeat K]
+    .venv/bin/python benchmarks/bench_block_sdp_ab.py [--base REV] [--repeat K] [--spec SPEC --theta R]
 
 Loads ``maglevctl/remote/lmi_ipm.py`` as it was at ``REV`` (default f1a903b,
 before the perf branch) next to the current one, builds the deployable LMI
@@ -12,6 +12,12 @@ with both, alternating, ``K`` times.  Prints the CPU seconds of each (this
 process only: the solves are serial), the ratio, the load average, and
 whether the two return the same (X, M, t, iterations) bit for bit.  Nothing
 is written into the tests.
+
+A revision whose ``LMIBlock`` has no ``multiplicity`` (before session 10) is
+given every block with a multiplicity as that many copies: the problem the
+deployable search posed at that revision.  With ``--spec`` the problems are
+SPEC's integral design on the nominal plant plus 0, 1, 2 check plants at the
+rate ``--theta`` (default: the search's lower end).
 """
 
 from __future__ import annotations
@@ -50,29 +56,41 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--base", default="f1a903b")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--spec", default=None, help="another spec (default: the rig, at the rig's probed rates)")
+    ap.add_argument("--theta", type=float, default=None, help="the rate with --spec [1/s]")
     args = ap.parse_args()
 
     from maglevctl.domain.threads import blas_threads
     from maglevctl.remote import deployable as dp
     from maglevctl.remote import lmi_ipm as new
 
+    from dataclasses import fields, replace
+
     old = _old_module(args.base)
-    inputs, kw = deployable_inputs(ROOT / "plants" / "triple_maglev.yaml", integral=True)
+    old_knows_multiplicity = "multiplicity" in {f.name for f in fields(old.LMIBlock)}
+    spec = ROOT / "plants" / "triple_maglev.yaml" if args.spec is None else Path(args.spec)
+    inputs, kw = deployable_inputs(spec, integral=True)
     nominal, checks, T, req = inputs[:4]
     D = kw["D"]
-    cases = [([nominal], 16.125), ([nominal, checks[5]], 24.25), ([nominal, checks[5], checks[40]], 11.375)]
+    if args.spec is None:
+        cases = [([nominal], 16.125), ([nominal, checks[5]], 24.25), ([nominal, checks[5], checks[40]], 11.375)]
+    else:
+        theta = float(kw.get("theta_lo", 0.0)) if args.theta is None else args.theta
+        cases = [([nominal], theta), ([nominal, checks[5]], theta), ([nominal, checks[5], checks[40]], theta)]
     tot = {"base": 0.0, "new": 0.0}
     same_all = True
     print(f"BlockSDP at {args.base} vs now, rig integral deployable blocks; load average {os.getloadavg()[0]:.2f}")
     with blas_threads():
         for models, theta in cases:
             blocks = dp._blocks(models, D, theta, T, req)
+            copies = blocks if old_knows_multiplicity else [
+                replace(b, multiplicity=1) for b in blocks for _ in range(getattr(b, "multiplicity", 1))]
             n, m = models[0].n_xi, next(iter(models[0].B.values())).shape[1]
             cpu = {"base": [], "new": []}
             res = {}
             for _ in range(args.repeat):
-                for tag, mod in (("base", old), ("new", new)):
-                    sdp = mod.BlockSDP(n, m, blocks, x_start=1.0)
+                for tag, mod, given in (("base", old, copies), ("new", new, blocks)):
+                    sdp = mod.BlockSDP(n, m, given, x_start=1.0)
                     c0 = time.process_time()
                     res[tag] = sdp.solve(abstol=dp.SEARCH_ABSTOL, reltol=dp.SEARCH_RELTOL, decide=True)
                     cpu[tag].append(time.process_time() - c0)
@@ -83,8 +101,9 @@ def main() -> None:
             cb, cn = min(cpu["base"]), min(cpu["new"])
             tot["base"] += cb
             tot["new"] += cn
-            print(f"  {len(models)} plant(s), {len(blocks)} blocks, theta {theta:g}: {a.status}, {a.iterations} "
-                  f"iterations; CPU base {cb:.2f} s, now {cn:.2f} s, ratio {cn / cb:.2f}; bit-identical {same}")
+            print(f"  {len(models)} plant(s), {len(copies)} -> {len(blocks)} blocks, theta {theta:g}: {a.status} / "
+                  f"{b.status}, {a.iterations} / {b.iterations} iterations, t {a.t:.9g} / {b.t:.9g}; CPU base {cb:.2f} s, "
+                  f"now {cn:.2f} s, ratio {cn / cb:.2f}; bit-identical {same}")
     print(f"  all: CPU base {tot['base']:.2f} s, now {tot['new']:.2f} s, ratio {tot['new'] / tot['base']:.2f}; "
           f"bit-identical {same_all}; load average {os.getloadavg()[0]:.2f}")
 
