@@ -79,7 +79,7 @@ def main() -> None:
         cases = [([nominal], theta), ([nominal, checks[5]], theta), ([nominal, checks[5], checks[40]], theta)]
     tot = {"base": 0.0, "new": 0.0}
     same_all = True
-    print(f"BlockSDP at {args.base} vs now, rig integral deployable blocks; load average {os.getloadavg()[0]:.2f}")
+    print(f"BlockSDP at {args.base} vs now, {spec.name} integral deployable blocks; load average {os.getloadavg()[0]:.2f}")
     with blas_threads():
         for models, theta in cases:
             blocks = dp._blocks(models, D, theta, T, req)
