@@ -135,6 +135,21 @@ def test_a_block_of_multiplicity_two_is_two_copies_of_it(problem, decide):
     np.testing.assert_allclose(b.M, a.M, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.M).max())
 
 
+def test_stop_infeasible_stops_only_an_infeasible_solve(problem):
+    """``stop_infeasible`` (the Pareto table's failing rates): a feasible problem is solved along the same
+    iterates to the same point, bit for bit; one with t* < 0 stops on the dual bound with t < 0."""
+    n, m, blocks, _ = problem
+    a = BlockSDP(n, m, blocks).solve()
+    b = BlockSDP(n, m, blocks).solve(stop_infeasible=True)
+    assert a.t > 0 and (a.status, a.iterations, a.t) == (b.status, b.iterations, b.t)
+    assert np.array_equal(a.X, b.X) and np.array_equal(a.M, b.M)
+    worse = blocks + [LMIBlock(-np.eye(2), (), ())]  # -I - t I >= 0: t* = -1
+    full = BlockSDP(n, m, worse).solve()
+    early = BlockSDP(n, m, worse).solve(stop_infeasible=True)
+    assert full.t == pytest.approx(-1.0, rel=1e-6)
+    assert early.status == "infeasible" and early.t < 0 and early.iterations <= full.iterations
+
+
 def test_products_with_selector_qs_are_copies_bit_for_bit():
     """Blocks whose Qs place X or M in a block row (every deployable block's): the linear map, its
     adjoint and the Schur complement with the copies are those of the plain products, bit for bit."""

@@ -334,15 +334,17 @@ def _blocks(models: Sequence[ScenarioModel], D: Array, theta: float, T: float, r
 
 
 def solve_at_rate(models: Sequence[ScenarioModel], D: Array, theta: float, T: float, req: Requirements,
-                  decide: bool = False) -> tuple[Array, Array, float, str] | None:
+                  decide: bool = False, stop_infeasible: bool = False) -> tuple[Array, Array, float, str] | None:
     """One margin solve: (F, X, t*, status) in original coordinates, or None if the solver failed outright.
 
-    ``decide``: stop once feasibility is settled (:meth:`BlockSDP.solve`), as the search does.
+    ``decide``: stop once feasibility is settled (:meth:`BlockSDP.solve`), as the search does;
+    ``stop_infeasible``: stop only on the search's "infeasible" verdict (t* < 0 by the dual bound),
+    and solve any other problem to the tolerances.
     """
     n = models[0].n_xi
     m = next(iter(models[0].B.values())).shape[1]
     sdp = BlockSDP(n, m, _blocks(models, D, theta, T, req), x_start=1.0)
-    res = sdp.solve(abstol=SEARCH_ABSTOL, reltol=SEARCH_RELTOL, decide=decide)
+    res = sdp.solve(abstol=SEARCH_ABSTOL, reltol=SEARCH_RELTOL, decide=decide, stop_infeasible=stop_infeasible)
     Xs, Ms = res.X, res.M
     X = Xs * np.outer(D, D)
     M = Ms * D[None, :]

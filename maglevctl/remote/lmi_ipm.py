@@ -888,7 +888,7 @@ class BlockSDP(_XMVariables):
         return H
 
     def solve(self, abstol: float = IPM_ABSTOL, reltol: float = IPM_RELTOL, maxiters: int = IPM_MAXITERS,
-              decide: bool = False) -> IPMResult:
+              decide: bool = False, stop_infeasible: bool = False) -> IPMResult:
         """Maximise the common margin t (feasible iff t* > 0).
 
         With ``decide`` the solve stops as soon as the sign of t* is settled
@@ -899,6 +899,11 @@ class BlockSDP(_XMVariables):
         dual residual is small and ``t + gap < 0`` (the dual bound on t*).
         Neither verdict is trusted downstream: a "feasible" point is checked
         independently, and an "infeasible" one only makes a search conservative.
+
+        ``stop_infeasible`` takes only the "infeasible" verdict: a problem it
+        does not settle as infeasible is solved to the tolerances, along the
+        same iterates as without it (the test reads the iterate, it does not
+        change it).
         """
         n = self.n
         groups = self.groups
@@ -929,7 +934,7 @@ class BlockSDP(_XMVariables):
             if decide and t > 0 and gap <= t:
                 status = "feasible"
                 break
-            if decide and rdn <= DECIDE_FEASTOL and t + gap < 0:
+            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
                 status = "infeasible"
                 break
             mu = gap / nu

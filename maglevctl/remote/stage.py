@@ -395,7 +395,10 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
     one that fails, without a solve (``solved: False``): a gain that meets
     the blocks at a rate meets them at every lower rate (the decay block only
     loosens and no other block depends on theta), so a rate above a failed
-    one fails too, the rule the deployable bisection itself uses.
+    one fails too, the rule the deployable bisection itself uses.  A rate the
+    bisection's own test settles as infeasible (the dual bound below zero)
+    fails without being solved to optimality; every other rate is solved to
+    the tolerances.
     """
     dep = stage.deployable
     design = stage.design
@@ -414,7 +417,10 @@ def deployable_tradeoff(spec: PlantSpec, stage: RemoteStage, points: int) -> lis
     checks = list(dep.check_models) if dep.check_models else None
 
     def gain_at(theta: float):
-        got = dp.solve_at_rate(dep.models, D, theta, T, relaxed)
+        # A rate the search's own test settles as infeasible (the dual bound t + gap < 0) fails here too,
+        # without solving it to optimality (the rig's integral table: 21 iterations instead of 31); any
+        # other rate is solved to the tolerances along the same iterates as before.
+        got = dp.solve_at_rate(dep.models, D, theta, T, relaxed, stop_infeasible=True)
         ok = got is not None and got[2] > 0 and dp.passes(dp.check_design(dep.models, got[0], got[1], theta, T,
                                                                         relaxed, D))
         return (got[0], got[1]) if ok else None
