@@ -113,6 +113,72 @@ def test_optimum_matches_cvxpy_clarabel(problem):
         assert np.linalg.eigvalsh(S)[0] > -1e-9 * max(1.0, np.abs(S).max())
 
 
+#: A block counted twice against two copies of it: the same steps in exact arithmetic, sums formed in
+#: another order, so the iterates agree to rounding amplified over ~20 Newton steps.
+MULTIPLICITY_REL_TOL = 1e-7
+
+
+@pytest.mark.parametrize("decide", [False, True])
+def test_a_block_of_multiplicity_two_is_two_copies_of_it(problem, decide):
+    """LMIBlock.multiplicity: the copies' solve (operators, steps, stop) is the weighted one's."""
+    from dataclasses import replace
+
+    n, m, blocks, _ = problem
+    copies = blocks[:2] + [blocks[2], blocks[2]] + blocks[3:5] + [blocks[5]] * 3 + blocks[6:]
+    weighted = blocks[:2] + [replace(blocks[2], multiplicity=2)] + blocks[3:5] + [replace(blocks[5], multiplicity=3)] \
+        + blocks[6:]
+    a = BlockSDP(n, m, copies).solve(decide=decide)
+    b = BlockSDP(n, m, weighted).solve(decide=decide)
+    assert (a.status, a.iterations) == (b.status, b.iterations)
+    assert b.t == pytest.approx(a.t, rel=MULTIPLICITY_REL_TOL)
+    np.testing.assert_allclose(b.X, a.X, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.X).max())
+    np.testing.assert_allclose(b.M, a.M, rtol=0, atol=MULTIPLICITY_REL_TOL * np.abs(a.M).max())
+
+
+def test_stop_infeasible_stops_only_an_infeasible_solve(problem):
+    """``stop_infeasible`` (the Pareto table's failing rates): a feasible problem is solved along the same
+    iterates to the same point, bit for bit; one with t* < 0 stops on the dual bound with t < 0."""
+    n, m, blocks, _ = problem
+    a = BlockSDP(n, m, blocks).solve()
+    b = BlockSDP(n, m, blocks).solve(stop_infeasible=True)
+    assert a.t > 0 and (a.status, a.iterations, a.t) == (b.status, b.iterations, b.t)
+    assert np.array_equal(a.X, b.X) and np.array_equal(a.M, b.M)
+    worse = blocks + [LMIBlock(-np.eye(2), (), ())]  # -I - t I >= 0: t* = -1
+    full = BlockSDP(n, m, worse).solve()
+    early = BlockSDP(n, m, worse).solve(stop_infeasible=True)
+    assert full.t == pytest.approx(-1.0, rel=1e-6)
+    assert early.status == "infeasible" and early.t < 0 and early.iterations <= full.iterations
+
+
+def test_products_with_selector_qs_are_copies_bit_for_bit():
+    """Blocks whose Qs place X or M in a block row (every deployable block's): the linear map, its
+    adjoint and the Schur complement with the copies are those of the plain products, bit for bit."""
+    rng = np.random.default_rng(3)
+    n, m, k = 5, 2, 11
+    E1 = np.zeros((k, n)); E1[:n] = np.eye(n)
+    E2 = np.zeros((k, n)); E2[n:2 * n] = np.eye(n)
+    blocks = []
+    for _ in range(4):
+        C = rng.standard_normal((k, k))
+        blocks.append(LMIBlock(C + C.T + 4 * k * np.eye(k), ((rng.standard_normal((k, n)), E1),
+                                                             (rng.standard_normal((k, n)), E2)),
+                               ((rng.standard_normal((k, m)), E1),)))
+    sel = BlockSDP(n, m, blocks)
+    plain = BlockSDP(n, m, blocks)
+    for g in plain.groups:  # the same group without the selector rows: every product a matmul
+        g.x_rows = g.m_rows = None
+        g.x_stacked, g.m_stacked = g.x_stacked[:3] + (None,), g.m_stacked[:3] + (None,)
+    assert all(g.x_rows is not None and g.m_rows is not None for g in sel.groups)
+    x = rng.standard_normal(sel.nv)
+    W = rng.standard_normal((4, k, k))
+    Vs = [W @ np.swapaxes(W, 1, 2)]
+    Zs = [Vs[0] + np.eye(k)]
+    for a, b in zip(sel._linear(x), plain._linear(x)):
+        assert np.array_equal(a, b)
+    assert np.array_equal(sel._adjoint(Zs), plain._adjoint(Zs))
+    assert np.array_equal(sel._schur(Vs), plain._schur(Vs))
+
+
 def test_the_step_rules_minimum_eigenvalue_is_eigvalsh_s_bit_for_bit():
     """lmi_ipm._min_eigenvalue (most matrices proven above a candidate by Cholesky) against eigvalsh of everything."""
     from maglevctl.remote.lmi_ipm import _min_eigenvalue

@@ -590,12 +590,20 @@ class LMIBlock:
         Whether the common margin t is subtracted (``- t I``); a block without
         it (a normalisation such as ``X <= c I``) must hold strictly at the
         starting point.
+    multiplicity : int
+        How many identical copies of the block this one stands for.  The copies
+        of a block have the same slack and, from the same start, the same dual
+        iterate at every step, so the method with one copy weighted by the
+        count (in the dual residual, the Schur complement, the duality gap and
+        the barrier parameter) takes the steps of the method with every copy,
+        in exact arithmetic; the problem is the same, at the cost of one copy.
     """
 
     C: np.ndarray
     x_terms: tuple
     m_terms: tuple
     margin: bool = True
+    multiplicity: int = 1
 
     @property
     def size(self) -> int:
@@ -626,38 +634,101 @@ class _BlockGroup:
                 self.Pm[g, t], self.Qm[g, t] = P, Q
         self.PxT, self.QxT = np.swapaxes(self.Px, 2, 3).copy(), np.swapaxes(self.Qx, 2, 3).copy()
         self.PmT, self.QmT = np.swapaxes(self.Pm, 2, 3).copy(), np.swapaxes(self.Qm, 2, 3).copy()
+        self.x_rows, self.m_rows = _selector_rows(self.Qx), _selector_rows(self.Qm)
         self.margin = np.array([1.0 if b.margin else 0.0 for b in blocks])
+        #: The blocks' multiplicities (:class:`LMIBlock`), or None when every one is 1 (then every sum
+        #: over the group's blocks is formed exactly as without multiplicities).
+        w = np.array([float(b.multiplicity) for b in blocks])
+        self.weight = w if np.any(w != 1.0) else None
+        self.count = float(np.sum(w))
         self.diag = np.arange(k)
         # the terms side by side per block (P_1 .. P_t): (G, k, t n) and (G, k, t m), for the Schur complement
+        # (and, where every Q is a selector, the rows it picks, in the stacked order)
         self.x_stacked = (self.Px.transpose(0, 2, 1, 3).reshape(G, k, tx * n),
-                          self.Qx.transpose(0, 2, 1, 3).reshape(G, k, tx * n), tx)
+                          self.Qx.transpose(0, 2, 1, 3).reshape(G, k, tx * n), tx,
+                          None if self.x_rows is None or not tx else np.concatenate(self.x_rows))
         self.m_stacked = (self.Pm.transpose(0, 2, 1, 3).reshape(G, k, tm * m),
-                          self.Qm.transpose(0, 2, 1, 3).reshape(G, k, tm * n), tm)
+                          self.Qm.transpose(0, 2, 1, 3).reshape(G, k, tm * n), tm,
+                          None if self.m_rows is None or not tm else np.concatenate(self.m_rows))
 
     def linear(self, X: np.ndarray, M: np.ndarray, t: float) -> np.ndarray:
         """A(x) of every block of the group, (G, k, k)."""
         K = np.zeros((self.G, self.k, self.k))
         if self.Px.shape[1]:
-            K += ((self.Px @ X) @ self.QxT).sum(axis=1)
+            K += _times_qt(self.Px @ X, self.QxT, self.x_rows, self.k).sum(axis=1)
         if self.Pm.shape[1]:
-            K += ((self.Pm @ M) @ self.QmT).sum(axis=1)
+            K += _times_qt(self.Pm @ M, self.QmT, self.m_rows, self.k).sum(axis=1)
         S = K + np.swapaxes(K, 1, 2)
         S[:, self.diag, self.diag] -= t * self.margin[:, None]
         return S
 
     def adjoint(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """The group's share of A*(Z): (gX, gM, gt)."""
+        """The group's share of A*(Z): (gX, gM, gt), each block counted with its multiplicity."""
+        if self.weight is not None:
+            Z = Z * self.weight[:, None, None]
         Zb = Z[:, None]
-        gX = 2.0 * (self.PxT @ Zb @ self.Qx).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
-        gM = 2.0 * (self.PmT @ Zb @ self.Qm).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
+        gX = 2.0 * _times_q(self.PxT @ Zb, self.Qx, self.x_rows).sum(axis=(0, 1)) if self.Px.shape[1] else 0.0
+        gM = 2.0 * _times_q(self.PmT @ Zb, self.Qm, self.m_rows).sum(axis=(0, 1)) if self.Pm.shape[1] else 0.0
         gt = -float(self.margin @ np.trace(Z, axis1=1, axis2=2))
         return gX, gM, gt
+
+    def inner(self, S: np.ndarray, Z: np.ndarray) -> float:
+        """The sum over the group's blocks of multiplicity * <S_b, Z_b>."""
+        if self.weight is None:
+            return float(np.vdot(S, Z))
+        return float(self.weight @ np.einsum("gij,gij->g", S, Z))
+
+    def total(self, Y: np.ndarray) -> float:
+        """The sum over the group's blocks of multiplicity * (the sum of Y_b's entries)."""
+        if self.weight is None:
+            return float(np.sum(Y))
+        return float(self.weight @ Y.sum(axis=(1, 2)))
 
     def eye(self, scale: np.ndarray | float = 1.0) -> np.ndarray:
         """(G, k, k) with ``scale`` (per block and diagonal entry, or a number) on the diagonals."""
         D = np.zeros((self.G, self.k, self.k))
         D[:, self.diag, self.diag] = scale
         return D
+
+
+def _selector_rows(Q: np.ndarray) -> list[np.ndarray] | None:
+    """Per term t of a group's stacked Q (G, t, k, c): the row of the single 1 in each column of Q_t, if
+    Q_t is the same for every block of the group and every column of it is a column of the identity
+    (no row used twice); else None.
+
+    Every Q of the deployable blocks is such a selector (it places X or M in a block row).  A product
+    with a selector only copies entries: each output entry is one entry times 1 plus exact zeros, so
+    :func:`_times_qt` and :func:`_times_q` copy them instead, with the same result bit for bit.
+    """
+    G, tq, k, c = Q.shape
+    rows = []
+    for t in range(tq):
+        Qt = Q[0, t]
+        if not np.all(Q[:, t] == Qt[None]):
+            return None
+        r = np.argmax(Qt != 0.0, axis=0)
+        if not (np.array_equal(Qt[r, np.arange(c)], np.ones(c)) and np.count_nonzero(Qt) == c
+                and len(np.unique(r)) == c):
+            return None
+        rows.append(r)
+    return rows
+
+
+def _times_qt(Y: np.ndarray, QT: np.ndarray, rows: list[np.ndarray] | None, k: int) -> np.ndarray:
+    """``Y @ QT`` for Y (G, t, k, c) and the stacked Q' (G, t, c, k): a copy into Q's rows for selectors."""
+    if rows is None:
+        return Y @ QT
+    out = np.zeros(Y.shape[:-1] + (k,))
+    for t, r in enumerate(rows):
+        out[:, t][:, :, r] = Y[:, t]
+    return out
+
+
+def _times_q(Y: np.ndarray, Q: np.ndarray, rows: list[np.ndarray] | None) -> np.ndarray:
+    """``Y @ Q`` for Y (G, t, c', k) and the stacked Q (G, t, k, c): Q's rows of Y's columns for selectors."""
+    if rows is None:
+        return Y @ Q
+    return np.stack([Y[:, t][:, :, r] for t, r in enumerate(rows)], axis=1)
 
 
 def _merge_terms(terms: tuple) -> tuple:
@@ -709,32 +780,50 @@ class BlockSDP(_XMVariables):
         sizes: dict[int, list[int]] = {}
         for i, b in enumerate(self.blocks):
             sizes.setdefault(b.size, []).append(i)
-        merged = [LMIBlock(b.C, _merge_terms(b.x_terms), _merge_terms(b.m_terms), b.margin) for b in self.blocks]
+        merged = [LMIBlock(b.C, _merge_terms(b.x_terms), _merge_terms(b.m_terms), b.margin, b.multiplicity)
+                  for b in self.blocks]
         self.groups = [_BlockGroup(idx, [merged[i] for i in idx], n, m) for idx in sizes.values()]
 
     @staticmethod
-    def _pair_groups(Vs, sv, sw, rv, cv, rw, cw) -> np.ndarray:
+    def _pair_groups(Vs, sv, sw, rv, cv, rw, cw, weights=None) -> np.ndarray:
         """:meth:`MarginSDP._pair` batched over the blocks of each group.
 
         ``Vs``: one (G, k, k) stack per group; ``sv``, ``sw``: per group the
-        terms side by side, (P (G, k, t r), Q (G, k, t c), t).  Every block's
+        terms side by side, (P (G, k, t r), Q (G, k, t c), t, the rows Q selects
+        or None).  A product with a selector Q is the copy of the rows or columns
+        it selects (:func:`_selector_rows`: the same bits).  Every block's
         products are those of the per-block formula; the sum over blocks and
-        term pairs is one matrix product over all groups.
+        term pairs is one matrix product over all groups.  ``weights``: per
+        group the blocks' multiplicities (None: all 1), applied to the left
+        factor of each block's products.
         """
         A1, B1, A2, B2 = [], [], [], []
         same = sv is sw  # a diagonal block of H (X-X, M-M): V P_w is V P_v and Q_w' V P_v is Q_v' V P_w
-        for V, (Pv, Qv, nq), (Pw, Qw, nr) in zip(Vs, sv, sw):
+        weights = [None] * len(Vs) if weights is None else weights
+        for V, (Pv, Qv, nq, Rv), (Pw, Qw, nr, Rw), wg in zip(Vs, sv, sw, weights):
             if nq == 0 or nr == 0:
                 continue
             G = V.shape[0]
-            VPv, VQw = V @ Pv, V @ Qw
+            VPv = V @ Pv
             VPw = VPv if same else V @ Pw
-            QvT, QwT, PwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2), np.swapaxes(Pw, 1, 2)
-            QvVPw_ = QvT @ VPw
+            PwT = np.swapaxes(Pw, 1, 2)
+            if Rv is not None and Rw is not None:
+                QvVPw_ = VPw[:, Rv]
+                QwVPv_ = QvVPw_ if same else VPv[:, Rw]
+                QvVQw_ = V[:, Rv][:, :, Rw]
+            else:
+                VQw = V @ Qw
+                QvT, QwT = np.swapaxes(Qv, 1, 2), np.swapaxes(Qw, 1, 2)
+                QvVPw_ = QvT @ VPw
+                QwVPv_ = QvVPw_ if same else QwT @ VPv
+                QvVQw_ = QvT @ VQw
             QvVPw = QvVPw_.reshape(G, nq, cv, nr, rw)
-            QwVPv = (QvVPw_ if same else QwT @ VPv).reshape(G, nr, cw, nq, rv)
-            QvVQw = (QvT @ VQw).reshape(G, nq, cv, nr, cw)
+            QwVPv = QwVPv_.reshape(G, nr, cw, nq, rv)
+            QvVQw = QvVQw_.reshape(G, nq, cv, nr, cw)
             PwVPv = (PwT @ VPv).reshape(G, nr, rw, nq, rv)
+            if wg is not None:  # the left factors only (QwVPv may share QvVPw_'s memory)
+                QvVPw = QvVPw * wg[:, None, None, None, None]
+                QvVQw = QvVQw * wg[:, None, None, None, None]
             A1.append(QvVPw.transpose(2, 4, 0, 1, 3).reshape(cv * rw, G * nq * nr))
             B1.append(QwVPv.transpose(0, 3, 1, 2, 4).reshape(G * nq * nr, cw * rv))
             A2.append(QvVQw.transpose(2, 4, 0, 1, 3).reshape(cv * cw, G * nq * nr))
@@ -779,9 +868,10 @@ class BlockSDP(_XMVariables):
         n, m, nX = self.n, self.m, self.nX
         xs = [g.x_stacked for g in self.groups]
         ms = [g.m_stacked for g in self.groups]
-        HXX = self._pair_groups(Vs, xs, xs, n, n, n, n)
-        HXM = self._pair_groups(Vs, xs, ms, n, n, m, n)
-        HMM = self._pair_groups(Vs, ms, ms, m, n, m, n)
+        ws = [g.weight for g in self.groups]
+        HXX = self._pair_groups(Vs, xs, xs, n, n, n, n, ws)
+        HXM = self._pair_groups(Vs, xs, ms, n, n, m, n, ws)
+        HMM = self._pair_groups(Vs, ms, ms, m, n, m, n, ws)
         r1, r2, off = self._r1, self._r2, self._off
         Hx = HXX[r1] + off[:, None] * HXX[r2]
         Hx = Hx[:, r1] + Hx[:, r2] * off[None, :]
@@ -798,7 +888,7 @@ class BlockSDP(_XMVariables):
         return H
 
     def solve(self, abstol: float = IPM_ABSTOL, reltol: float = IPM_RELTOL, maxiters: int = IPM_MAXITERS,
-              decide: bool = False) -> IPMResult:
+              decide: bool = False, stop_infeasible: bool = False) -> IPMResult:
         """Maximise the common margin t (feasible iff t* > 0).
 
         With ``decide`` the solve stops as soon as the sign of t* is settled
@@ -809,6 +899,11 @@ class BlockSDP(_XMVariables):
         dual residual is small and ``t + gap < 0`` (the dual bound on t*).
         Neither verdict is trusted downstream: a "feasible" point is checked
         independently, and an "infeasible" one only makes a search conservative.
+
+        ``stop_infeasible`` takes only the "infeasible" verdict: a problem it
+        does not settle as infeasible is solved to the tolerances, along the
+        same iterates as without it (the test reads the iterate, it does not
+        change it).
         """
         n = self.n
         groups = self.groups
@@ -820,14 +915,14 @@ class BlockSDP(_XMVariables):
         x[-1] = min(float(np.min(np.linalg.eigvalsh(S)[:, 0][g.margin > 0]))
                     for S, g in zip(Ss, groups) if np.any(g.margin > 0)) - 1.0
         Ss = self._slacks(x)
-        total = sum(g.k * float(np.sum(g.margin)) for g in groups)
+        total = sum(g.k * float(np.sum(g.margin if g.weight is None else g.margin * g.weight)) for g in groups)
         Zs = [g.eye(1.0 / total) for g in groups]
-        nu = sum(g.G * g.k for g in groups)
+        nu = sum(g.count * g.k for g in groups)
         status, it, gap = "maxiters", 0, float("inf")
         best = None
         for it in range(1, maxiters + 1):
             rd = -c + self._adjoint(Zs)
-            gap = float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
+            gap = float(sum(g.inner(S, Z) for g, S, Z in zip(groups, Ss, Zs)))
             t = float(x[-1])
             best = (x.copy(), gap)
             rdn = float(np.linalg.norm(rd))
@@ -839,7 +934,7 @@ class BlockSDP(_XMVariables):
             if decide and t > 0 and gap <= t:
                 status = "feasible"
                 break
-            if decide and rdn <= DECIDE_FEASTOL and t + gap < 0:
+            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
                 status = "infeasible"
                 break
             mu = gap / nu
@@ -887,7 +982,7 @@ class BlockSDP(_XMVariables):
             lams = [g.eye(lv) for g, lv in zip(groups, ls)]
             dxa, sha, zha = direction([-L for L in lams])
             aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(float(np.sum((L + aa * s_) * (L + aa * z_))) for L, s_, z_ in zip(lams, sha, zha))
+            gap_a = sum(g.total((L + aa * s_) * (L + aa * z_)) for g, L, s_, z_ in zip(groups, lams, sha, zha))
             sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
             qs = []
             for g, lv, s_, z_ in zip(groups, ls, sha, zha):
