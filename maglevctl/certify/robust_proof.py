@@ -124,6 +124,12 @@ SLOPE_STEP = 1e-6
 #: above the error's own spectral radius; relative ones are added, see RATE_FRACTIONS).
 ERROR_RATES = (0.6,)
 
+#: The mean-value form's work per sub-box grows as (moving parameters) x (joint dimension)^3 (two ball
+#: products of the joint size per parameter and delay); above this (about 10 s per sub-box on the 2-core
+#: machine) only the direct enclosure is used and the check says so.  The rig is 1.5e6, a jittered
+#: hexagon 1.5e7, a 12-maglev polygon 1.7e8.
+MEAN_VALUE_WORK_LIMIT = 3e7
+
 #: Rates relative to a loop's own spectral radius rho also tried: rho + f (1 - rho) (candidates for any platform).
 RATE_FRACTIONS = (0.25, 0.5)
 
@@ -970,6 +976,11 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
     return out
 
 
+def mean_value_work(loop: _Loop) -> float:
+    """The mean-value form's work measure: moving parameters x joint dimension^3."""
+    return float(np.count_nonzero(loop.box.sigma > 0)) * float(loop.dim) ** 3
+
+
 def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
     """Gershgorin on the enclosures ``S(d)`` for every delay (stops at the first delay not proved)."""
     proved, out = True, np.inf
@@ -981,7 +992,8 @@ def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
     return proved, out
 
 
-def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int) -> tuple[bool, int]:
+def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int, mean_value: bool = True
+               ) -> tuple[bool, int]:
     """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined)."""
     moving = loop.box.sigma > 0
     lo0 = np.where(moving, -k, 0.0)
@@ -993,7 +1005,7 @@ def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: 
         examined += 1
         if examined > budget:
             return False, examined - 1
-        if _box_margin(loop, cert, lo, hi)[0]:
+        if _box_margin(loop, cert, lo, hi, mean_value)[0]:
             continue
         w = (hi - lo) * order
         i = int(np.argmax(w))
@@ -1043,6 +1055,7 @@ class RobustMargin:
     state_fields: list[str]
     stage_seconds: dict[str, float]
     search_evaluations: int
+    mean_value: bool = True
 
     @property
     def ratio(self) -> float | None:
@@ -1116,6 +1129,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         attempts: list[dict[str, Any]] = []
         boxes = 0
         k_proven = 0.0
+        mean_value = mean_value_work(loop) <= MEAN_VALUE_WORK_LIMIT
         if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
             order = _split_order(loop, cert, min(ROBUST_REQUIRED_K, k_hi))
@@ -1141,7 +1155,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 skip = screened(k_try)
                 # while descending, the whole box alone: subdivision is for the bisection's finer steps
                 ok, used = (False, 0) if skip else _prove_box(loop, cert, k_try, order,
-                                                              BOX_BUDGET if lo_k > 0 else 1)
+                                                              BOX_BUDGET if lo_k > 0 else 1, mean_value)
                 boxes += used
                 attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip})
                 if ok:
@@ -1180,7 +1194,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         nominal_contraction=cert.contraction, candidate=cert.how, seconds=time.perf_counter() - t0,
         dimension=loop.dim, state_fields=loop.fields,
         stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof},
-        search_evaluations=0 if found is None else int(found["evaluations"]))
+        search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value))
     _CACHE[key] = out
     return out
 
@@ -1202,7 +1216,8 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                 "parameter with a spread at once; one common quadratic Lyapunov function (float candidate) whose "
                 "decrease is proved on an adaptive subdivision of the box in outward-rounded ball arithmetic "
                 "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
-                "Gershgorin on a congruence); k_unstable from a search for a destabilising parameter vector and "
+                "Gershgorin on a congruence; the direct enclosure, and a mean-value one from ball slopes when "
+                "mean_value_form is true); k_unstable from a search for a destabilising parameter vector and "
                 "periodic delay sequence (a counterexample, in floating point)"),
         tolerances={"required_k": required_k, "box_budget": BOX_BUDGET, "arb_prec_bits": ARB_PREC},
         numbers={"k_proven": m.k_proven, "k_unstable": m.k_unstable, "bracket_ratio": m.ratio,
@@ -1213,5 +1228,6 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "attempt_sub_boxes": [a["sub_boxes"] for a in m.attempts],
                  "nominal_contraction": m.nominal_contraction,
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
+                 "mean_value_form": m.mean_value,
                  "problems": problems},
     )
