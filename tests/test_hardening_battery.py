@@ -301,7 +301,12 @@ def test_output_option_is_the_same_everywhere(command):
 
 
 _INTERRUPT_DURING_IMPORT = """
-import os, sys, time
+import os, signal, sys, time
+
+# A terminal's Ctrl-C reaches a process whose SIGINT has Python's handler; a run started in the background
+# by a non-interactive shell inherits SIGINT ignored (seen in a CI run: the child slept on after the
+# signal), so the child takes the handler a terminal session would give it.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 class _Pause:
     # Holds the import of the command modules until the test's Ctrl-C arrives: the interrupt lands
