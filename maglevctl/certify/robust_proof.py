@@ -946,19 +946,14 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
     ``K'K = K(c)'K(c) + sum_i t_i (K(c)' G_i + G_i' K(c)) + dK' dK``, ``dK = sum_i t_i G_i``, each product
     formed before the scaling by the ball ``t_i`` so that the balls keep the products' cancellations."""
     box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
-    k3_moves = "K3" in optional_parameters(loop.spec)
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
     slopes = _lifting_slopes(loop, dual_inputs(box.f, loop.box.sigma, moving), moving, box.fast, box.pw,
                              box.terms)
     c = 0.5 * (lo + hi)
-    fc = _box_factors(loop, c, c)
-    centre = _enclosed_fast(loop, fc)
-    ANc, Spc, Snc, _, _ = _lift(loop, centre.A0, centre.B0)
-    Cc = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, fc, arb(1))) if k3_moves else None
+    centre = _BoxParts.of(loop, cert, c, c)
     out = {}
     for d in loop.delays:
-        Lw_c, C0_c = _measured_parts(loop, d, cert.Wa, cert.Za[d], Cc) if Cc is not None else box.parts[d]
-        Kc = Lw_c * (ANc * cert.Ga[d] + Spc[d] * cert.Gb[d] + Snc[d] * cert.Gc[d]) + C0_c
+        Kc = centre.K[d]
         S = cert.D0[d] - Kc.transpose() * Kc
         dK = arb_mat(Kc.nrows(), Kc.ncols())
         for i in moving:
