@@ -631,15 +631,28 @@ def _slopes_float(loop: _Loop) -> list[dict[int, Array]]:
     return out
 
 
-def _first_order_k(W: Array, M: dict[int, Array], slopes: Sequence[dict[int, Array]]) -> tuple[float, float]:
+def _first_order_k(W: Array, M: dict[int, Array], slopes: Sequence[dict[int, Array]], beat: float = -np.inf
+                   ) -> tuple[float, float]:
     """``(c, k1)``: the contraction ``c = max_d ||W M(d) W^-1||`` and the first-order estimate
     ``k1 = (1 - c) / max_d sum_i ||W dM(d)/du_i W^-1||`` of the ``k`` the mean-value form can reach with W
-    (floating point: a forecast, not a proof)."""
+    (floating point: a forecast, not a proof).
+
+    ``beat``: the caller only needs ``k1`` if it is above this; the sums stop as soon as a partial sum shows
+    it is not (``k1`` is then returned as ``-inf``).  The sums run in the same order either way, so a ``k1``
+    that is returned has the same bits as without ``beat`` (a float sum of non-negative terms never
+    decreases, so ``(1 - c) / partial <= beat`` implies ``k1 <= beat``)."""
     Wi = np.linalg.inv(W)
     c = max(float(np.linalg.norm(W @ A @ Wi, 2)) for A in M.values())
     if c >= 1.0:
         return c, 0.0
-    sens = max(sum(float(np.linalg.norm(W @ s[d] @ Wi, 2)) for s in slopes) for d in M)
+    sens = 0.0
+    for d in M:
+        total = 0.0
+        for s in slopes:
+            total += float(np.linalg.norm(W @ s[d] @ Wi, 2))
+            if total > 0 and (1.0 - c) / total <= beat:
+                return c, -np.inf
+        sens = max(sens, total)
     return c, (1.0 - c) / sens if sens > 0 else np.inf
 
 
@@ -671,7 +684,7 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes
     for i in short:
         if nominal[i] >= 1.0:
             continue
-        k1 = _first_order_k(cands[i][0], M, slopes)[1]
+        k1 = _first_order_k(cands[i][0], M, slopes, beat=score)[1]
         if k1 > score:
             best, score = i, k1
     return cands[best][0], cands[best][1], max(score, 0.0)
