@@ -16,7 +16,8 @@ from pathlib import Path
 import maglevctl as mc
 
 
-def main(out: Path) -> int:
+def design_and_generate(out: Path) -> dict:
+    """Every stage, printing its headline numbers; the stages' results by name (codegen None if refused)."""
     spec = mc.load_spec(Path(__file__).resolve().parents[1] / "plants" / "triple_maglev.yaml")
 
     local = mc.design_local(spec)
@@ -34,13 +35,16 @@ def main(out: Path) -> int:
     for name, check in sorted(cert.checks.items()):
         print(f"  {name:16s} {'pass' if check.passed else 'FAIL'}{'' if check.required else ' (informational)'}")
     print(f"verdict: {'PASS' if cert.passed else 'FAIL'}")
-    if not cert.passed:
-        return 1
+    result = None
+    if cert.passed:
+        result = mc.codegen(remote, cert, target="c", out=out)
+        for name in sorted(result.files):
+            print(f"wrote {out / name}")
+    return {"spec": spec, "local": local, "remote": remote, "certificate": cert, "codegen": result}
 
-    result = mc.codegen(remote, cert, target="c", out=out)
-    for name in sorted(result.files):
-        print(f"wrote {out / name}")
-    return 0
+
+def main(out: Path) -> int:
+    return 0 if design_and_generate(out)["codegen"] is not None else 1
 
 
 if __name__ == "__main__":

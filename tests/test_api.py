@@ -14,17 +14,19 @@ from tests.conftest import PLANTS, ROOT, load_example
 
 @pytest.fixture(scope="module")
 def api_run(tmp_path_factory):
-    """The README's API example, run once: its stages and the headers it wrote."""
-    import maglevctl as mc
+    """The README's API example (examples/python_api.py), run once: its stages, the headers it wrote and
+    what it printed."""
+    import contextlib
+    import io
 
+    module = load_example("python_api")
     out = tmp_path_factory.mktemp("api")
-    spec = mc.load_spec(PLANTS / "triple_maglev.yaml")
-    local = mc.design_local(spec)
-    remote = mc.design_remote(spec, local)
-    cert = mc.verify(spec, remote)  # the default gate, the deployed-design checks included
-    assert cert.passed, cert.failed
-    result = mc.codegen(remote, cert, target="c", out=out / "c")
-    return spec, local, remote, cert, result, out
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        stages = module.design_and_generate(out / "c")
+    cert = stages["certificate"]
+    assert cert.passed, cert.failed  # the default gate, the deployed-design checks included
+    return (stages["spec"], stages["local"], stages["remote"], cert, stages["codegen"], out, printed.getvalue())
 
 
 def test_local_controllers_are_statespace_at_T0(api_run):
@@ -98,7 +100,7 @@ def test_design_sha256_is_that_of_the_written_file(api_run, tmp_path):
 
 def test_api_and_cli_write_the_same_headers(api_run, tmp_path):
     """Round trip through the CLI: the same spec gives byte-identical design hash and C headers."""
-    *_, result, out = api_run
+    *_, result, out, _printed = api_run
     exe = [sys.executable, "-m", "maglevctl"]
     design = tmp_path / "design.h5"
     for args in (["design-local", str(PLANTS / "triple_maglev.yaml"), "-o", str(design)],
@@ -112,12 +114,11 @@ def test_api_and_cli_write_the_same_headers(api_run, tmp_path):
         assert (tmp_path / "c" / name).read_bytes() == data, name
 
 
-@pytest.mark.slow
-def test_example_script_runs(tmp_path, capsys):
-    module = load_example("python_api")
-    status = module.main(tmp_path / "gen")
-    printed = capsys.readouterr().out
-    # The default design carries every certificate the default gate asks for: the example gets to codegen.
+def test_example_script_runs(api_run):
+    """examples/python_api.py (the fixture's run): every stage printed, the default design carries every
+    certificate the default gate asks for, so the example gets to codegen and writes the C headers."""
+    *_, result, out, printed = api_run
     assert "verdict: PASS" in printed, printed
-    assert status == 0
-    assert any(p.suffix == ".h" for p in (tmp_path / "gen").iterdir())
+    assert "remote gain F: 3 x" in printed and "local-only spectral radius at T0" in printed, printed
+    assert result is not None and sorted(p.name for p in (out / "c").iterdir()) == sorted(result.files)
+    assert any(p.suffix == ".h" for p in (out / "c").iterdir())
