@@ -124,3 +124,32 @@ def buffered_design(tmp_path_factory) -> Path:
 def buffered_design_integral(tmp_path_factory) -> Path:
     """design.h5 of the rig, buffered policy, with the remote integrator (read-only)."""
     return _paper_design(tmp_path_factory, integral=True, policy="buffered")
+
+
+@pytest.fixture(scope="session")
+def rig_build(tmp_path_factory) -> Path:
+    """The rig's build directory, as `make demo` makes it (Makefile, target demo), once per test run;
+    ``pipeline --json``'s document beside it (``rig_build.parent / "pipeline.json"``). Read-only: copy
+    before changing."""
+
+    def build(folder: Path) -> None:
+        from typer.testing import CliRunner
+
+        from maglevctl.cli.main import app
+
+        out = folder / "build"
+        (out / "single").mkdir(parents=True)
+        runner = CliRunner()
+        got = runner.invoke(app, ["design-local", str(PLANTS / "single_maglev.yaml"), "-o",
+                                  str(out / "single" / "design.h5"), "--json"])
+        assert got.exit_code == 0, got.output
+        (out / "single" / "design_local.json").write_text(got.stdout)
+        got = runner.invoke(app, ["simulate", str(PLANTS / "single_maglev.yaml"), str(out / "single" / "design.h5"),
+                                  "--scenario", "single", "-o", str(out / "traces" / "single.h5"),
+                                  "--plots", str(out / "plots" / "single")])
+        assert got.exit_code == 0, got.output
+        got = runner.invoke(app, ["pipeline", str(PLANTS / "triple_maglev.yaml"), "-o", str(out), "--json"])
+        assert got.exit_code == 0, got.output
+        (folder / "pipeline.json").write_text(got.stdout)
+
+    return shared_artefact(tmp_path_factory, "rig-build", build) / "build"

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -449,27 +450,33 @@ def test_pipeline_that_cannot_finish_leaves_the_folder_as_it_was(tmp_path):
 
 
 @pytest.mark.slow
-def test_pipeline_runs_the_single_commands_bodies(tmp_path):
-    """pipeline --no-integral --json: its artefacts are what the single commands write from the same inputs."""
-    out = tmp_path / "build"
-    result = _cli(["pipeline", RIG, "-o", out, "--no-integral", "--json"])
-    assert result.exit_code == 0, result.stderr
-    doc = json.loads(result.stdout)
-    (row,) = doc["summary"]
-    assert row["variant"] == "plain" and row["verified"] and row["certified_codegen"] and row["stays_up"]
+def test_pipeline_runs_the_single_commands_bodies(rig_build, tmp_path):
+    """The rig's pipeline build (conftest.py's rig_build, pipeline --json): its artefacts are what the single
+    commands write from the same inputs, and a second run (--no-integral) into that folder replaces its own
+    artefacts with the same bytes and leaves the integral design's alone."""
+    doc = json.loads((rig_build.parent / "pipeline.json").read_text())
+    rows = {row["variant"]: row for row in doc["summary"]}
+    assert sorted(rows) == ["integral", "plain"]
+    for row in rows.values():
+        assert row["verified"] and row["certified_codegen"] and row["stays_up"], row
     # README: the rig's common gain certifies about 47 1/s without the integrator.
-    assert 40.0 < row["theta_max_per_s"] < 55.0
-    assert not (out / "design_integral.h5").exists() and not any(out.glob(".maglevctl-previous-*"))
+    assert 40.0 < rows["plain"]["theta_max_per_s"] < 55.0
+    assert not any(rig_build.glob(".maglevctl-previous-*"))
     check = _cli(["check", RIG, "--json"])
-    assert json.loads((out / "check.json").read_text()) == json.loads(check.stdout)
-    again = _cli(["verify", out / "design.h5", "-o", tmp_path / "again.json"])
+    assert json.loads((rig_build / "check.json").read_text()) == json.loads(check.stdout)
+    again = _cli(["verify", rig_build / "design.h5", "-o", tmp_path / "again.json"])
     assert again.exit_code == 0, again.stderr
-    assert (tmp_path / "again.json").read_bytes() == (out / "design.certificate.json").read_bytes()
+    assert (tmp_path / "again.json").read_bytes() == (rig_build / "design.certificate.json").read_bytes()
     # A second run replaces its own artefacts (every one carries the marker) and gives the same bytes.
+    out = tmp_path / "build"
+    shutil.copytree(rig_build, out)
     before = _tree(out)
     second = _cli(["pipeline", RIG, "-o", out, "--no-integral", "--json"])
     assert second.exit_code == 0, second.stderr
+    (row,) = json.loads(second.stdout)["summary"]
+    assert row["variant"] == "plain" and row["theta_max_per_s"] == rows["plain"]["theta_max_per_s"]
     assert _tree(out) == before
+    assert not any(out.glob(".maglevctl-previous-*"))
 
 
 @pytest.mark.slow

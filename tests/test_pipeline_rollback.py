@@ -120,6 +120,8 @@ def test_pipeline_interrupted_at_the_last_stage_restores_every_artefact(tmp_path
 
     def interrupted(*_args, **_kwargs):
         assert Path("build/codegen/plain/c").is_dir() and Path("build/traces/hierarchical.h5").is_file()
+        # --no-integral: no integral design, certificate or headers were made
+        assert not Path("build/design_integral.h5").exists() and not Path("build/codegen/integral").exists()
         raise KeyboardInterrupt
 
     monkeypatch.setattr(maglevctl.report, "write_report", interrupted)

@@ -1,8 +1,9 @@
 """maglevctl report: the design review of the rig's build, checked against the artefacts and in Chromium.
 
-The rig's build is made once for this module by the same steps as
-``make demo`` (the single maglev for Experiment 1 and controller (32), then
-``pipeline`` on the triple-maglev spec, which ends by writing report.html).
+The rig's build is made once per test run by the same steps as ``make demo``
+(conftest.py's ``rig_build``: the single maglev for Experiment 1 and controller
+(32), then ``pipeline`` on the triple-maglev spec, which ends by writing
+report.html).
 Expected values come from the artefacts themselves, read here with h5py,
 json and numpy by a resolver of the page's ``data-src`` addresses that
 shares no code with the report.
@@ -34,26 +35,6 @@ PHONE_WIDTH = 390
 
 
 # --------------------------------------------------------------------------- the build
-
-
-@pytest.fixture(scope="module")
-def rig_build(tmp_path_factory) -> Path:
-    """The rig's build directory, as `make demo` makes it (Makefile, target demo)."""
-    from maglevctl.cli.pipeline import pipeline_command
-
-    out = tmp_path_factory.mktemp("rig") / "build"
-    (out / "single").mkdir(parents=True)
-    runner = CliRunner()
-    got = runner.invoke(app, ["design-local", str(PLANTS / "single_maglev.yaml"), "-o", str(out / "single" / "design.h5"),
-                              "--json"])
-    assert got.exit_code == 0, got.output
-    (out / "single" / "design_local.json").write_text(got.stdout)
-    got = runner.invoke(app, ["simulate", str(PLANTS / "single_maglev.yaml"), str(out / "single" / "design.h5"),
-                              "--scenario", "single", "-o", str(out / "traces" / "single.h5"),
-                              "--plots", str(out / "plots" / "single")])
-    assert got.exit_code == 0, got.output
-    pipeline_command(PLANTS / "triple_maglev.yaml", out, quiet=True)
-    return out
 
 
 # --------------------------------------------------------------------------- an independent resolver
