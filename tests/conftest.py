@@ -103,15 +103,17 @@ def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -
 
 
 @pytest.fixture(scope="session")
-def paper_design(tmp_path_factory) -> Path:
-    """design.h5 of the paper's rig without remote integral action (read-only: copy before changing)."""
-    return _paper_design(tmp_path_factory, integral=False)
+def paper_design(rig_build) -> Path:
+    """design.h5 of the paper's rig without remote integral action: the one the rig's pipeline build wrote
+    (design-local + design-remote with the spec's defaults; read-only: copy before changing)."""
+    return rig_build / "design.h5"
 
 
 @pytest.fixture(scope="session")
-def paper_design_integral(tmp_path_factory) -> Path:
-    """design.h5 of the paper's rig with remote integral action (read-only: copy before changing)."""
-    return _paper_design(tmp_path_factory, integral=True)
+def paper_design_integral(rig_build) -> Path:
+    """design_integral.h5 of the paper's rig, with remote integral action, from the rig's pipeline build
+    (read-only: copy before changing)."""
+    return rig_build / "design_integral.h5"
 
 
 @pytest.fixture(scope="session")
@@ -127,7 +129,7 @@ def buffered_design_integral(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def rig_build(tmp_path_factory) -> Path:
+def rig_build(tmp_path_factory):
     """The rig's build directory, as `make demo` makes it (Makefile, target demo), once per test run;
     ``pipeline --json``'s document beside it (``rig_build.parent / "pipeline.json"``). Read-only: copy
     before changing."""
@@ -152,4 +154,16 @@ def rig_build(tmp_path_factory) -> Path:
         assert got.exit_code == 0, got.output
         (folder / "pipeline.json").write_text(got.stdout)
 
-    return shared_artefact(tmp_path_factory, "rig-build", build) / "build"
+    out = shared_artefact(tmp_path_factory, "rig-build", build) / "build"
+    before = _tree_digest(out)
+    yield out
+    # Read-only for every test (paper_design and paper_design_integral are its design files): a test that
+    # wrote into it would change what the others read.
+    assert _tree_digest(out) == before, "a test changed the shared rig build (copy it before changing it)"
+
+
+def _tree_digest(root: Path) -> dict[str, str]:
+    import hashlib
+
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}

@@ -89,13 +89,14 @@ def test_transaction_refuses_a_path_outside_its_folder(tmp_path):
 
 @pytest.fixture
 def failing_spec(tmp_path) -> Path:
-    """The rig with theta_design 25: a decay-rate design, which verify's default gate fails (exit 1) for want
-    of attenuation and amplitude certificates (docs/verify.md), after check, design-local and design-remote
-    have written their artefacts."""
+    """The single maglev (plants/single_maglev.yaml, ``deployable: false``): a decay-rate design, which verify's
+    default gate fails (exit 1) for want of attenuation and amplitude certificates (docs/verify.md), after
+    check, design-local and design-remote have written their artefacts (the rig with a theta_design does
+    the same in three times the time)."""
     plant = tmp_path / "plant.yaml"
-    text = RIG.read_text()
-    assert "  backoff: 0.9\n" in text
-    plant.write_text(text.replace("  backoff: 0.9\n", "  backoff: 0.9\n  theta_design: 25\n"))
+    text = (ROOT / "plants" / "single_maglev.yaml").read_text()
+    assert "  deployable: false\n" in text
+    plant.write_text(text)
     return plant
 
 
@@ -108,7 +109,7 @@ def test_pipeline_failing_verification_leaves_the_folder_as_it_was(tmp_path, mon
     before = _tree(tmp_path)
     result = CliRunner().invoke(app, ["pipeline", str(failing_spec), "-o", "build", "--no-integral"])
     assert result.exit_code == 1, result.output
-    assert result.stderr.strip().startswith("Error: verification failed: ")
+    assert result.stderr.strip().startswith("Error: verification failed: amplitude, attenuation")
     assert _tree(tmp_path) == before
     assert Path("build").exists() is earlier
 
