@@ -73,6 +73,15 @@ def check_headline(c: dict[str, Any]) -> str:
                 f"static offset of the deployed loop {fmt(n['nominal_offset_m'] * 1e3, 4, 'g')} mm nominal, "
                 f"worst {fmt(n['worst_offset_m'] * 1e3, 4, 'g')} mm over {n['plants']} sampled plants "
                 f"({n['plants_above_gamma']} above gamma {fmt(n['gamma'] * 1e3, 4, 'g')} mm)")
+        if name == "attenuation_output":
+            proven = [v for v in n["nominal_proven_bound_m"].values() if v is not None]
+            nominal = (f"proven {fmt(max(proven) * 1e3, 4, 'g')} mm at nominal per held delay"
+                       if proven and len(proven) == len(n["nominal_proven_bound_m"]) else "not proven at nominal")
+            worst = n["worst_sampled_peak_m"]
+            return "; ".join(n["problems"][:2]) or (
+                f"H-infinity load-to-gap gain of the deployed loop {nominal}, worst sampled "
+                + (f"{fmt(worst * 1e3, 4, 'g')} mm" if worst is not None else "-")
+                + f" over {n['plants']} plants (gamma {fmt(n['gamma'] * 1e3, 4, 'g')} mm)")
         if name == "amplitude":
             return "; ".join(n["problems"][:3]) or (
                 "r_max " + ", ".join(fmt(x, 3, "g") for x in n["r_max"]) + " V, v_max "

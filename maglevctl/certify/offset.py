@@ -38,13 +38,37 @@ from maglevctl.domain.spec import PlantSpec
 from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
 from maglevctl.plant.uncertainty import nominal_scenario, perturbed_spec, sample_scenarios, scenario_from_vector
 
-__all__ = ["OFFSET_SAMPLES", "OFFSET_SEED", "offset_sampled_check", "static_offsets"]
+__all__ = ["OFFSET_SAMPLES", "OFFSET_SEED", "load_loop", "offset_sampled_check", "static_offsets"]
 
 #: Seeded draws of the spec's spreads the offset is evaluated on (besides the nominal plant).
 OFFSET_SAMPLES = 64
 
 #: Seed of those draws (its own stream: not robust_sampled's, not the Monte Carlo's).
 OFFSET_SEED = 0x0FF5E7
+
+
+def load_loop(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[int], loop: Any = None
+              ) -> tuple[dict[int, Array], dict[int, Array], Array, Any]:
+    """``(M, e, C_z, loop)``: the deployed joint loop ``M(d)``, its load input ``e(d)`` (one column, the
+    spec's load) and the gaps' output map ``C_z`` [m] at the parameter factors (``Scenario.as_vector``
+    order)."""
+    loop = build_loop(spec, design, delays) if loop is None else loop
+    factors = np.asarray(factors, dtype=float)
+    pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "load"))
+    fast = fast_loop(loop, factors)
+    A, A0, _ = fast
+    Ed = zoh_disturbance(A, platform_matrices(pspec).E, loop.T0) @ load_generalised_force(pspec)
+    E0 = np.zeros(A0.shape[0])
+    E0[:loop.n_x] = Ed
+    over_period = np.zeros_like(E0)
+    for _ in range(loop.N):
+        over_period = A0 @ over_period + E0
+    e_psi = np.concatenate([over_period, np.zeros(loop.n)])
+    H = measurement_maps(loop, factors)
+    M = deployed_loops(loop, factors, fast, H)
+    K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
+    Cz = (loop.C_star / K3[:, None]) @ loop.Jp
+    return M, {d: (H[d] @ e_psi)[:, None] for d in loop.delays}, Cz, loop
 
 
 def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[int] | None = None,
@@ -55,27 +79,14 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
     r = design.remote
     assert r is not None and design.kalman is not None
     delays = sorted(r.A_star) if delays is None else sorted(delays)
-    loop = build_loop(spec, design, delays) if loop is None else loop
-    factors = np.asarray(factors, dtype=float)
-    pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "offset"))
-    fast = fast_loop(loop, factors)
-    A, A0, _ = fast
-    Ed = zoh_disturbance(A, platform_matrices(pspec).E, loop.T0) @ load_generalised_force(pspec)
-    E0 = np.zeros(A0.shape[0])
-    E0[:loop.n_x] = Ed
-    over_period = np.zeros_like(E0)
-    for _ in range(loop.N):
-        over_period = A0 @ over_period + E0
-    e_psi = np.concatenate([over_period, np.zeros(loop.n)])
+    M, e, _, loop = load_loop(spec, design, factors, delays, loop)
     K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
-    H = measurement_maps(loop, factors)
-    M = deployed_loops(loop, factors, fast, H)
     out: dict[int, float | None] = {}
     for d in delays:
         if not float(np.max(np.abs(np.linalg.eigvals(M[d])))) < 1.0:
             out[d] = None
             continue
-        z = np.linalg.solve(np.eye(M[d].shape[0]) - M[d], H[d] @ e_psi)
+        z = np.linalg.solve(np.eye(M[d].shape[0]) - M[d], e[d][:, 0])
         out[d] = float(np.linalg.norm((loop.C_star @ (loop.Jp @ z)) / K3))
     return out
 

@@ -101,6 +101,9 @@ CHECK_NAMES: tuple[str, ...] = (
     "amplitude",
     # the deployed loop's static offset over a sample of the box (certify/offset.py)
     "offset_sampled",
+    # the deployed loop's H-infinity attenuation: proven at nominal per held delay, sampled over the box
+    # (certify/output_attenuation.py)
+    "attenuation_output",
     # delay policies, objectives and certificates (certify/policies.py)
     "late_packet",
     "mean_square_exact",
