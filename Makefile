@@ -30,12 +30,13 @@ demo: $(STAMP)
 	$(BIN)/maglevctl pipeline plants/triple_maglev.yaml -o $(OUT)
 
 # Two workers, one test file each at a time (pytest-xdist --dist loadfile): a file's module and
-# session fixtures are built once per worker that runs it, and the suite fits its 10 minutes on
-# the 2-core machine.
+# session fixtures are built once per worker that runs it.  Files go out in collection order, which
+# tests/conftest.py sorts slowest first (--no-loadscope-reorder keeps that order; xdist would
+# otherwise sort by the number of tests).
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"

@@ -16,6 +16,28 @@ ROOT = Path(__file__).resolve().parent.parent
 PLANTS = ROOT / "plants"
 
 
+#: Seconds each of the slowest test files took on the 2-core machine (``pytest -n 2 --dist loadfile
+#: --durations=0``, session 11, setup included).  ``make test`` hands whole files to two workers in the
+#: order of collection (``--no-loadscope-reorder``): the slowest first, so that the last file to finish
+#: is a short one (longest-processing-time-first scheduling).  Only the order depends on these numbers;
+#: a file not listed keeps its place after them.
+FILE_SECONDS = {
+    "test_hardening_battery.py": 232, "test_scale_pipeline.py": 144, "test_corpus.py": 95,
+    "test_report.py": 76, "test_policies.py": 68, "test_symmetry.py": 62, "test_embedded_qemu.py": 61,
+    "test_api.py": 58, "test_pipeline_rollback.py": 55, "test_hardening_input.py": 42,
+    "test_design_remote_cli.py": 42, "test_ci.py": 40, "test_verify.py": 37, "test_hostile_battery.py": 29,
+    "test_kernel.py": 27, "test_bus_cli.py": 25, "test_codegen.py": 24, "test_codegen_gate.py": 22,
+    "test_verify_deployed.py": 20, "test_json_outputs.py": 19, "test_precommit.py": 19, "test_identify.py": 18,
+}
+
+
+def pytest_collection_modifyitems(config, items):  # noqa: ARG001 (pytest's hook signature)
+    """The slowest files first (FILE_SECONDS), each file's tests in their own order."""
+    rank = {name: -sec for name, sec in FILE_SECONDS.items()}
+    order = {id(item): k for k, item in enumerate(items)}
+    items.sort(key=lambda item: (rank.get(Path(str(item.fspath)).name, 0), order[id(item)]))
+
+
 def load_example(name: str):
     """Import ``examples/<name>.py`` as module ``name`` (registered in sys.modules, so dataclasses and
     pickling inside it resolve)."""
