@@ -98,9 +98,9 @@ def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design,
     real = certify_stage.verify_design
     seen = []
 
-    def strict(design, sha, plant, required):
-        got = real(design, sha, plant, required)
-        seen.append(tuple(required))
+    def strict(design, sha, plant, required, **kw):
+        got = real(design, sha, plant, required, **kw)
+        seen.append((tuple(required), kw))
         # the same verdict with 'robust_sampled' failed: what verify would print for an unstable scenario plant
         cert = json.loads(json.dumps(got.certificate))
         for c in cert["checks"]:
@@ -114,7 +114,8 @@ def test_a_design_that_fails_verifys_gate_is_named_and_not_written(paper_design,
     result = CliRunner().invoke(app, ["design-remote", str(PLANTS / "triple_maglev.yaml"), str(paper_design),
                                       "-o", str(out), "--no-per-delay"])
     assert result.exit_code == 1, result.output
-    assert seen == [certify_stage.DEFAULT_REQUIRED]
+    # the default gate's checks, without the informational ones (they decide nothing before writing)
+    assert seen == [(certify_stage.DEFAULT_REQUIRED, {"informational": False})]
     assert result.stderr.strip().splitlines()[-1] == (  # after the solver's progress lines
         "Error: the design fails verify's default gate (robust_sampled: scenario K1[maglev1]+3sigma diverges); nothing "
         "written. Re-run with --no-gate-check to write it anyway (verify will refuse it), or change the spec "

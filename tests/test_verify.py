@@ -162,3 +162,24 @@ def test_design_without_remote_is_bad_input(tmp_path):
     result = _verify(out)
     assert result.exit_code == 2
     assert result.stderr.strip() == "Error: design file has no /remote: run design-remote first"
+
+
+def test_a_gate_alone_gives_the_full_verdict_without_the_informational_checks(paper_design):
+    """design-remote's check before writing (informational=False): the same verdict and failed list as
+    verify, and the same entries but for the costly informational checks it skips."""
+    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.design_h5 import design_arrays_sha256, read_design
+    from tests.conftest import PLANTS
+
+    design, sha = read_design(paper_design), design_arrays_sha256(paper_design)
+    loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
+    full = verify_design(design, sha, loaded, DEFAULT_REQUIRED)
+    gate = verify_design(design, sha, loaded, DEFAULT_REQUIRED, informational=False)
+    assert full.passed and gate.passed and full.failed == gate.failed == []
+    names = {c["name"] for c in full.certificate["checks"]}
+    skipped = {"jsr", "robust", "offset_sampled", "attenuation_output"}
+    assert {c["name"] for c in gate.certificate["checks"]} == names - skipped
+    same = {c["name"]: c for c in full.certificate["checks"]}
+    for c in gate.certificate["checks"]:
+        assert c == same[c["name"]], c["name"]

@@ -194,7 +194,9 @@ def gate_preflight(spec: SpecLike, remote: RemoteStage | Design) -> None:
     maglevctl.VerificationFailed
         A check of the gate fails (exit 1 in the CLI); the message names each with its headline.
     """
-    pre = certify_stage.verify_design(_design_of(remote), PREFLIGHT_DESIGN_SHA256, _loaded(spec), DEFAULT_REQUIRED)
+    # the gate's checks only: the informational ones decide nothing here, and verify runs them on the file
+    pre = certify_stage.verify_design(_design_of(remote), PREFLIGHT_DESIGN_SHA256, _loaded(spec), DEFAULT_REQUIRED,
+                                      informational=False)
     if pre.passed:
         return
     bad = [c for c in pre.certificate["checks"] if c["name"] in pre.failed]

@@ -18,8 +18,9 @@ quantity on that loop:
   (python-flint), ``P`` the stabilising solution of the bounded-real Riccati equation at that bound
   with ``C'C`` raised by a small multiple of the identity (a float candidate; the proof is about the
   joint matrices as formed in floating point);
-* **over the uncertainty box, sampled**: the same sweep on :data:`OUTPUT_ATTENUATION_SAMPLES` seeded
-  draws of the clipped spreads (the Monte Carlo's law), each delay held.
+* **over the uncertainty box, sampled**: a coarser sweep (:data:`SAMPLED_SWEEP_POINTS`) on
+  :data:`OUTPUT_ATTENUATION_SAMPLES` seeded draws of the clipped spreads (the Monte Carlo's law), each
+  delay held.
 
 Both against the design's ``gamma``.  What it does not prove: the gain under switching delays, or
 over the box.  It is informational in the default gate (the deployable design bounds the
@@ -37,7 +38,7 @@ from maglevctl.certify import exact
 from maglevctl.certify.offset import load_loop
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
-from maglevctl.domain.linalg import frequency_peak
+from maglevctl.domain.linalg import SWEEP_POINTS, SWEEP_REFINE_ITERATIONS, frequency_peak
 from maglevctl.domain.spec import PlantSpec
 from maglevctl.plant.uncertainty import nominal_scenario, sample_scenarios
 
@@ -65,11 +66,18 @@ RICCATI_REGULARISATIONS = (1e-12, 1e-10, 1e-8)
 OUTPUT_ATTENUATION_EXACT_MAX_DIM = 64
 
 
-def _peak(M: Array, e: Array, Cz: Array, T: float) -> float | None:
+#: The sampled plants' sweep: coarser than the nominal one (whose peak sets the proven bound), as
+#: design-remote's scenario check sweeps; a lower bound of the norm either way.
+SAMPLED_SWEEP_POINTS = 256
+SAMPLED_SWEEP_REFINE = 30
+
+
+def _peak(M: Array, e: Array, Cz: Array, T: float, points: int = SWEEP_POINTS, refine: int = SWEEP_REFINE_ITERATIONS
+          ) -> float | None:
     """The sweep's peak of ``C_z (zI - M)^-1 e``; None when ``M`` is not Schur stable (no finite norm)."""
     if not float(np.max(np.abs(np.linalg.eigvals(M)))) < 1.0:
         return None
-    return float(frequency_peak(M, e, Cz, np.zeros((Cz.shape[0], e.shape[1])), T)[0])
+    return float(frequency_peak(M, e, Cz, np.zeros((Cz.shape[0], e.shape[1])), T, points, refine)[0])
 
 
 def _bounded_real_exact(M: Array, e: Array, Cz: Array, bound: float, regularisation: float) -> tuple[bool, str]:
@@ -157,7 +165,7 @@ def attenuation_output_check(spec: PlantSpec, design: Design, delays: Sequence[i
     for sc in scenarios:
         Ms, es, Czs, _ = load_loop(spec, design, sc.as_vector(), delays, loop)
         for d in delays:
-            pk = _peak(Ms[d], es[d], Czs, T)
+            pk = _peak(Ms[d], es[d], Czs, T, SAMPLED_SWEEP_POINTS, SAMPLED_SWEEP_REFINE)
             if pk is None:
                 unstable.append(f"{sc.name} d={d}")
                 continue
@@ -188,8 +196,9 @@ def attenuation_output_check(spec: PlantSpec, design: Design, delays: Sequence[i
                 f"norm) per held delay on {len(scenarios)} seeded draws of the clipped spreads; all against the "
                 "design's gamma (which attenuation proves for the nominal state-feedback loop under switching); "
                 "not under switching, not proven over the box"),
-        tolerances={"margins_rel": list(OUTPUT_ATTENUATION_MARGINS), "samples": samples, "seed": seed,
-                    "riccati_regularisations": list(RICCATI_REGULARISATIONS)},
+        tolerances={"margin_rel_first": OUTPUT_ATTENUATION_MARGINS[0], "margin_rel_last": OUTPUT_ATTENUATION_MARGINS[-1],
+                    "samples": samples, "seed": seed, "riccati_regularisation_first": RICCATI_REGULARISATIONS[0],
+                    "riccati_regularisation_last": RICCATI_REGULARISATIONS[-1]},
         numbers={"gamma": gamma, "nominal_peak_m": nominal_peak, "nominal_proven_bound_m": proven,
                  "proof": "exact" if exact_run else "none", "dimension": loop.dim,
                  "worst_sampled_peak_m": worst if worst >= 0 else None, "worst_scenario": worst_name,

@@ -131,6 +131,7 @@ def verify_design(
     design_sha256: str,
     plant: LoadedSpec | None,
     required: Iterable[str] = DEFAULT_REQUIRED,
+    informational: bool = True,
 ) -> Verification:
     """Run every check (docs/method.md §4, docs/verify.md) and assemble the certificate.
 
@@ -144,6 +145,10 @@ def verify_design(
         The spec to check against; None uses the design's embedded copy.
     required : iterable of str
         Checks that gate the verdict.
+    informational : bool
+        Also run the costly informational checks (``jsr``, ``robust``, ``offset_sampled``,
+        ``attenuation_output``) when they are not required.  False for a gate alone (design-remote's
+        check before writing): the verdict is the same, the certificate lacks those entries.
 
     Returns
     -------
@@ -199,12 +204,20 @@ def verify_design(
     probs = dict(zip(r.delays, r.probabilities))
     checks["mean_square"] = certify.mean_square_stability(Acls, probs)
     # Shorter products for many delays (N = 8 has 7): an informational bound never stops the command.
-    checks["jsr"] = certify.jsr_bounds(Acls, max_length=certify.jsr_affordable_length(len(Acls), JSR_MAX_LENGTH), P=P)
+    def wanted(name: str) -> bool:
+        return informational or name in required
+
+    if wanted("jsr"):
+        checks["jsr"] = certify.jsr_bounds(Acls, max_length=certify.jsr_affordable_length(len(Acls), JSR_MAX_LENGTH),
+                                           P=P)
     checks["observer"] = deployed.observer_check(design, fam)
     checks["robust_sampled"] = deployed.robust_check(spec, design)
-    checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star))
-    checks["offset_sampled"] = offset_sampled_check(spec, design, sorted(fam.A_star))
-    checks["attenuation_output"] = attenuation_output_check(spec, design, sorted(fam.A_star))
+    if wanted("robust"):
+        checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star))
+    if wanted("offset_sampled"):
+        checks["offset_sampled"] = offset_sampled_check(spec, design, sorted(fam.A_star))
+    if wanted("attenuation_output"):
+        checks["attenuation_output"] = attenuation_output_check(spec, design, sorted(fam.A_star))
     checks["attenuation"] = deployed.attenuation_check(spec, design, fam)
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 
