@@ -22,8 +22,7 @@ Every solve maximises the margin ``t`` of
 instead of a pure feasibility problem.  The LMIs are homogeneous in (X, M), so
 ``X <= I`` only normalises and loses nothing: the problem is feasible iff
 ``t* > 0``.  Maximising ``t`` puts the answer in the middle of the feasible
-set, where the independent check below has room, and ``t*`` is a smooth,
-decreasing function of theta that the search interpolates.
+set, where the independent check below has room.
 
 Trust nothing from the solver
 -----------------------------
@@ -67,9 +66,13 @@ the blocks (one GEMM per variable pair instead of one congruence per basis
 matrix), and its primal iterates are feasible by construction, so it can be
 run to a gap of 1e-10 (the margin near the optimum is ~1e-10) where CVXOPT
 stops at ~1e-8 and its answers certify less than the optimum.  The search
-interpolates the relative margin ``t* / lambda_min(X)`` (near-linear in theta
-across the optimum, see :func:`_root_estimate`) and aims each solve just past
-the estimate, and raises its lower bound to the rate each answer certifies
+doubles, then bisects, on the rate lattice: which rate is solved next depends
+only on which earlier solves were verified, never on a solver's continuous
+output, so two machines whose rounding differs solve the same rates unless a
+verdict itself sits at the boundary (an earlier search aimed each solve at the
+root of the interpolated relative margin ``t* / lambda_min(X)``: a value that
+differs in its last digits between BLAS kernels, and with it the rates
+probed).  Its lower bound is raised to the rate each answer certifies
 (feasible or not).  ``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
 dense ``G(lam) = G0 + lam G1``; ``"CLARABEL"`` / ``"SCS"`` go through one
 cvxpy Problem with a Parameter for lam, compiled once (DPP).  The IPM adds
@@ -358,7 +361,6 @@ class _Search:
         self.prob = margin_backend(solver, self.As, self.Bs)
         self.on_step = on_step
         self.steps: list[SearchStep] = []
-        self.rel: list[float] = []
         self.best: tuple[float, np.ndarray, np.ndarray] | None = None  # theta_cert, F, X
 
     def run(self, theta: float) -> SearchStep:
@@ -392,85 +394,23 @@ class _Search:
             if self.best is None or safe > self.best[0]:
                 self.best = (float(safe), F, X)
         self.last = (F, X)
-        # Relative margin t / lambda_min(X): near-linear in theta across the
-        # optimum (t alone decays over decades as X's smallest eigenvalue
-        # does), so the search interpolates it.  nan without an answer.
-        rel = float("nan")
-        if Xs is not None and np.isfinite(t):
-            ev0 = float(np.linalg.eigvalsh(0.5 * (Xs + Xs.T))[0])
-            if ev0 > 0:
-                rel = float(t) / ev0
-        self.rel.append(rel)
         if self.on_step is not None:
             self.on_step(step)
         return step
-
-
-#: Offset of the next solve from the interpolated optimum, as a fraction of
-#: tol: a verified solve there lifts lo to within tol of the estimate, a failed
-#: one puts hi there; either way the bracket shrinks to ~tol with a good
-#: estimate.
-SEARCH_AIM = 0.4
-
-#: Interpolated guesses are kept this fraction of the bracket away from its
-#: ends (regula-falsi safeguard against a stale end).
-SEARCH_SAFEGUARD = 0.1
-
-
-def _root_estimate(S: _Search, lo: float, hi: float | None) -> float | None:
-    """Zero of the relative margin, interpolated through the solves nearest lo/hi.
-
-    Uses the feasible solve with the largest theta (rel > 0) and either the
-    infeasible one with the smallest theta (rel < 0), or, without one, the
-    previous feasible solve (extrapolation).  None if that is not possible.
-    """
-    pts = [(st.theta, r) for st, r in zip(S.steps, S.rel) if np.isfinite(r)]
-    pos = sorted((th, r) for th, r in pts if r > 0 and th <= lo + 1e-12)
-    neg = sorted((th, r) for th, r in pts if r < 0 and (hi is None or th >= hi - 1e-12))
-    if not pos:
-        return None
-    a = pos[-1]
-    if neg:
-        b = neg[0]
-    elif len(pos) >= 2 and pos[-2][1] > a[1]:
-        b = pos[-2]
-    else:
-        return None
-    (t1, r1), (t2, r2) = a, b
-    if r1 == r2:
-        return None
-    return float(t1 - r1 * (t2 - t1) / (r2 - r1))
-
-
-def _next_guess(S: _Search, lo: float, hi: float, tol: float) -> float:
-    """Next theta inside [lo, hi]: aimed interpolation, else the midpoint."""
-    w = hi - lo
-    root = _root_estimate(S, lo, hi)
-    if root is None or not np.isfinite(root):
-        guess = lo + 0.5 * w
-    else:
-        last_ok = bool(S.steps and S.steps[-1].verified)
-        guess = root + (SEARCH_AIM if last_ok else -SEARCH_AIM) * tol
-        guess = min(max(guess, lo + SEARCH_SAFEGUARD * w), hi - SEARCH_SAFEGUARD * w)
-    # No need to resolve finer than tol: aim just inside a tol-wide bracket.
-    if hi - guess < 0.5 * tol:
-        guess = hi - 0.5 * tol
-    if guess - lo < 0.5 * tol and w > tol:
-        guess = lo + 0.5 * tol
-    return float(guess)
 
 
 def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
                   cap: float, start: float | None = None) -> tuple[float, float]:
     """Bracket and shrink [verified lo, infeasible hi] to one step of the rate lattice of step tol.
 
-    Every rate probed is a lattice point ``i * tol`` (:class:`RateLattice`),
-    so two machines whose rounding differs probe the same rates and return
-    the same bracket unless a feasibility decision sits at a lattice point.
-    Every solve (feasible or not) raises lo to the largest lattice rate its
-    answer certifies by the numpy check; the upward expansion first jumps by
-    ln(2)/T (halving per period) or lo, whichever is larger, then doubles;
-    then aimed bisection.  ``start`` (e.g. the open-loop rate, rounded down
+    Every rate probed is a lattice point ``i * tol`` (:class:`RateLattice`)
+    chosen from the verdicts of the earlier solves alone, so two machines
+    whose rounding differs probe the same rates and return the same bracket
+    unless a feasibility verdict sits at the boundary.  The upward expansion
+    first jumps by ln(2)/T (halving per period) or lo, whichever is larger,
+    then doubles; then bisection on the lattice.  What an answer certifies
+    beyond the rate asked (feasible or not) is kept in ``S.best`` for the
+    caller's theta_max, never used to move the bracket.  ``start`` (e.g. the open-loop rate, rounded down
     to the lattice) is tried first; if it fails, ``lo0`` is solved.
     """
     L = RateLattice(tol)
@@ -486,10 +426,10 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
     if not first.verified:
         return float("nan"), float("nan")
 
-    def certified_floor(lo: float) -> float:
-        return max(lo, L.floor(S.best[0])) if S.best else lo
-
-    lo = certified_floor(first.theta)
+    # The bracket moves on verdicts alone (a verified lattice rate raises lo, a rejected one lowers hi):
+    # the rates solved next never depend on a solver's continuous output.  The rates answers certify
+    # beyond the rate asked are kept in S.best, which the caller reads.
+    lo = first.theta
     hi = None if hi0 is None else L.ceil(hi0)
     if hi is not None and hi <= lo:
         return lo, hi
@@ -499,29 +439,17 @@ def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
         if lo >= cap:
             return lo, lo
         trial = min(L.ceil(lo + step), cap)
-        root = _root_estimate(S, lo, None)
-        if root is not None and lo < root < trial:
-            # the relative margin extrapolates to a root below the doubling
-            # step: aim just past it (a failure there closes the bracket)
-            trial = min(L.ceil(root + SEARCH_AIM * tol), cap)
         trial = max(trial, L.at(L.index_floor(lo) + 1))
-        st = S.run(trial)
-        if st.verified:
-            lo = certified_floor(trial)
+        if S.run(trial).verified:
+            lo = trial
             step *= 2.0
         else:
             hi = trial
-            lo = certified_floor(lo)
-    while True:
-        guess = L.between(lo, hi, _next_guess(S, lo, hi, tol))
-        if guess is None:  # lo and hi are neighbours on the lattice
-            break
-        st = S.run(guess)
-        if st.verified:
-            lo = certified_floor(guess)
+    while (guess := L.mid(lo, hi)) is not None:  # None: lo and hi are neighbours on the lattice
+        if S.run(guess).verified:
+            lo = guess
         else:
             hi = guess
-            lo = certified_floor(lo)
     return lo, hi
 
 
