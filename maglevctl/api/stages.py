@@ -186,8 +186,9 @@ def gate_preflight(spec: SpecLike, remote: RemoteStage | Design) -> None:
     """``design-remote --gate-check``: verify's default gate on a design before it is written.
 
     The same function as ``verify`` (:func:`maglevctl.certify.stage.verify_design`) with the same
-    required checks, scenarios, seeds and tolerances: a design that design-remote writes passes
-    verify's default gate, or this names the checks that refuse it.
+    required checks, scenarios, seeds and tolerances (the informational checks, which decide nothing,
+    are skipped): a design that design-remote writes passes verify's default gate, or this names the
+    checks that refuse it.
 
     Raises
     ------
