@@ -72,8 +72,9 @@ output, so two machines whose rounding differs solve the same rates unless a
 verdict itself sits at the boundary (an earlier search aimed each solve at the
 root of the interpolated relative margin ``t* / lambda_min(X)``: a value that
 differs in its last digits between BLAS kernels, and with it the rates
-probed).  Its lower bound is raised to the rate each answer certifies
-(feasible or not).  ``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
+probed, and it raised its lower bound to the rates rejected answers
+certified).  theta_max is the lattice floor of the largest rate any answer
+certifies (feasible or not); those rates never move the bracket.  ``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
 dense ``G(lam) = G0 + lam G1``; ``"CLARABEL"`` / ``"SCS"`` go through one
 cvxpy Problem with a Parameter for lam, compiled once (DPP).  The IPM adds
 ``tr X >= 1/2`` to the normalisation (so that t* < 0 strictly when
