@@ -31,10 +31,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import numpy as np
-from flint import fmpq, fmpq_mat
 from scipy.linalg import solve_discrete_are
 
 from maglevctl.certify import exact
+from maglevctl.certify.deployed import _exact_blocks, _scaled_identity
 from maglevctl.certify.offset import load_loop
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
@@ -95,21 +95,9 @@ def _bounded_real_exact(M: Array, e: Array, Cz: Array, bound: float, regularisat
     Mq, eq, Cq = exact.rationalise(M), exact.rationalise(e), exact.rationalise(Cz)
     g2 = exact.to_fmpq(bound) * exact.to_fmpq(bound)
     MtP = Mq.transpose() * Pq
-    top = Pq - MtP * Mq - Cq.transpose() * Cq
-    off = -(MtP * eq)
-    corner = fmpq_mat(e.shape[1], e.shape[1], [g2 if i == j else fmpq(0) for i in range(e.shape[1])
-                                                for j in range(e.shape[1])]) - eq.transpose() * Pq * eq
     k = e.shape[1]
-    S = fmpq_mat(n + k, n + k)
-    for i in range(n):
-        for j in range(n):
-            S[i, j] = top[i, j]
-        for j in range(k):
-            S[i, n + j] = off[i, j]
-            S[n + j, i] = off[i, j]
-    for i in range(k):
-        for j in range(k):
-            S[n + i, n + j] = corner[i, j]
+    S = _exact_blocks([[Pq - MtP * Mq - Cq.transpose() * Cq, -(MtP * eq)],
+                       [None, _scaled_identity(k, g2) - eq.transpose() * Pq * eq]], [n, k])
     res = exact.is_positive_definite_exact(S)
     if not res.positive_definite:
         return False, f"bounded-real matrix not positive definite (exact, pivot {res.first_nonpositive_index})"
