@@ -125,15 +125,18 @@ def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -
 
 
 @pytest.fixture(scope="session")
-def paper_design(tmp_path_factory) -> Path:
-    """design.h5 of the paper's rig without remote integral action (read-only: copy before changing)."""
-    return _paper_design(tmp_path_factory, integral=False)
+def paper_design(rig_build) -> Path:
+    """design.h5 of the paper's rig without remote integral action: the one the rig's pipeline build wrote
+    (design-local + design-remote with the spec's defaults), its certificate beside it
+    (``design.certificate.json``). Read-only: copy before changing."""
+    return rig_build / "design.h5"
 
 
 @pytest.fixture(scope="session")
-def paper_design_integral(tmp_path_factory) -> Path:
-    """design.h5 of the paper's rig with remote integral action (read-only: copy before changing)."""
-    return _paper_design(tmp_path_factory, integral=True)
+def paper_design_integral(rig_build) -> Path:
+    """design_integral.h5 of the paper's rig, with remote integral action, from the rig's pipeline build,
+    its certificate beside it (``design_integral.certificate.json``). Read-only: copy before changing."""
+    return rig_build / "design_integral.h5"
 
 
 @pytest.fixture(scope="session")

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import control
 import numpy as np
 import pytest
 
-from tests.conftest import PLANTS, ROOT, load_example
+from tests.conftest import load_example
 
 
 @pytest.fixture(scope="module")
@@ -98,20 +95,15 @@ def test_design_sha256_is_that_of_the_written_file(api_run, tmp_path):
         assert design_digests(stage.design) == (total, each)
 
 
-def test_api_and_cli_write_the_same_headers(api_run, tmp_path):
-    """Round trip through the CLI: the same spec gives byte-identical design hash and C headers."""
+def test_api_and_cli_write_the_same_headers(api_run, rig_build):
+    """Round trip through the CLI: the same spec gives byte-identical C headers. The CLI's side is the
+    rig's `maglevctl pipeline` build (conftest.py's rig_build: check, design-local, design-remote, verify,
+    codegen with the spec's defaults), its plain variant's C folder."""
     *_, result, out, _printed = api_run
-    exe = [sys.executable, "-m", "maglevctl"]
-    design = tmp_path / "design.h5"
-    for args in (["design-local", str(PLANTS / "triple_maglev.yaml"), "-o", str(design)],
-                 ["design-remote", str(PLANTS / "triple_maglev.yaml"), str(design), "-o", str(design)],
-                 ["verify", str(design), "-o", str(tmp_path / "certificate.json")],
-                 ["codegen", str(design), "--target", "c", "-o", str(tmp_path / "c"),
-                  "--certificate", str(tmp_path / "certificate.json")]):
-        done = subprocess.run(exe + args, cwd=ROOT, capture_output=True, text=True)
-        assert done.returncode == 0, (args, done.stderr)
+    cli = rig_build / "codegen" / "plain" / "c"
+    assert sorted(p.name for p in cli.iterdir()) == sorted(result.files)
     for name, data in result.files.items():
-        assert (tmp_path / "c" / name).read_bytes() == data, name
+        assert (cli / name).read_bytes() == data, name
 
 
 def test_example_script_runs(api_run):

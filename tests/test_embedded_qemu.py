@@ -58,11 +58,12 @@ def _make_qemu(design: Path, build: Path) -> subprocess.CompletedProcess:
 
 
 def _certified_copy(design: Path, directory: Path) -> Path:
+    """The design and the certificate `maglevctl verify` wrote beside it in the rig's pipeline build
+    (codegen re-runs the gate's checks on the copy whatever the certificate says)."""
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / "design.h5"
     shutil.copyfile(design, path)
-    subprocess.run([str(Path(sys.executable).parent / "maglevctl"), "verify", str(path),
-                    "-o", str(directory / "design.certificate.json")], check=True, capture_output=True, text=True)
+    shutil.copyfile(design.with_name(f"{design.stem}.certificate.json"), directory / "design.certificate.json")
     return path
 
 
