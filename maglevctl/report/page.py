@@ -564,6 +564,10 @@ def build_page(root: Path, reproduction: bool | None = None, exclude: tuple[str,
     build's plant is one the paper's values name).
     """
     art = ArtefactDir(root)
+    # Every HDF5 artefact the page reads is opened (and read whole) before any section is drawn, so that
+    # a corrupt file is refused at once rather than after the figures; the forked workers inherit the views.
+    for rel in [name for name, *_ in DESIGNS] + art.glob("traces/*.h5"):
+        art.h5(rel)
     # The sections with figures take most of the page's time (matplotlib): they are built in forked
     # workers, each exactly as in a serial loop (maglevctl.domain.parallel), and kept in page order.
     built = dict(zip(("plant", "local", "remote", "simulation"),
