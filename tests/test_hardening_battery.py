@@ -82,6 +82,14 @@ def _certify(work: Path, design: str = "design.h5") -> Path:
     return work / f"{Path(design).stem}.certificate.json"
 
 
+def _certified(work: Path, paper_design: Path) -> Path:
+    """The certificate `maglevctl verify` wrote for the rig's design in its pipeline build, beside the copy
+    (the tests that forge or read one need a real certificate, not a second verify of the same design)."""
+    cert = work / "design.certificate.json"
+    cert.write_bytes(paper_design.with_name("design.certificate.json").read_bytes())
+    return cert
+
+
 # --------------------------------------------------------------------------- nothing a user wrote is overwritten
 
 
@@ -104,8 +112,8 @@ def test_simulate_and_identify_do_not_replace_the_plant_spec(work, tmp_path):
     assert "plant.yaml: is this command's plant spec (an input); refusing to write over it" in line
 
 
-def test_codegen_does_not_replace_a_hand_written_header(work):
-    _certify(work)
+def test_codegen_does_not_replace_a_hand_written_header(work, paper_design):
+    _certified(work, paper_design)
     out = work / "gen"
     out.mkdir()
     (out / "triple_maglev_local.h").write_text("/* my own header */\n")
@@ -145,8 +153,8 @@ def test_output_that_is_a_folder_or_under_a_file(work):
 # --------------------------------------------------------------------------- the gate trusts no file
 
 
-def test_forged_verdict_is_refused(work):
-    cert = _certify(work)
+def test_forged_verdict_is_refused(work, paper_design):
+    cert = _certified(work, paper_design)
     doc = json.loads(cert.read_text())
     for c in doc["checks"]:
         if c["name"] == "spectral_radius":
@@ -157,8 +165,8 @@ def test_forged_verdict_is_refused(work):
     assert "contradictory" in line and "spectral_radius" in line
 
 
-def test_certificate_without_array_hashes_or_required_checks_is_refused(work):
-    cert = _certify(work)
+def test_certificate_without_array_hashes_or_required_checks_is_refused(work, paper_design):
+    cert = _certified(work, paper_design)
     good = json.loads(cert.read_text())
     assert good["hashes"]["arrays"]  # filled ...
     doc = json.loads(json.dumps(good))
@@ -173,11 +181,11 @@ def test_certificate_without_array_hashes_or_required_checks_is_refused(work):
     assert "lyapunov_exact" in line
 
 
-def test_array_hashes_are_the_datasets_sha256(work):
+def test_array_hashes_are_the_datasets_sha256(work, paper_design):
     """hashes.arrays against an independent digest: h5py read here, path|dtype|shape| then the bytes."""
     import h5py
 
-    cert = json.loads(_certify(work).read_text())
+    cert = json.loads(_certified(work, paper_design).read_text())
     mine = {}
     with h5py.File(work / "design.h5", "r") as f:
         def visit(name, obj):
@@ -189,14 +197,14 @@ def test_array_hashes_are_the_datasets_sha256(work):
     assert cert["hashes"]["arrays"] == mine and "remote/F" in mine
 
 
-def test_codegen_reruns_the_checks_whatever_the_certificate_says(work):
+def test_codegen_reruns_the_checks_whatever_the_certificate_says(work, paper_design):
     """A design whose gain was changed, with a certificate re-forged to match it in every hash: refused."""
     import h5py
 
     from maglevctl.io.certificate import with_array_hashes, write_certificate
     from maglevctl.io.design_h5 import design_array_digests
 
-    cert = json.loads(_certify(work).read_text())
+    cert = json.loads(_certified(work, paper_design).read_text())
     with h5py.File(work / "design.h5", "r+") as f:
         f["remote/F"][...] = 3.0 * f["remote/F"][()]
     total, each = design_array_digests(work / "design.h5")
