@@ -128,13 +128,13 @@ class IPMResult:
     gap: float
 
 
-def _factor_schur(H: np.ndarray):
+def _factor_schur(H: np.ndarray, tries: int = SCHUR_SHIFT_TRIES):
     """Cholesky factor of H, shifted by a multiple of SCHUR_SHIFT when H is numerically singular.
 
     Near the optimum H is ill-conditioned and a plain Cholesky fails a few
     times per solve.  The shift ``SCHUR_SHIFT * max(diag H, 1)`` (the largest
     diagonal entry is within a factor nv of the largest eigenvalue) is tried
-    first, growing by SCHUR_SHIFT_GROWTH up to SCHUR_SHIFT_TRIES times, and
+    first, growing by SCHUR_SHIFT_GROWTH up to ``tries`` times, and
     only then the eigenvalue floor by a full eigendecomposition: at 66 lifted
     states (nv = 3004) one ``eigh`` costs as much as 30 Cholesky factorisations
     and had been half of a solve's time.  Returns ``(factor, None, None)`` or
@@ -144,9 +144,8 @@ def _factor_schur(H: np.ndarray):
         return cho_factor(H, lower=True, check_finite=False), None, None
     except LinAlgError:
         pass
-    scale = max(float(np.max(np.diag(H))), 1.0)
-    shift = SCHUR_SHIFT * scale
-    for _ in range(SCHUR_SHIFT_TRIES):
+    shift = SCHUR_SHIFT * max(float(np.max(np.diag(H))), 1.0) if tries else 0.0
+    for _ in range(tries):
         Hs = H.copy()
         Hs[np.diag_indices_from(Hs)] += shift
         try:
@@ -951,13 +950,7 @@ class BlockSDP(_XMVariables):
                 break
             GiTs = [np.swapaxes(Gi, 1, 2) for Gi in Gis]
             H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])
-            try:
-                fac = cho_factor(H, lower=True, check_finite=False)
-                w = U_ = None
-            except LinAlgError:
-                w, U_ = eigh(H)
-                w = np.maximum(w, SCHUR_SHIFT * max(w[-1], 1.0))
-                fac = None
+            fac, w, U_ = _factor_schur(H, tries=0)
 
             def hsolve(r, fac=fac, w=w, U_=U_):
                 if fac is not None:
