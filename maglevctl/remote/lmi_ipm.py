@@ -230,6 +230,174 @@ def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
     svec_xx(M1, M2, M3, M4, I, J, out)
 
 
+def _sym(Y: np.ndarray) -> np.ndarray:
+    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
+
+
+class _PredictorCorrector:
+    """The Nesterov-Todd predictor-corrector that :class:`MarginSDP` and :class:`BlockSDP` both run.
+
+    The problem is ``maximise t`` (``min c'x``, c = -e_t) over x = (svec X, vec M, t) subject to
+    ``S = C + A(x)`` in a product of PSD cones, held as a list of *stacks*: an array (k, k) for one
+    block or (G, k, k) for G blocks of one size.  The loop (NT scaling per stack, the Schur complement's
+    factor, the predictor and Mehrotra's corrector, the step to STEP_FRACTION of the boundary, the
+    stopping tests) is here once; a problem plugs in its own parts:
+
+    ``nv``, ``_unpack(x)``
+        the variables (:class:`_XMVariables`);
+    ``_start()``
+        ``(x, Zs, nu)``: a strictly primal feasible x, the dual start, the barrier degree;
+    ``_slacks(x)``, ``_linear(dx)``, ``_adjoint(Zs)``
+        ``C + A(x)``, ``A(dx)`` and ``A*(Z)`` in x coordinates;
+    ``_schur(Vs)``
+        ``H = A*(V A(.) V)`` for the scalings ``V = W^-1`` of the stacks;
+    ``_inner(Ss, Zs)``, ``_total(Ys)``, ``_diag(values)``
+        ``<S, Z>``, the sum of the entries and diagonal stacks, each block counted as often as it
+        stands (:attr:`LMIBlock.multiplicity`);
+    ``_nt_columns(LzU, lv)``
+        ``Lz U diag(lv)^-1/2``, the inverse NT scaling's factor;
+    ``_schur_shift_tries``
+        shifted Cholesky retries of H before its eigenvalue floor (:func:`_factor_schur`).
+
+    ``_nt_columns``, ``_linear`` and the shift tries differ between the two problems only in their
+    rounding (how the factor is scaled, how ``A(dx)`` is formed, when the eigenvalue floor takes
+    over): each keeps its own, so that each solver's iterates are the ones it had with its own loop,
+    bit for bit.
+    """
+
+    nv: int
+    _schur_shift_tries: int = 0
+
+    def _nt_scaling(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per stack ``(G^-T, l)`` with ``S = G diag(l) G'``, ``Z = G^-T diag(l) G^-1`` (one batched
+        factorisation per stack); raises LinAlgError when S or Z is not numerically positive definite."""
+        Gis, ls = [], []
+        for S, Z in zip(Ss, Zs):
+            Ls = np.linalg.cholesky(S)
+            Lz = np.linalg.cholesky(Z)
+            U, lv, _ = np.linalg.svd(np.swapaxes(Lz, -1, -2) @ Ls)
+            Gis.append(self._nt_columns(Lz @ U, lv))
+            ls.append(lv)
+        return Gis, ls
+
+    def _predictor_corrector(self, abstol: float, reltol: float, maxiters: int, decide: bool = False,
+                             stop_infeasible: bool = False) -> IPMResult:
+        """Run the method from :meth:`_start` (``decide``, ``stop_infeasible``: :meth:`BlockSDP.solve`)."""
+        c = np.zeros(self.nv)
+        c[-1] = -1.0
+        x, Zs, nu = self._start()
+        Ss = self._slacks(x)
+        status, it, gap = "maxiters", 0, float("inf")
+        best = None
+        for it in range(1, maxiters + 1):
+            rd = -c + self._adjoint(Zs)  # dual residual
+            gap = self._inner(Ss, Zs)
+            t = float(x[-1])
+            best = (x.copy(), gap)
+            rdn = float(np.linalg.norm(rd))
+            if _TRACE:
+                print(it, f"t={t:.4e} gap={gap:.2e} rd={rdn:.2e}")
+            if rdn <= IPM_FEASTOL * (1.0 + np.linalg.norm(c)) and (gap <= abstol or gap <= reltol * abs(t)):
+                status = "optimal"
+                break
+            if decide and t > 0 and gap <= t:
+                status = "feasible"
+                break
+            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
+                status = "infeasible"
+                break
+            mu = gap / nu
+            try:
+                Gis, ls = self._nt_scaling(Ss, Zs)
+            except np.linalg.LinAlgError:
+                status = "stalled"
+                break
+            GiTs = [np.swapaxes(Gi, -1, -2) for Gi in Gis]
+            H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])  # W^-1 = G^-T G^-1
+            fac, w, U = _factor_schur(H, self._schur_shift_tries)
+
+            def hsolve(r, fac=fac, w=w, U=U):
+                if fac is not None:
+                    return cho_solve(fac, r, check_finite=False)
+                return U @ ((U.T @ r) / w)
+
+            def direction(qs, Gis=Gis, GiTs=GiTs, rd=rd, hsolve=hsolve):
+                # H dx = rd + A*(G^-T q G^-1);  ds_hat = G^-1 A(dx) G^-T,  dz_hat = q - ds_hat
+                # (r_p = 0: the primal iterates are feasible by construction)
+                rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
+                dx = hsolve(rhs)
+                sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
+                zh = [q - s for q, s in zip(qs, sh)]
+                return dx, sh, zh
+
+            def maxstep(sh, zh, ls=ls):
+                # the largest step keeping diag(l) + a s and diag(l) + a z PSD: -1/e for e < 0 the smallest
+                # eigenvalue of l^-1/2 o (s, z) o l^-1/2 over every block (-1/e rises with e)
+                Ys = []
+                for lv, s_, z_ in zip(ls, sh, zh):
+                    r = 1.0 / np.sqrt(lv)
+                    Ys.append(r[..., :, None] * _sym(np.stack([s_, z_])) * r[..., None, :])
+                emin = _min_eigenvalue(Ys)
+                return np.inf if emin >= 0 else -1.0 / emin
+
+            # predictor
+            lams = self._diag(ls)
+            dxa, sha, zha = direction([-L for L in lams])
+            aa = min(1.0, maxstep(sha, zha))
+            gap_a = self._total([(L + aa * s_) * (L + aa * z_) for L, s_, z_ in zip(lams, sha, zha)])
+            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
+            # corrector: diag(l) o (s + z) = sigma mu I - l^2 - s_a o z_a
+            qs = []
+            for lv, D, s_, z_ in zip(ls, self._diag([sigma * mu - lv * lv for lv in ls]), sha, zha):
+                qs.append(_jordan_inv(lv, D - 0.5 * (s_ @ z_ + z_ @ s_)))
+            dx, sh, zh = direction(qs)
+            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
+            if _TRACE:
+                print("   alpha", alpha, "sigma", sigma, "aa", aa)
+            if alpha < 1e-12:
+                status = "stalled"
+                break
+            x = x + alpha * dx
+            Ss = self._slacks(x)
+            Zs = [_sym(Z + alpha * (Gi @ z_ @ GiT)) for Z, Gi, z_, GiT in zip(Zs, Gis, zh, GiTs)]
+        else:
+            status = "maxiters"
+        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
+        X, M, t = self._unpack(xb)
+        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+
+    # -- the parts a problem plugs in ---------------------------------------------------------------
+    def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        raise NotImplementedError
+
+    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
+        raise NotImplementedError
+
+    def _slacks(self, x: np.ndarray) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def _linear(self, dx: np.ndarray) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def _adjoint(self, Zs: list[np.ndarray]) -> np.ndarray:
+        raise NotImplementedError
+
+    def _schur(self, Vs: list[np.ndarray]) -> np.ndarray:
+        raise NotImplementedError
+
+    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
+        raise NotImplementedError
+
+    def _total(self, Ys: list[np.ndarray]) -> float:
+        raise NotImplementedError
+
+    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
 class _XMVariables:
     """The decision vector of both SDPs below: x = (svec X, vec M, t), X symmetric n x n (its upper
     triangle, row-major), M general m x n, t the margin."""
@@ -745,11 +913,7 @@ def _merge_terms(terms: tuple) -> tuple:
     return tuple((P, Q) for P, Q in merged)
 
 
-def _sym(Y: np.ndarray) -> np.ndarray:
-    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
-
-
-class BlockSDP(_XMVariables):
+class BlockSDP(_XMVariables, _PredictorCorrector):
     """maximise t s.t. every :class:`LMIBlock` is positive semidefinite.
 
     The same Nesterov-Todd predictor-corrector as :class:`MarginSDP` (strictly
@@ -904,93 +1068,34 @@ class BlockSDP(_XMVariables):
         same iterates as without it (the test reads the iterate, it does not
         change it).
         """
-        n = self.n
-        groups = self.groups
-        c = np.zeros(self.nv)
-        c[-1] = -1.0
+        return self._predictor_corrector(abstol, reltol, maxiters, decide, stop_infeasible)
+
+    # -- the parts of the predictor-corrector (_PredictorCorrector) -------------------------------
+    #: A failed Cholesky of H goes straight to the eigenvalue floor.
+    _schur_shift_tries = 0
+
+    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
+        """X = x_start I, M = 0, t 1 below the smallest eigenvalue of the margin blocks; Z = I / (the
+        number of margin rows, with multiplicities); nu, the rows of every block."""
+        n, groups = self.n, self.groups
         x = np.zeros(self.nv)
         x[: self.nX] = self.x_start * np.eye(n)[self.iu]
         Ss = self._slacks(x)
         x[-1] = min(float(np.min(np.linalg.eigvalsh(S)[:, 0][g.margin > 0]))
                     for S, g in zip(Ss, groups) if np.any(g.margin > 0)) - 1.0
-        Ss = self._slacks(x)
         total = sum(g.k * float(np.sum(g.margin if g.weight is None else g.margin * g.weight)) for g in groups)
         Zs = [g.eye(1.0 / total) for g in groups]
         nu = sum(g.count * g.k for g in groups)
-        status, it, gap = "maxiters", 0, float("inf")
-        best = None
-        for it in range(1, maxiters + 1):
-            rd = -c + self._adjoint(Zs)
-            gap = float(sum(g.inner(S, Z) for g, S, Z in zip(groups, Ss, Zs)))
-            t = float(x[-1])
-            best = (x.copy(), gap)
-            rdn = float(np.linalg.norm(rd))
-            if _TRACE:
-                print(it, f"t={t:.4e} gap={gap:.2e} rd={rdn:.2e}")
-            if rdn <= IPM_FEASTOL * (1.0 + np.linalg.norm(c)) and (gap <= abstol or gap <= reltol * abs(t)):
-                status = "optimal"
-                break
-            if decide and t > 0 and gap <= t:
-                status = "feasible"
-                break
-            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
-                status = "infeasible"
-                break
-            mu = gap / nu
-            Gis, ls = [], []
-            try:
-                for S, Z in zip(Ss, Zs):  # one batched factorisation per block size
-                    Ls = np.linalg.cholesky(S)
-                    Lz = np.linalg.cholesky(Z)
-                    U, lv, _ = np.linalg.svd(np.swapaxes(Lz, 1, 2) @ Ls)
-                    Gis.append((Lz @ U) / np.sqrt(lv)[:, None, :])
-                    ls.append(lv)
-            except np.linalg.LinAlgError:
-                status = "stalled"
-                break
-            GiTs = [np.swapaxes(Gi, 1, 2) for Gi in Gis]
-            H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])
-            fac, w, U_ = _factor_schur(H, tries=0)
+        return x, Zs, nu
 
-            def hsolve(r, fac=fac, w=w, U_=U_):
-                if fac is not None:
-                    return cho_solve(fac, r, check_finite=False)
-                return U_ @ ((U_.T @ r) / w)
+    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
+        return float(sum(g.inner(S, Z) for g, S, Z in zip(self.groups, Ss, Zs)))
 
-            def direction(qs):
-                rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
-                dx = hsolve(rhs)
-                sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
-                zh = [q - s for q, s in zip(qs, sh)]
-                return dx, sh, zh
+    def _total(self, Ys: list[np.ndarray]) -> float:
+        return sum(g.total(Y) for g, Y in zip(self.groups, Ys))
 
-            def maxstep(sh, zh):
-                Ys = []
-                for lv, s_, z_ in zip(ls, sh, zh):
-                    r = 1.0 / np.sqrt(lv)
-                    Ys.append(r[None, :, :, None] * _sym(np.stack([s_, z_])) * r[None, :, None, :])
-                emin = _min_eigenvalue(Ys)
-                return np.inf if emin >= 0 else -1.0 / emin
+    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
+        return [g.eye(v) for g, v in zip(self.groups, values)]
 
-            lams = [g.eye(lv) for g, lv in zip(groups, ls)]
-            dxa, sha, zha = direction([-L for L in lams])
-            aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(g.total((L + aa * s_) * (L + aa * z_)) for g, L, s_, z_ in zip(groups, lams, sha, zha))
-            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-            qs = []
-            for g, lv, s_, z_ in zip(groups, ls, sha, zha):
-                r = g.eye(sigma * mu - lv * lv) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(_jordan_inv(lv, r))
-            dx, sh, zh = direction(qs)
-            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
-            if alpha < 1e-12:
-                status = "stalled"
-                break
-            x = x + alpha * dx
-            Ss = self._slacks(x)
-            Zs = [_sym(Z + alpha * (Gi @ z_ @ GiT)) for Z, Gi, z_, GiT in zip(Zs, Gis, zh, GiTs)]
-        else:
-            status = "maxiters"
-        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
-        X, M, t = self._unpack(xb)
-        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        return LzU / np.sqrt(lv)[:, None, :]
