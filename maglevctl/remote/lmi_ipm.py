@@ -33,6 +33,10 @@ predictor-corrector, as in CVXOPT's ``conelp`` (Vandenberghe 2010) but
   hundred basis matrices G_i.  On the paper's rig (n = 21, 3 delays) one
   iteration costs a few milliseconds instead of CVXOPT's ~60 ms.
 
+The loop itself is written once (:class:`_PredictorCorrector`); :class:`MarginSDP`
+and :class:`BlockSDP` (the general block LMIs of the deployable design) plug
+in their slacks, linear map, adjoint, Schur complement and starting points.
+
 Nothing returned here is trusted by the caller: :func:`maglevctl.remote.lmi.
 certified_decay` re-checks (X, M) with numpy.
 """
@@ -366,37 +370,6 @@ class _PredictorCorrector:
         X, M, t = self._unpack(xb)
         return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
 
-    # -- the parts a problem plugs in ---------------------------------------------------------------
-    def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        raise NotImplementedError
-
-    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
-        raise NotImplementedError
-
-    def _slacks(self, x: np.ndarray) -> list[np.ndarray]:
-        raise NotImplementedError
-
-    def _linear(self, dx: np.ndarray) -> list[np.ndarray]:
-        raise NotImplementedError
-
-    def _adjoint(self, Zs: list[np.ndarray]) -> np.ndarray:
-        raise NotImplementedError
-
-    def _schur(self, Vs: list[np.ndarray]) -> np.ndarray:
-        raise NotImplementedError
-
-    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
-        raise NotImplementedError
-
-    def _total(self, Ys: list[np.ndarray]) -> float:
-        raise NotImplementedError
-
-    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
-        raise NotImplementedError
-
-    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
 
 class _XMVariables:
     """The decision vector of both SDPs below: x = (svec X, vec M, t), X symmetric n x n (its upper
@@ -633,109 +606,69 @@ class MarginSDP(_XMVariables):
         lam : float
             exp(-2 theta T), in (0, 1].
         """
-        n, m, p = self.n, self.m, self.p
-        k = 2 * n
-        c = np.zeros(self.nv)
-        c[-1] = -1.0
-        # strictly feasible primal start
-        x = np.zeros(self.nv)
-        x[: self.nX] = X_START * np.eye(n)[self.iu]
-        Ss = self._slacks(x, lam)
+        return _MarginAtLam(self, lam)._predictor_corrector(IPM_ABSTOL, IPM_RELTOL, IPM_MAXITERS)
+
+
+class _MarginAtLam(_PredictorCorrector):
+    """:class:`MarginSDP` at one lam, as the parts of :class:`_PredictorCorrector`.
+
+    In its conic form ``S = h - G(x)``: the skeleton's ``A`` is ``-G``, its stacks the p margin blocks
+    (2n x 2n), ``I - X`` (n x n) and ``tr X - TRACE_FLOOR`` (1 x 1), one array each.
+    """
+
+    #: Shifted Cholesky retries of H before the eigenvalue floor (:func:`_factor_schur`).
+    _schur_shift_tries = SCHUR_SHIFT_TRIES
+
+    def __init__(self, sdp: MarginSDP, lam: float):
+        self.sdp, self.lam = sdp, lam
+        self.nv = sdp.nv
+        self._unpack = sdp._unpack
+
+    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
+        """Strictly feasible on both sides: X = X_START I, M = 0, t 1 below the margin blocks' smallest
+        eigenvalue; Z_d = diag(a I, b I) with sum_d tr Z_d = 1 and Z_X, Z_tr making G*(Z) = -c."""
+        sdp, lam = self.sdp, self.lam
+        n, p = sdp.n, sdp.p
+        x = np.zeros(sdp.nv)
+        x[: sdp.nX] = X_START * np.eye(n)[sdp.iu]
+        Ss = sdp._slacks(x, lam)
         x[-1] = min(np.linalg.eigvalsh(S)[0] for S in Ss[:p]) - 1.0
-        Ss = self._slacks(x, lam)
-        # strictly feasible dual start: Z_d = diag(a I, b I), sum_d tr Z_d = 1
         a = b = 1.0 / (2.0 * n * p)
         Zs = [np.diag(np.r_[np.full(n, a), np.full(n, b)]) for _ in range(p)]
         ztr = p * (lam * a + b)
         Zs.append((p * (lam * a + b) + ztr) * np.eye(n))
         Zs.append(np.array([[ztr]]))
-        nu = p * k + n + 1
-        status, it, gap = "maxiters", 0, float("inf")
-        best = None
-        for it in range(1, IPM_MAXITERS + 1):
-            rd = -c - self._adjoint(Zs, lam)  # dual residual (~0)
-            gap = float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
-            t = float(x[-1])
-            best = (x.copy(), gap)
-            if _TRACE:
-                print(it, f"t={t:.4e} gap={gap:.2e} rd={np.linalg.norm(rd):.2e}")
-            if (np.linalg.norm(rd) <= IPM_FEASTOL * (1.0 + np.linalg.norm(c))
-                    and (gap <= IPM_ABSTOL or gap <= IPM_RELTOL * abs(t))):
-                status = "optimal"
-                break
-            mu = gap / nu
-            # NT scaling per block: S = G diag(l) G', Z = G^-T diag(l) G^-1
-            Gs, Gits, ls = [], [], []
-            try:
-                for S, Z in zip(Ss, Zs):
-                    Ls = np.linalg.cholesky(S)
-                    Lz = np.linalg.cholesky(Z)
-                    U, lv, Vt = np.linalg.svd(Lz.T @ Ls)
-                    rs = 1.0 / np.sqrt(lv)
-                    Gs.append(Ls @ Vt.T * rs[None, :])
-                    Gits.append(Lz @ U * rs[None, :])
-                    ls.append(lv)
-            except np.linalg.LinAlgError:
-                status = "stalled"
-                break
-            Vs = [Gi @ Gi.T for Gi in Gits]  # W^-1 = G^-T G^-1
-            H = self._schur(Vs, lam)
-            fac, w, U = _factor_schur(H)
+        return x, Zs, p * 2 * n + n + 1
 
-            def hsolve(r):
-                if fac is not None:
-                    return cho_solve(fac, r, check_finite=False)
-                return U @ ((U.T @ r) / w)
+    def _slacks(self, x: np.ndarray) -> list[np.ndarray]:
+        return self.sdp._slacks(x, self.lam)
 
-            def direction(qs):
-                # H dx = rd - G*(G^-T q G^-1);  ds_hat = G^-1 (-G dx) G^-T,
-                # dz_hat = q - ds_hat   (r_p = 0: feasible iterates)
-                rhs = rd - self._adjoint([Gi @ q @ Gi.T for Gi, q in zip(Gits, qs)], lam)
-                dx = hsolve(rhs)
-                dS = self._slacks(dx, lam)  # = h - G(dx)
-                dS[p] = dS[p] - np.eye(n)  # -> -G(dx)
-                dS[p + 1] = dS[p + 1] + TRACE_FLOOR
-                sh = [Gi.T @ ds @ Gi for Gi, ds in zip(Gits, dS)]  # G^-1 dS G^-T
-                zh = [q - s for q, s in zip(qs, sh)]
-                return dx, dS, sh, zh
+    def _linear(self, dx: np.ndarray) -> list[np.ndarray]:
+        """-G(dx), formed as ``S(dx) - h`` (the constants I and -TRACE_FLOOR added and taken off again:
+        the rounding this solver's iterates have always had)."""
+        p = self.sdp.p
+        dS = self.sdp._slacks(dx, self.lam)
+        dS[p] = dS[p] - np.eye(self.sdp.n)
+        dS[p + 1] = dS[p + 1] + TRACE_FLOOR
+        return dS
 
-            def maxstep(sh, zh):
-                # min over the blocks of -1/e (e < 0 their smallest eigenvalues) is -1/(min e): -1/e rises with e
-                Ys = []
-                for lv, s_, z_ in zip(ls, sh, zh):
-                    r = 1.0 / np.sqrt(lv)
-                    Ys += [(r[:, None] * (0.5 * (y + y.T)) * r[None, :])[None] for y in (s_, z_)]
-                emin = _min_eigenvalue(Ys)
-                return -1.0 / emin if emin < 0 else np.inf
+    def _adjoint(self, Zs: list[np.ndarray]) -> np.ndarray:
+        return -self.sdp._adjoint(Zs, self.lam)  # (-G)*; r - G*(Z) is r + (-G*(Z)) exactly
 
-            # predictor
-            qa = [-np.diag(lv) for lv in ls]
-            dxa, _, sha, zha = direction(qa)
-            aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(float(np.sum((np.diag(lv) + aa * s_) * (np.diag(lv) + aa * z_)))
-                        for lv, s_, z_ in zip(ls, sha, zha))
-            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-            # corrector: diag(l) o (s + z) = -l^2 + sigma mu I - s_a o z_a
-            qs = []
-            for lv, s_, z_ in zip(ls, sha, zha):
-                r = -np.diag(lv * lv) + sigma * mu * np.eye(len(lv)) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(_jordan_inv(lv, r))
-            dx, _, sh, zh = direction(qs)
-            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
-            if _TRACE:
-                print("   alpha", alpha, "sigma", sigma, "aa", aa)
-            if alpha < 1e-12:
-                status = "stalled"
-                break
-            x = x + alpha * dx
-            Ss = self._slacks(x, lam)
-            Zs = [Z + alpha * (Gi @ z_ @ Gi.T) for Z, Gi, z_ in zip(Zs, Gits, zh)]
-            Zs = [0.5 * (Z + Z.T) for Z in Zs]
-        else:
-            status = "maxiters"
-        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
-        X, M, t = self._unpack(xb)
-        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+    def _schur(self, Vs: list[np.ndarray]) -> np.ndarray:
+        return self.sdp._schur(Vs, self.lam)
+
+    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
+        return float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
+
+    def _total(self, Ys: list[np.ndarray]) -> float:
+        return sum(float(np.sum(Y)) for Y in Ys)
+
+    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
+        return [np.diag(v) for v in values]
+
+    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        return LzU * (1.0 / np.sqrt(lv))[None, :]
 
 
 # ==========================================================================
@@ -916,10 +849,11 @@ def _merge_terms(terms: tuple) -> tuple:
 class BlockSDP(_XMVariables, _PredictorCorrector):
     """maximise t s.t. every :class:`LMIBlock` is positive semidefinite.
 
-    The same Nesterov-Todd predictor-corrector as :class:`MarginSDP` (strictly
-    feasible primal iterates by construction, the Schur complement assembled
-    from the (P, Q) terms of each block), for any list of blocks affine in a
-    symmetric X (n x n), a general M (m x n) and the margin t.  The dual
+    The same Nesterov-Todd predictor-corrector as :class:`MarginSDP`
+    (:class:`_PredictorCorrector`: strictly feasible primal iterates by
+    construction, the Schur complement assembled from the (P, Q) terms of
+    each block), for any list of blocks affine in a symmetric X (n x n), a
+    general M (m x n) and the margin t.  The dual
     start is not feasible: its residual is driven to zero by the Newton steps
     (as in CVXOPT's conelp).  Blocks of one size are held as one stack
     (:class:`_BlockGroup`): the scaling, the step length, the linear map and
