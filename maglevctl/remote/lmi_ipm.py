@@ -318,44 +318,20 @@ class _PredictorCorrector:
                 break
             GiTs = [np.swapaxes(Gi, -1, -2) for Gi in Gis]
             H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])  # W^-1 = G^-T G^-1
-            fac, w, U = _factor_schur(H, self._schur_shift_tries)
-
-            def hsolve(r, fac=fac, w=w, U=U):
-                if fac is not None:
-                    return cho_solve(fac, r, check_finite=False)
-                return U @ ((U.T @ r) / w)
-
-            def direction(qs, Gis=Gis, GiTs=GiTs, rd=rd, hsolve=hsolve):
-                # H dx = rd + A*(G^-T q G^-1);  ds_hat = G^-1 A(dx) G^-T,  dz_hat = q - ds_hat
-                # (r_p = 0: the primal iterates are feasible by construction)
-                rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
-                dx = hsolve(rhs)
-                sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
-                zh = [q - s for q, s in zip(qs, sh)]
-                return dx, sh, zh
-
-            def maxstep(sh, zh, ls=ls):
-                # the largest step keeping diag(l) + a s and diag(l) + a z PSD: -1/e for e < 0 the smallest
-                # eigenvalue of l^-1/2 o (s, z) o l^-1/2 over every block (-1/e rises with e)
-                Ys = []
-                for lv, s_, z_ in zip(ls, sh, zh):
-                    r = 1.0 / np.sqrt(lv)
-                    Ys.append(r[..., :, None] * _sym(np.stack([s_, z_])) * r[..., None, :])
-                emin = _min_eigenvalue(Ys)
-                return np.inf if emin >= 0 else -1.0 / emin
+            factor = _factor_schur(H, self._schur_shift_tries)
 
             # predictor
             lams = self._diag(ls)
-            dxa, sha, zha = direction([-L for L in lams])
-            aa = min(1.0, maxstep(sha, zha))
+            dxa, sha, zha = self._direction([-L for L in lams], rd, Gis, GiTs, factor)
+            aa = min(1.0, _max_step(ls, sha, zha))
             gap_a = self._total([(L + aa * s_) * (L + aa * z_) for L, s_, z_ in zip(lams, sha, zha)])
             sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
             # corrector: diag(l) o (s + z) = sigma mu I - l^2 - s_a o z_a
             qs = []
             for lv, D, s_, z_ in zip(ls, self._diag([sigma * mu - lv * lv for lv in ls]), sha, zha):
                 qs.append(_jordan_inv(lv, D - 0.5 * (s_ @ z_ + z_ @ s_)))
-            dx, sh, zh = direction(qs)
-            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
+            dx, sh, zh = self._direction(qs, rd, Gis, GiTs, factor)
+            alpha = min(1.0, STEP_FRACTION * _max_step(ls, sh, zh))
             if _TRACE:
                 print("   alpha", alpha, "sigma", sigma, "aa", aa)
             if alpha < 1e-12:
@@ -369,6 +345,39 @@ class _PredictorCorrector:
         xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
         X, M, t = self._unpack(xb)
         return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+
+    def _direction(self, qs: list[np.ndarray], rd: np.ndarray, Gis: list[np.ndarray], GiTs: list[np.ndarray],
+                   factor: tuple) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+        """The Newton direction for the scaled right-hand sides ``qs``: ``(dx, ds_hat, dz_hat)``.
+
+        ``H dx = rd + A*(G^-T q G^-1)``, ``ds_hat = G^-1 A(dx) G^-T``, ``dz_hat = q - ds_hat`` (no
+        primal residual: the primal iterates are feasible by construction).
+        """
+        rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
+        dx = _solve_factored(factor, rhs)
+        sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
+        zh = [q - s for q, s in zip(qs, sh)]
+        return dx, sh, zh
+
+
+def _solve_factored(factor: tuple, r: np.ndarray) -> np.ndarray:
+    """``H^-1 r`` from :func:`_factor_schur`'s factor (Cholesky, or the floored eigendecomposition)."""
+    fac, w, U = factor
+    if fac is not None:
+        return cho_solve(fac, r, check_finite=False)
+    return U @ ((U.T @ r) / w)
+
+
+def _max_step(ls: list[np.ndarray], sh: list[np.ndarray], zh: list[np.ndarray]) -> float:
+    """The largest step a keeping ``diag(l) + a ds_hat`` and ``diag(l) + a dz_hat`` PSD in every stack
+    (inf when every step does): ``-1/e`` for e < 0 the smallest eigenvalue of ``l^-1/2 o (ds_hat, dz_hat) o
+    l^-1/2`` over every block (-1/e rises with e)."""
+    Ys = []
+    for lv, s_, z_ in zip(ls, sh, zh):
+        r = 1.0 / np.sqrt(lv)
+        Ys.append(r[..., :, None] * _sym(np.stack([s_, z_])) * r[..., None, :])
+    emin = _min_eigenvalue(Ys)
+    return np.inf if emin >= 0 else -1.0 / emin
 
 
 class _XMVariables:
