@@ -194,3 +194,44 @@ def test_the_step_rules_minimum_eigenvalue_is_eigvalsh_s_bit_for_bit():
         assert _min_eigenvalue(stacks) == expect  # exactly
     pd = [np.broadcast_to(np.eye(4), (2, 3, 4, 4)).copy()]
     assert _min_eigenvalue(pd) == 0.0
+
+
+def _margin_lmi_as_blocks(A_list, B_list, lam: float) -> list[LMIBlock]:
+    """MarginSDP's problem written as LMIBlocks (lmi_ipm's module docstring): per pair
+    ``[[lam X, (A X - B M)'], [A X - B M, X]] - t I >= 0``, then ``I - X >= 0`` and ``tr X - 1/2 >= 0``
+    (TRACE_FLOOR), the last two without margin."""
+    from maglevctl.remote.lmi_ipm import TRACE_FLOOR
+
+    n, m = B_list[0].shape
+    E1 = np.vstack([np.eye(n), np.zeros((n, n))])
+    E2 = np.vstack([np.zeros((n, n)), np.eye(n)])
+    blocks = [LMIBlock(np.zeros((2 * n, 2 * n)), ((0.5 * lam * E1, E1), (E2 @ A, E1), (0.5 * E2, E2)),
+                       ((-E2 @ B, E1),)) for A, B in zip(A_list, B_list)]
+    blocks.append(LMIBlock(np.eye(n), ((-0.5 * np.eye(n), np.eye(n)),), (), margin=False))
+    trace = tuple((0.5 * e[None, :], e[None, :]) for e in np.eye(n))  # e_i' X e_i summed: tr X
+    blocks.append(LMIBlock(np.array([[-TRACE_FLOOR]]), trace, (), margin=False))
+    return blocks
+
+
+@pytest.mark.parametrize("lam", [0.8, 0.05])
+def test_margin_sdp_and_block_sdp_reach_the_same_optimum(lam):
+    """The two problems plugged into the one predictor-corrector (MarginSDP's structured slacks, adjoint
+    and Schur complement; BlockSDP's general blocks) on the same LMI: the same optimal margin t*, to both
+    solvers' tolerances (positive at lam = 0.8, negative, an infeasible rate, at lam = 0.05), and each
+    point satisfies the LMIs with its own margin by the definition."""
+    from maglevctl.remote.lmi_ipm import MarginSDP
+
+    rng = np.random.default_rng(7)
+    n, m, p = 3, 1, 2
+    A_list = [0.5 * rng.standard_normal((n, n)) for _ in range(p)]
+    B_list = [rng.standard_normal((n, m)) for _ in range(p)]
+    margin = MarginSDP(A_list, B_list).solve(lam)
+    blocks = _margin_lmi_as_blocks(A_list, B_list, lam)
+    block = BlockSDP(n, m, blocks, x_start=0.75).solve()
+    assert margin.status == block.status == "optimal"
+    assert (margin.t > 0) == (lam == 0.8)
+    assert block.t == pytest.approx(margin.t, rel=OPTIMUM_REL_TOL)
+    for res in (margin, block):
+        for b in blocks:
+            S = _definition(b, res.X, res.M, res.t if b.margin else 0.0)
+            assert np.linalg.eigvalsh(S)[0] > -1e-9 * max(1.0, np.abs(S).max())
