@@ -33,6 +33,10 @@ predictor-corrector, as in CVXOPT's ``conelp`` (Vandenberghe 2010) but
   hundred basis matrices G_i.  On the paper's rig (n = 21, 3 delays) one
   iteration costs a few milliseconds instead of CVXOPT's ~60 ms.
 
+The loop itself is written once (:class:`_PredictorCorrector`); :class:`MarginSDP`
+and :class:`BlockSDP` (the general block LMIs of the deployable design) plug
+in their slacks, linear map, adjoint, Schur complement and starting points.
+
 Nothing returned here is trusted by the caller: :func:`maglevctl.remote.lmi.
 certified_decay` re-checks (X, M) with numpy.
 """
@@ -128,13 +132,13 @@ class IPMResult:
     gap: float
 
 
-def _factor_schur(H: np.ndarray):
+def _factor_schur(H: np.ndarray, tries: int = SCHUR_SHIFT_TRIES):
     """Cholesky factor of H, shifted by a multiple of SCHUR_SHIFT when H is numerically singular.
 
     Near the optimum H is ill-conditioned and a plain Cholesky fails a few
     times per solve.  The shift ``SCHUR_SHIFT * max(diag H, 1)`` (the largest
     diagonal entry is within a factor nv of the largest eigenvalue) is tried
-    first, growing by SCHUR_SHIFT_GROWTH up to SCHUR_SHIFT_TRIES times, and
+    first, growing by SCHUR_SHIFT_GROWTH up to ``tries`` times, and
     only then the eigenvalue floor by a full eigendecomposition: at 66 lifted
     states (nv = 3004) one ``eigh`` costs as much as 30 Cholesky factorisations
     and had been half of a solve's time.  Returns ``(factor, None, None)`` or
@@ -144,9 +148,8 @@ def _factor_schur(H: np.ndarray):
         return cho_factor(H, lower=True, check_finite=False), None, None
     except LinAlgError:
         pass
-    scale = max(float(np.max(np.diag(H))), 1.0)
-    shift = SCHUR_SHIFT * scale
-    for _ in range(SCHUR_SHIFT_TRIES):
+    shift = SCHUR_SHIFT * max(float(np.max(np.diag(H))), 1.0) if tries else 0.0
+    for _ in range(tries):
         Hs = H.copy()
         Hs[np.diag_indices_from(Hs)] += shift
         try:
@@ -229,6 +232,152 @@ def _svec_xx(M1, M2, M3, M4, I, J, out) -> None:
     # imported here: only an interior-point solve needs numba (~0.3 s to import)
 
     svec_xx(M1, M2, M3, M4, I, J, out)
+
+
+def _sym(Y: np.ndarray) -> np.ndarray:
+    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
+
+
+class _PredictorCorrector:
+    """The Nesterov-Todd predictor-corrector that :class:`MarginSDP` and :class:`BlockSDP` both run.
+
+    The problem is ``maximise t`` (``min c'x``, c = -e_t) over x = (svec X, vec M, t) subject to
+    ``S = C + A(x)`` in a product of PSD cones, held as a list of *stacks*: an array (k, k) for one
+    block or (G, k, k) for G blocks of one size.  The loop (NT scaling per stack, the Schur complement's
+    factor, the predictor and Mehrotra's corrector, the step to STEP_FRACTION of the boundary, the
+    stopping tests) is here once; a problem plugs in its own parts:
+
+    ``nv``, ``_unpack(x)``
+        the variables (:class:`_XMVariables`);
+    ``_start()``
+        ``(x, Zs, nu)``: a strictly primal feasible x, the dual start, the barrier degree;
+    ``_slacks(x)``, ``_linear(dx)``, ``_adjoint(Zs)``
+        ``C + A(x)``, ``A(dx)`` and ``A*(Z)`` in x coordinates;
+    ``_schur(Vs)``
+        ``H = A*(V A(.) V)`` for the scalings ``V = W^-1`` of the stacks;
+    ``_inner(Ss, Zs)``, ``_total(Ys)``, ``_diag(values)``
+        ``<S, Z>``, the sum of the entries and diagonal stacks, each block counted as often as it
+        stands (:attr:`LMIBlock.multiplicity`);
+    ``_nt_columns(LzU, lv)``
+        ``Lz U diag(lv)^-1/2``, the inverse NT scaling's factor;
+    ``_schur_shift_tries``
+        shifted Cholesky retries of H before its eigenvalue floor (:func:`_factor_schur`).
+
+    ``_nt_columns``, ``_linear`` and the shift tries differ between the two problems only in their
+    rounding (how the factor is scaled, how ``A(dx)`` is formed, when the eigenvalue floor takes
+    over): each keeps its own, so that each solver's iterates are the ones it had with its own loop,
+    bit for bit.
+    """
+
+    nv: int
+    _schur_shift_tries: int = 0
+
+    def _nt_scaling(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per stack ``(G^-T, l)`` with ``S = G diag(l) G'``, ``Z = G^-T diag(l) G^-1`` (one batched
+        factorisation per stack); raises LinAlgError when S or Z is not numerically positive definite."""
+        Gis, ls = [], []
+        for S, Z in zip(Ss, Zs):
+            Ls = np.linalg.cholesky(S)
+            Lz = np.linalg.cholesky(Z)
+            U, lv, _ = np.linalg.svd(np.swapaxes(Lz, -1, -2) @ Ls)
+            Gis.append(self._nt_columns(Lz @ U, lv))
+            ls.append(lv)
+        return Gis, ls
+
+    def _predictor_corrector(self, abstol: float, reltol: float, maxiters: int, decide: bool = False,
+                             stop_infeasible: bool = False) -> IPMResult:
+        """Run the method from :meth:`_start` (``decide``, ``stop_infeasible``: :meth:`BlockSDP.solve`)."""
+        c = np.zeros(self.nv)
+        c[-1] = -1.0
+        x, Zs, nu = self._start()
+        Ss = self._slacks(x)
+        status, it, gap = "maxiters", 0, float("inf")
+        best = None
+        for it in range(1, maxiters + 1):
+            rd = -c + self._adjoint(Zs)  # dual residual
+            gap = self._inner(Ss, Zs)
+            t = float(x[-1])
+            best = (x.copy(), gap)
+            rdn = float(np.linalg.norm(rd))
+            if _TRACE:
+                print(it, f"t={t:.4e} gap={gap:.2e} rd={rdn:.2e}")
+            if rdn <= IPM_FEASTOL * (1.0 + np.linalg.norm(c)) and (gap <= abstol or gap <= reltol * abs(t)):
+                status = "optimal"
+                break
+            if decide and t > 0 and gap <= t:
+                status = "feasible"
+                break
+            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
+                status = "infeasible"
+                break
+            mu = gap / nu
+            try:
+                Gis, ls = self._nt_scaling(Ss, Zs)
+            except np.linalg.LinAlgError:
+                status = "stalled"
+                break
+            GiTs = [np.swapaxes(Gi, -1, -2) for Gi in Gis]
+            H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])  # W^-1 = G^-T G^-1
+            factor = _factor_schur(H, self._schur_shift_tries)
+
+            # predictor
+            lams = self._diag(ls)
+            dxa, sha, zha = self._direction([-L for L in lams], rd, Gis, GiTs, factor)
+            aa = min(1.0, _max_step(ls, sha, zha))
+            gap_a = self._total([(L + aa * s_) * (L + aa * z_) for L, s_, z_ in zip(lams, sha, zha)])
+            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
+            # corrector: diag(l) o (s + z) = sigma mu I - l^2 - s_a o z_a
+            qs = []
+            for lv, D, s_, z_ in zip(ls, self._diag([sigma * mu - lv * lv for lv in ls]), sha, zha):
+                qs.append(_jordan_inv(lv, D - 0.5 * (s_ @ z_ + z_ @ s_)))
+            dx, sh, zh = self._direction(qs, rd, Gis, GiTs, factor)
+            alpha = min(1.0, STEP_FRACTION * _max_step(ls, sh, zh))
+            if _TRACE:
+                print("   alpha", alpha, "sigma", sigma, "aa", aa)
+            if alpha < 1e-12:
+                status = "stalled"
+                break
+            x = x + alpha * dx
+            Ss = self._slacks(x)
+            Zs = [_sym(Z + alpha * (Gi @ z_ @ GiT)) for Z, Gi, z_, GiT in zip(Zs, Gis, zh, GiTs)]
+        else:
+            status = "maxiters"
+        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
+        X, M, t = self._unpack(xb)
+        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+
+    def _direction(self, qs: list[np.ndarray], rd: np.ndarray, Gis: list[np.ndarray], GiTs: list[np.ndarray],
+                   factor: tuple) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+        """The Newton direction for the scaled right-hand sides ``qs``: ``(dx, ds_hat, dz_hat)``.
+
+        ``H dx = rd + A*(G^-T q G^-1)``, ``ds_hat = G^-1 A(dx) G^-T``, ``dz_hat = q - ds_hat`` (no
+        primal residual: the primal iterates are feasible by construction).
+        """
+        rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
+        dx = _solve_factored(factor, rhs)
+        sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
+        zh = [q - s for q, s in zip(qs, sh)]
+        return dx, sh, zh
+
+
+def _solve_factored(factor: tuple, r: np.ndarray) -> np.ndarray:
+    """``H^-1 r`` from :func:`_factor_schur`'s factor (Cholesky, or the floored eigendecomposition)."""
+    fac, w, U = factor
+    if fac is not None:
+        return cho_solve(fac, r, check_finite=False)
+    return U @ ((U.T @ r) / w)
+
+
+def _max_step(ls: list[np.ndarray], sh: list[np.ndarray], zh: list[np.ndarray]) -> float:
+    """The largest step a keeping ``diag(l) + a ds_hat`` and ``diag(l) + a dz_hat`` PSD in every stack
+    (inf when every step does): ``-1/e`` for e < 0 the smallest eigenvalue of ``l^-1/2 o (ds_hat, dz_hat) o
+    l^-1/2`` over every block (-1/e rises with e)."""
+    Ys = []
+    for lv, s_, z_ in zip(ls, sh, zh):
+        r = 1.0 / np.sqrt(lv)
+        Ys.append(r[..., :, None] * _sym(np.stack([s_, z_])) * r[..., None, :])
+    emin = _min_eigenvalue(Ys)
+    return np.inf if emin >= 0 else -1.0 / emin
 
 
 class _XMVariables:
@@ -466,109 +615,69 @@ class MarginSDP(_XMVariables):
         lam : float
             exp(-2 theta T), in (0, 1].
         """
-        n, m, p = self.n, self.m, self.p
-        k = 2 * n
-        c = np.zeros(self.nv)
-        c[-1] = -1.0
-        # strictly feasible primal start
-        x = np.zeros(self.nv)
-        x[: self.nX] = X_START * np.eye(n)[self.iu]
-        Ss = self._slacks(x, lam)
+        return _MarginAtLam(self, lam)._predictor_corrector(IPM_ABSTOL, IPM_RELTOL, IPM_MAXITERS)
+
+
+class _MarginAtLam(_PredictorCorrector):
+    """:class:`MarginSDP` at one lam, as the parts of :class:`_PredictorCorrector`.
+
+    In its conic form ``S = h - G(x)``: the skeleton's ``A`` is ``-G``, its stacks the p margin blocks
+    (2n x 2n), ``I - X`` (n x n) and ``tr X - TRACE_FLOOR`` (1 x 1), one array each.
+    """
+
+    #: Shifted Cholesky retries of H before the eigenvalue floor (:func:`_factor_schur`).
+    _schur_shift_tries = SCHUR_SHIFT_TRIES
+
+    def __init__(self, sdp: MarginSDP, lam: float):
+        self.sdp, self.lam = sdp, lam
+        self.nv = sdp.nv
+        self._unpack = sdp._unpack
+
+    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
+        """Strictly feasible on both sides: X = X_START I, M = 0, t 1 below the margin blocks' smallest
+        eigenvalue; Z_d = diag(a I, b I) with sum_d tr Z_d = 1 and Z_X, Z_tr making G*(Z) = -c."""
+        sdp, lam = self.sdp, self.lam
+        n, p = sdp.n, sdp.p
+        x = np.zeros(sdp.nv)
+        x[: sdp.nX] = X_START * np.eye(n)[sdp.iu]
+        Ss = sdp._slacks(x, lam)
         x[-1] = min(np.linalg.eigvalsh(S)[0] for S in Ss[:p]) - 1.0
-        Ss = self._slacks(x, lam)
-        # strictly feasible dual start: Z_d = diag(a I, b I), sum_d tr Z_d = 1
         a = b = 1.0 / (2.0 * n * p)
         Zs = [np.diag(np.r_[np.full(n, a), np.full(n, b)]) for _ in range(p)]
         ztr = p * (lam * a + b)
         Zs.append((p * (lam * a + b) + ztr) * np.eye(n))
         Zs.append(np.array([[ztr]]))
-        nu = p * k + n + 1
-        status, it, gap = "maxiters", 0, float("inf")
-        best = None
-        for it in range(1, IPM_MAXITERS + 1):
-            rd = -c - self._adjoint(Zs, lam)  # dual residual (~0)
-            gap = float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
-            t = float(x[-1])
-            best = (x.copy(), gap)
-            if _TRACE:
-                print(it, f"t={t:.4e} gap={gap:.2e} rd={np.linalg.norm(rd):.2e}")
-            if (np.linalg.norm(rd) <= IPM_FEASTOL * (1.0 + np.linalg.norm(c))
-                    and (gap <= IPM_ABSTOL or gap <= IPM_RELTOL * abs(t))):
-                status = "optimal"
-                break
-            mu = gap / nu
-            # NT scaling per block: S = G diag(l) G', Z = G^-T diag(l) G^-1
-            Gs, Gits, ls = [], [], []
-            try:
-                for S, Z in zip(Ss, Zs):
-                    Ls = np.linalg.cholesky(S)
-                    Lz = np.linalg.cholesky(Z)
-                    U, lv, Vt = np.linalg.svd(Lz.T @ Ls)
-                    rs = 1.0 / np.sqrt(lv)
-                    Gs.append(Ls @ Vt.T * rs[None, :])
-                    Gits.append(Lz @ U * rs[None, :])
-                    ls.append(lv)
-            except np.linalg.LinAlgError:
-                status = "stalled"
-                break
-            Vs = [Gi @ Gi.T for Gi in Gits]  # W^-1 = G^-T G^-1
-            H = self._schur(Vs, lam)
-            fac, w, U = _factor_schur(H)
+        return x, Zs, p * 2 * n + n + 1
 
-            def hsolve(r):
-                if fac is not None:
-                    return cho_solve(fac, r, check_finite=False)
-                return U @ ((U.T @ r) / w)
+    def _slacks(self, x: np.ndarray) -> list[np.ndarray]:
+        return self.sdp._slacks(x, self.lam)
 
-            def direction(qs):
-                # H dx = rd - G*(G^-T q G^-1);  ds_hat = G^-1 (-G dx) G^-T,
-                # dz_hat = q - ds_hat   (r_p = 0: feasible iterates)
-                rhs = rd - self._adjoint([Gi @ q @ Gi.T for Gi, q in zip(Gits, qs)], lam)
-                dx = hsolve(rhs)
-                dS = self._slacks(dx, lam)  # = h - G(dx)
-                dS[p] = dS[p] - np.eye(n)  # -> -G(dx)
-                dS[p + 1] = dS[p + 1] + TRACE_FLOOR
-                sh = [Gi.T @ ds @ Gi for Gi, ds in zip(Gits, dS)]  # G^-1 dS G^-T
-                zh = [q - s for q, s in zip(qs, sh)]
-                return dx, dS, sh, zh
+    def _linear(self, dx: np.ndarray) -> list[np.ndarray]:
+        """-G(dx), formed as ``S(dx) - h`` (the constants I and -TRACE_FLOOR added and taken off again:
+        the rounding this solver's iterates have always had)."""
+        p = self.sdp.p
+        dS = self.sdp._slacks(dx, self.lam)
+        dS[p] = dS[p] - np.eye(self.sdp.n)
+        dS[p + 1] = dS[p + 1] + TRACE_FLOOR
+        return dS
 
-            def maxstep(sh, zh):
-                # min over the blocks of -1/e (e < 0 their smallest eigenvalues) is -1/(min e): -1/e rises with e
-                Ys = []
-                for lv, s_, z_ in zip(ls, sh, zh):
-                    r = 1.0 / np.sqrt(lv)
-                    Ys += [(r[:, None] * (0.5 * (y + y.T)) * r[None, :])[None] for y in (s_, z_)]
-                emin = _min_eigenvalue(Ys)
-                return -1.0 / emin if emin < 0 else np.inf
+    def _adjoint(self, Zs: list[np.ndarray]) -> np.ndarray:
+        return -self.sdp._adjoint(Zs, self.lam)  # (-G)*; r - G*(Z) is r + (-G*(Z)) exactly
 
-            # predictor
-            qa = [-np.diag(lv) for lv in ls]
-            dxa, _, sha, zha = direction(qa)
-            aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(float(np.sum((np.diag(lv) + aa * s_) * (np.diag(lv) + aa * z_)))
-                        for lv, s_, z_ in zip(ls, sha, zha))
-            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-            # corrector: diag(l) o (s + z) = -l^2 + sigma mu I - s_a o z_a
-            qs = []
-            for lv, s_, z_ in zip(ls, sha, zha):
-                r = -np.diag(lv * lv) + sigma * mu * np.eye(len(lv)) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(_jordan_inv(lv, r))
-            dx, _, sh, zh = direction(qs)
-            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
-            if _TRACE:
-                print("   alpha", alpha, "sigma", sigma, "aa", aa)
-            if alpha < 1e-12:
-                status = "stalled"
-                break
-            x = x + alpha * dx
-            Ss = self._slacks(x, lam)
-            Zs = [Z + alpha * (Gi @ z_ @ Gi.T) for Z, Gi, z_ in zip(Zs, Gits, zh)]
-            Zs = [0.5 * (Z + Z.T) for Z in Zs]
-        else:
-            status = "maxiters"
-        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
-        X, M, t = self._unpack(xb)
-        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+    def _schur(self, Vs: list[np.ndarray]) -> np.ndarray:
+        return self.sdp._schur(Vs, self.lam)
+
+    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
+        return float(sum(np.vdot(S, Z) for S, Z in zip(Ss, Zs)))
+
+    def _total(self, Ys: list[np.ndarray]) -> float:
+        return sum(float(np.sum(Y)) for Y in Ys)
+
+    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
+        return [np.diag(v) for v in values]
+
+    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        return LzU * (1.0 / np.sqrt(lv))[None, :]
 
 
 # ==========================================================================
@@ -746,17 +855,14 @@ def _merge_terms(terms: tuple) -> tuple:
     return tuple((P, Q) for P, Q in merged)
 
 
-def _sym(Y: np.ndarray) -> np.ndarray:
-    return 0.5 * (Y + np.swapaxes(Y, -1, -2))
-
-
-class BlockSDP(_XMVariables):
+class BlockSDP(_XMVariables, _PredictorCorrector):
     """maximise t s.t. every :class:`LMIBlock` is positive semidefinite.
 
-    The same Nesterov-Todd predictor-corrector as :class:`MarginSDP` (strictly
-    feasible primal iterates by construction, the Schur complement assembled
-    from the (P, Q) terms of each block), for any list of blocks affine in a
-    symmetric X (n x n), a general M (m x n) and the margin t.  The dual
+    The same Nesterov-Todd predictor-corrector as :class:`MarginSDP`
+    (:class:`_PredictorCorrector`: strictly feasible primal iterates by
+    construction, the Schur complement assembled from the (P, Q) terms of
+    each block), for any list of blocks affine in a symmetric X (n x n), a
+    general M (m x n) and the margin t.  The dual
     start is not feasible: its residual is driven to zero by the Newton steps
     (as in CVXOPT's conelp).  Blocks of one size are held as one stack
     (:class:`_BlockGroup`): the scaling, the step length, the linear map and
@@ -905,99 +1011,34 @@ class BlockSDP(_XMVariables):
         same iterates as without it (the test reads the iterate, it does not
         change it).
         """
-        n = self.n
-        groups = self.groups
-        c = np.zeros(self.nv)
-        c[-1] = -1.0
+        return self._predictor_corrector(abstol, reltol, maxiters, decide, stop_infeasible)
+
+    # -- the parts of the predictor-corrector (_PredictorCorrector) -------------------------------
+    #: A failed Cholesky of H goes straight to the eigenvalue floor.
+    _schur_shift_tries = 0
+
+    def _start(self) -> tuple[np.ndarray, list[np.ndarray], float]:
+        """X = x_start I, M = 0, t 1 below the smallest eigenvalue of the margin blocks; Z = I / (the
+        number of margin rows, with multiplicities); nu, the rows of every block."""
+        n, groups = self.n, self.groups
         x = np.zeros(self.nv)
         x[: self.nX] = self.x_start * np.eye(n)[self.iu]
         Ss = self._slacks(x)
         x[-1] = min(float(np.min(np.linalg.eigvalsh(S)[:, 0][g.margin > 0]))
                     for S, g in zip(Ss, groups) if np.any(g.margin > 0)) - 1.0
-        Ss = self._slacks(x)
         total = sum(g.k * float(np.sum(g.margin if g.weight is None else g.margin * g.weight)) for g in groups)
         Zs = [g.eye(1.0 / total) for g in groups]
         nu = sum(g.count * g.k for g in groups)
-        status, it, gap = "maxiters", 0, float("inf")
-        best = None
-        for it in range(1, maxiters + 1):
-            rd = -c + self._adjoint(Zs)
-            gap = float(sum(g.inner(S, Z) for g, S, Z in zip(groups, Ss, Zs)))
-            t = float(x[-1])
-            best = (x.copy(), gap)
-            rdn = float(np.linalg.norm(rd))
-            if _TRACE:
-                print(it, f"t={t:.4e} gap={gap:.2e} rd={rdn:.2e}")
-            if rdn <= IPM_FEASTOL * (1.0 + np.linalg.norm(c)) and (gap <= abstol or gap <= reltol * abs(t)):
-                status = "optimal"
-                break
-            if decide and t > 0 and gap <= t:
-                status = "feasible"
-                break
-            if (decide or stop_infeasible) and rdn <= DECIDE_FEASTOL and t + gap < 0:
-                status = "infeasible"
-                break
-            mu = gap / nu
-            Gis, ls = [], []
-            try:
-                for S, Z in zip(Ss, Zs):  # one batched factorisation per block size
-                    Ls = np.linalg.cholesky(S)
-                    Lz = np.linalg.cholesky(Z)
-                    U, lv, _ = np.linalg.svd(np.swapaxes(Lz, 1, 2) @ Ls)
-                    Gis.append((Lz @ U) / np.sqrt(lv)[:, None, :])
-                    ls.append(lv)
-            except np.linalg.LinAlgError:
-                status = "stalled"
-                break
-            GiTs = [np.swapaxes(Gi, 1, 2) for Gi in Gis]
-            H = self._schur([Gi @ GiT for Gi, GiT in zip(Gis, GiTs)])
-            try:
-                fac = cho_factor(H, lower=True, check_finite=False)
-                w = U_ = None
-            except LinAlgError:
-                w, U_ = eigh(H)
-                w = np.maximum(w, SCHUR_SHIFT * max(w[-1], 1.0))
-                fac = None
+        return x, Zs, nu
 
-            def hsolve(r, fac=fac, w=w, U_=U_):
-                if fac is not None:
-                    return cho_solve(fac, r, check_finite=False)
-                return U_ @ ((U_.T @ r) / w)
+    def _inner(self, Ss: list[np.ndarray], Zs: list[np.ndarray]) -> float:
+        return float(sum(g.inner(S, Z) for g, S, Z in zip(self.groups, Ss, Zs)))
 
-            def direction(qs):
-                rhs = rd + self._adjoint([Gi @ q @ GiT for Gi, q, GiT in zip(Gis, qs, GiTs)])
-                dx = hsolve(rhs)
-                sh = [GiT @ ds @ Gi for Gi, ds, GiT in zip(Gis, self._linear(dx), GiTs)]
-                zh = [q - s for q, s in zip(qs, sh)]
-                return dx, sh, zh
+    def _total(self, Ys: list[np.ndarray]) -> float:
+        return sum(g.total(Y) for g, Y in zip(self.groups, Ys))
 
-            def maxstep(sh, zh):
-                Ys = []
-                for lv, s_, z_ in zip(ls, sh, zh):
-                    r = 1.0 / np.sqrt(lv)
-                    Ys.append(r[None, :, :, None] * _sym(np.stack([s_, z_])) * r[None, :, None, :])
-                emin = _min_eigenvalue(Ys)
-                return np.inf if emin >= 0 else -1.0 / emin
+    def _diag(self, values: list[np.ndarray]) -> list[np.ndarray]:
+        return [g.eye(v) for g, v in zip(self.groups, values)]
 
-            lams = [g.eye(lv) for g, lv in zip(groups, ls)]
-            dxa, sha, zha = direction([-L for L in lams])
-            aa = min(1.0, maxstep(sha, zha))
-            gap_a = sum(g.total((L + aa * s_) * (L + aa * z_)) for g, L, s_, z_ in zip(groups, lams, sha, zha))
-            sigma = min(1.0, max(0.0, gap_a / gap)) ** 3
-            qs = []
-            for g, lv, s_, z_ in zip(groups, ls, sha, zha):
-                r = g.eye(sigma * mu - lv * lv) - 0.5 * (s_ @ z_ + z_ @ s_)
-                qs.append(_jordan_inv(lv, r))
-            dx, sh, zh = direction(qs)
-            alpha = min(1.0, STEP_FRACTION * maxstep(sh, zh))
-            if alpha < 1e-12:
-                status = "stalled"
-                break
-            x = x + alpha * dx
-            Ss = self._slacks(x)
-            Zs = [_sym(Z + alpha * (Gi @ z_ @ GiT)) for Z, Gi, z_, GiT in zip(Zs, Gis, zh, GiTs)]
-        else:
-            status = "maxiters"
-        xb, gap = best if status not in ("optimal", "feasible", "infeasible") else (x, gap)
-        X, M, t = self._unpack(xb)
-        return IPMResult(status=status, t=t, X=X, M=M, iterations=it, gap=gap)
+    def _nt_columns(self, LzU: np.ndarray, lv: np.ndarray) -> np.ndarray:
+        return LzU / np.sqrt(lv)[:, None, :]
