@@ -35,7 +35,8 @@ relative margin.  That norm condition is exactly ``Acl' P Acl < lam P`` with
 solves and an SVD, so it never forms ``P`` (whose condition number is the
 square of R's) and its rounding error is about ``eps * cond(R)``.  The same
 check gives the decay rate a gain actually certifies, ``theta_X`` (often above
-the theta the solve was asked for), which the search uses as its lower bound.
+the theta the solve was asked for), which theta_max reads; it never moves the
+search's bracket.
 
 Conditioning
 ------------
@@ -66,6 +67,9 @@ the blocks (one GEMM per variable pair instead of one congruence per basis
 matrix), and its primal iterates are feasible by construction, so it can be
 run to a gap of 1e-10 (the margin near the optimum is ~1e-10) where CVXOPT
 stops at ~1e-8 and its answers certify less than the optimum.  The search
+(the one lattice search of every rate search,
+:class:`maglevctl.domain.lattice.LatticeSearch`, here on the verdicts of
+:class:`MarginSolves`: the whole LMI's, or the symmetric split's block by block)
 doubles, then bisects, on the rate lattice: which rate is solved next depends
 only on which earlier solves were verified, never on a solver's continuous
 output, so two machines whose rounding differs solve the same rates unless a
@@ -74,7 +78,8 @@ root of the interpolated relative margin ``t* / lambda_min(X)``: a value that
 differs in its last digits between BLAS kernels, and with it the rates
 probed, and it raised its lower bound to the rates rejected answers
 certified).  theta_max is the lattice floor of the largest rate any answer
-certifies (feasible or not); those rates never move the bracket.  ``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
+certifies (feasible or not); those rates never move the bracket.
+``solver="CVXOPT"`` calls ``cvxopt.solvers.sdp`` with
 dense ``G(lam) = G0 + lam G1``; ``"CLARABEL"`` / ``"SCS"`` go through one
 cvxpy Problem with a Parameter for lam, compiled once (DPP).  The IPM adds
 ``tr X >= 1/2`` to the normalisation (so that t* < 0 strictly when
@@ -85,13 +90,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import matrix_balance, solve_triangular
 
 from maglevctl.domain.errors import DesignError, InfeasibleError
-from maglevctl.domain.lattice import RateLattice
+from maglevctl.domain.lattice import LatticeSearch, RateLattice, Verdict
 from maglevctl.domain.linalg import spectral_radius
 from maglevctl.domain.solvers import DEFAULT_MARGIN_SOLVER, resolve_solver, solver_names
 from maglevctl.remote.solvers import margin_backend
@@ -203,7 +209,7 @@ class CommonGainResult:
     split_fallback : str or None
         Set when a symmetric split was asked but the whole LMI was solved
         instead: why the split's answer could not be trusted
-        (:func:`maglevctl.remote.symmetry.design_common_gain_blocks`).
+        (:class:`maglevctl.remote.symmetry.BlockSolves`).
     """
 
     F: np.ndarray
@@ -349,7 +355,7 @@ def _pick_solver(solver: str) -> str:
 
 
 class _Search:
-    """Runs solves, checks them, keeps the best verified answer."""
+    """The whole LMI's solve at a rate (:class:`MarginSolves`): runs solves and checks them."""
 
     def __init__(self, A_list, B_list, T, solver, on_step):
         self.T = T
@@ -362,7 +368,7 @@ class _Search:
         self.prob = margin_backend(solver, self.As, self.Bs)
         self.on_step = on_step
         self.steps: list[SearchStep] = []
-        self.best: tuple[float, np.ndarray, np.ndarray] | None = None  # theta_cert, F, X
+        self.scaling = self.D
 
     def run(self, theta: float) -> SearchStep:
         lam = float(np.exp(-2.0 * theta * self.T))
@@ -387,71 +393,95 @@ class _Search:
         step = SearchStep(theta=float(theta), lam=lam, status=status, verified=verified,
                           margin=float(t), theta_certified=theta_cert)
         self.steps.append(step)
-        # Any answer certifies the rate the numpy check gives it, whatever theta
-        # was asked: an "infeasible" solve near the boundary often still
-        # certifies a rate above the current lower bound.  Margin applied.
-        safe = theta_cert + np.log(1.0 - CHECK_REL_MARGIN) / self.T
-        if np.isfinite(safe) and safe >= 0 and F is not None and X is not None:
-            if self.best is None or safe > self.best[0]:
-                self.best = (float(safe), F, X)
         self.last = (F, X)
         if self.on_step is not None:
             self.on_step(step)
         return step
 
+    def verdict(self, theta: float) -> Verdict:
+        step = self.run(theta)
+        F, X = self.last
+        # Any answer certifies the rate the numpy check gives it, whatever theta
+        # was asked: an "infeasible" solve near the boundary often still
+        # certifies a rate above the current lower bound.  Margin applied.
+        safe = step.theta_certified + np.log(1.0 - CHECK_REL_MARGIN) / self.T
+        if F is None or X is None or not (np.isfinite(safe) and safe >= 0):
+            return Verdict(step.verified)
+        return Verdict(step.verified, float(safe), (F, X))
 
-def _search_theta(S: _Search, lo0: float, hi0: float | None, tol: float,
-                  cap: float, start: float | None = None) -> tuple[float, float]:
-    """Bracket and shrink [verified lo, infeasible hi] to one step of the rate lattice of step tol.
+    def recheck(self, F: np.ndarray, X: np.ndarray, theta: float) -> tuple[float, str | None]:
+        # The balanced coordinates of run(): F * D and X / (D D) are exact (powers of two), so this is
+        # the check run() made of the same pair.
+        Xs = X / self.D[:, None] / self.D[None, :]
+        return certified_decay(dict(enumerate(self.As)), dict(enumerate(self.Bs)), F * self.D[None, :],
+                               0.5 * (Xs + Xs.T), self.T), None
 
-    Every rate probed is a lattice point ``i * tol`` (:class:`RateLattice`)
-    chosen from the verdicts of the earlier solves alone, so two machines
-    whose rounding differs probe the same rates and return the same bracket
-    unless a feasibility verdict sits at the boundary.  The upward expansion
-    first jumps by ln(2)/T (halving per period) or lo, whichever is larger,
-    then doubles; then bisection on the lattice.  What an answer certifies
-    beyond the rate asked (feasible or not) is kept in ``S.best`` for the
-    caller's theta_max, never used to move the bracket.  ``start`` (e.g. the open-loop rate, rounded down
-    to the lattice) is tried first; if it fails, ``lo0`` is solved.
+    def doubt(self, tol: float) -> str | None:
+        return None
+
+
+class MarginSolves(Protocol):
+    """The "solve at theta" of the searches: the margin LMI solved at a rate, its answer checked by numpy.
+
+    :func:`design_common_gain` and :func:`best_decay_per_delay` run the one lattice search
+    (:class:`maglevctl.domain.lattice.LatticeSearch`) on :meth:`verdict`; the whole LMI is one
+    implementation, the symmetric split (:class:`maglevctl.remote.symmetry.BlockSolves`) another.
     """
-    L = RateLattice(tol)
-    lo0 = L.floor(lo0)
-    cap = L.floor(cap)
-    if start is not None:
-        start = L.floor(start)
-        if start <= lo0:
-            start = None
-    first = S.run(start if start is not None else lo0)
-    if not first.verified and start is not None:
-        first = S.run(lo0)
-    if not first.verified:
-        return float("nan"), float("nan")
 
-    # The bracket moves on verdicts alone (a verified lattice rate raises lo, a rejected one lowers hi):
-    # the rates solved next never depend on a solver's continuous output.  The rates answers certify
-    # beyond the rate asked are kept in S.best, which the caller reads.
-    lo = first.theta
-    hi = None if hi0 is None else L.ceil(hi0)
-    if hi is not None and hi <= lo:
-        return lo, hi
-    # From a positive lo, double it; from ~0, jump by ln(2)/T (halving per period).
-    step = max(lo, 10.0 * tol) if lo > 10.0 * tol else float(np.log(2.0)) / S.T
-    while hi is None:  # expand until a solve fails or the cap
-        if lo >= cap:
-            return lo, lo
-        trial = min(L.ceil(lo + step), cap)
-        trial = max(trial, L.at(L.index_floor(lo) + 1))
-        if S.run(trial).verified:
-            lo = trial
-            step *= 2.0
-        else:
-            hi = trial
-    while (guess := L.mid(lo, hi)) is not None:  # None: lo and hi are neighbours on the lattice
-        if S.run(guess).verified:
-            lo = guess
-        else:
-            hi = guess
-    return lo, hi
+    #: Every solve, in order.
+    steps: list[SearchStep]
+    #: Diagonal state scaling of the solves (ones where there is none).
+    scaling: np.ndarray
+
+    def verdict(self, theta: float) -> Verdict:
+        """Solve at ``theta``: passed if the answer is verified there; certified its safe rate, answer (F, X)."""
+        ...
+
+    def recheck(self, F: np.ndarray, X: np.ndarray, theta: float) -> tuple[float, str | None]:
+        """The rate [1/s] the pair to be written at ``theta`` certifies by the independent check, and
+        why it cannot be written (None: it can)."""
+        ...
+
+    def doubt(self, tol: float) -> str | None:
+        """After a search: why its answer may be below what the whole LMI certifies, or None."""
+        ...
+
+
+class Split(Protocol):
+    """A structured way to solve the same LMI (the symmetric split): it supplies the solve at theta."""
+
+    def solves(self, A_stars: Mapping[int, np.ndarray], B_stars: Mapping[int, np.ndarray], T: float,
+               solver: str, on_step: Callable[[SearchStep], None] | None) -> MarginSolves:
+        ...
+
+
+def margin_solves(A_stars: Mapping[int, np.ndarray], B_stars: Mapping[int, np.ndarray], T: float,
+                  solver: str = "auto", on_step: Callable[[SearchStep], None] | None = None,
+                  split: Split | None = None) -> MarginSolves:
+    """The solve at theta of the pairs: the whole LMI's, or ``split``'s."""
+    ds, A_list, B_list = _validate(A_stars, B_stars, T)
+    s = _pick_solver(solver)
+    if split is not None:
+        return split.solves(dict(zip(ds, A_list)), dict(zip(ds, B_list)), T, s, on_step)
+    return _Search(A_list, B_list, T, s, on_step)
+
+
+def _search_theta(S: MarginSolves, T: float, lo0: float, hi0: float | None, tol: float,
+                  cap: float, start: float | None = None) -> tuple[LatticeSearch, float | None]:
+    """The lattice search on ``S``'s verdicts (:class:`LatticeSearch`), lattice step tol.
+
+    The upward expansion first jumps by ln(2)/T (halving per period) or lo,
+    whichever is larger, then doubles; then bisection on the lattice.  ``start``
+    (e.g. the open-loop rate) is tried first; if it fails, ``lo0`` is solved
+    and the search climbs from there.  What an answer certifies beyond the rate
+    asked (feasible or not) is the search's ``best``, which the caller reads
+    for theta_max; it never moves the bracket.  Returns the search and the
+    bracket's lower end (None if neither the start nor lo0 is verified).
+    """
+    search = LatticeSearch(S.verdict, RateLattice(tol))
+    lo = search.bracket(start=start, floor=lo0, hi=hi0, cap=cap, first_step=float(np.log(2.0)) / T,
+                        start_bounds=False).lo
+    return search, lo
 
 
 def design_rate(theta_max: float, backoff: float, theta_design: float | None) -> float:
@@ -484,6 +514,7 @@ def design_common_gain(
     backoff: float = BACKOFF_FRACTION,
     theta_design: float | None = None,
     resolve: bool = True,
+    split: Split | None = None,
 ) -> CommonGainResult:
     """Largest common decay rate theta and a gain F common to every delay.
 
@@ -518,6 +549,12 @@ def design_common_gain(
         Re-solve at the backed-off rate (default).  ``False`` returns the best
         verified gain of the search itself (theta_used = its certified rate):
         one solve fewer, for reports that only need theta_max.
+    split : Split, optional
+        Solve each rate this way instead of as one LMI (the symmetric split,
+        :class:`maglevctl.remote.symmetry.SymmetryBlocks`): the same search on its
+        verdicts.  If the split doubts its answer (:meth:`MarginSolves.doubt`) or the
+        written pair fails its check on the whole lifted model, the whole LMI is
+        solved instead and ``split_fallback`` says why.
 
     Returns
     -------
@@ -545,15 +582,24 @@ def design_common_gain(
         raise DesignError(f"theta_bounds must satisfy lo < hi, got {theta_bounds}")
     s = _pick_solver(solver)
     cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
-    S = _Search(A_list, B_list, T, s, on_step)
+    S = margin_solves(A_stars, B_stars, T, s, on_step, split)
+
+    def whole(reason: str) -> CommonGainResult:
+        # The split is exact in exact arithmetic (the whole problem's optimum is a symmetric pair), so it
+        # can only lose to the whole LMI numerically; where it may have, the whole LMI decides.
+        full = design_common_gain(A_stars, B_stars, T, theta_bounds=theta_bounds, tol=tol, solver=solver,
+                                  on_step=on_step, theta_cap=theta_cap, backoff=backoff,
+                                  theta_design=theta_design, resolve=resolve)
+        return replace(full, split_fallback=reason)
+
     # Start at the open-loop rate (F = 0 is a common gain there for lifted
     # pairs), which on the rig saves the climb from theta = 0.
     start = None
     if theta_bounds is None:
         ol = open_loop_decay(dict(zip(ds, A_list)), T).bound
         start = float(min(ol, cap)) if np.isfinite(ol) and ol > lo0 + tol else None
-    lo, _hi = _search_theta(S, lo0, hi0, tol, cap, start)
-    if S.best is None or not np.isfinite(lo):
+    search, lo = _search_theta(S, T, lo0, hi0, tol, cap, start)
+    if search.best is None or lo is None:
         st = S.steps[0]
         where = "plain stabilisation (theta = 0)" if lo0 == 0 else f"theta = {lo0:g} 1/s"
         raise InfeasibleError(
@@ -563,26 +609,33 @@ def design_common_gain(
             "update at the largest delay), a smaller N, faster local controllers, or "
             "another solver; a lower theta_bounds lo if you gave one"
         )
+    if split is not None and (reason := S.doubt(tol)) is not None:
+        return whole(reason)
     # Largest verified rate: the best certificate seen (>= the bracket's lo), on the lattice.
-    theta_max = RateLattice(tol).floor(S.best[0])
+    theta_max = RateLattice(tol).floor(search.best[0])
     # The written gain is solved inside the search interval even when a solve certified more.
     theta_used = design_rate(theta_max, backoff, theta_design)
     if hi0 is not None and theta_design is None:
         theta_used = min(theta_used, backoff * hi0)
-    final = S.run(theta_used) if resolve else None
+    final = search.probe(theta_used) if resolve else None
     if final is None:
-        theta_cert, F, X = S.best
+        theta_cert, (F, X) = search.best
         theta_used = theta_cert
-    elif final.verified and S.last[0] is not None:
-        F, X = S.last
-        theta_cert = final.theta_certified
+    elif final.passed and final.answer is not None:
+        F, X = final.answer
+        theta_cert, _ = S.recheck(F, X, theta_used)
     elif theta_design is not None:  # never swap in the (larger) best gain silently
+        st = S.steps[-1]
         raise DesignError(
             f"the gain re-solved at remote_design.theta_design {theta_design:g} 1/s failed the independent "
-            f"Lyapunov check ({s} status '{final.status}'); choose another rate or solver")
+            f"Lyapunov check ({s} status '{st.status}'); choose another rate or solver")
     else:  # keep the best verified gain rather than an unverified one
-        theta_cert, F, X = S.best
+        theta_cert, (F, X) = search.best
         theta_used = min(theta_used, theta_cert)
+    if split is not None:  # the split's answer holds on the whole lifted model, or the whole LMI decides
+        theta_cert, refused = S.recheck(F, X, theta_used)
+        if refused is not None:
+            return whole(refused)
     radii = {d: spectral_radius(A - B @ F) for d, A, B in zip(ds, A_list, B_list)}
     return CommonGainResult(
         F=F, X=X, theta_max=float(theta_max), theta_used=float(theta_used),
@@ -590,7 +643,7 @@ def design_common_gain(
         backoff=float(theta_used / theta_max) if theta_max > 0 else 1.0,
         lam=float(np.exp(-2 * theta_used * T)), spectral_radii=radii, solver=s,
         n_solves=len(S.steps), solve_time_s=time.perf_counter() - t_start,
-        steps=tuple(S.steps), scaling=S.D.copy(),
+        steps=tuple(S.steps), scaling=np.array(S.scaling, dtype=float),
     )
 
 
@@ -618,32 +671,25 @@ PER_DELAY_LATTICE_DIVISIONS = 8
 
 def _delay_alone(args: tuple) -> tuple[float, np.ndarray | None]:
     """One delay's search (module level, so a process pool can run it): (theta_max, F) or (-inf, None)."""
-    A, B, T, tol, solver, theta_cap, theta_floor = args
+    A, B, T, tol, solver, theta_cap, theta_floor, split = args
     cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else theta_cap
     if theta_floor is not None and 0 < theta_floor < cap:
         # The floor is known to be reached (by the common gain), so it needs no
-        # solve: probe the cap, then bisect [floor, cap] with single solves,
-        # each verified solve lifting lo to the rate it certifies.
-        # Probes on a rate lattice (docs/method.md §4.2) finer than tol, so that a certified rate
-        # floored to it loses little; the bisection still stops at a bracket of tol.
+        # solve: probe the cap, then bisect [floor, cap] to a bracket of tol, on
+        # a rate lattice (docs/method.md §4.2) finer than tol, so that the
+        # certified rate floored to it loses little.
         L = RateLattice(tol / PER_DELAY_LATTICE_DIVISIONS)
-        lo, hi, best = L.floor(theta_floor), L.floor(cap), None
-        trial: float | None = hi
-        while trial is not None:
-            got = solve_at({0: A}, {0: B}, T, trial, solver)
-            if got is not None:
-                best = got
-                lo = max(trial, L.floor(min(got[2], hi)))
-                if trial >= hi:
-                    break
-            else:
-                hi = trial
-            trial = L.mid(lo, hi) if hi - lo > tol else None
-        if best is not None:
-            return lo, best[0]
-        return float("-inf"), None  # the caller reports the floor with the common gain
+        S = margin_solves({0: A}, {0: B}, T, solver, None, split)
+        search = LatticeSearch(S.verdict, L)
+        found = search.bracket(start=cap, floor=theta_floor, floor_known=True, cap=cap, width=tol)
+        if found.at_lo is None or search.best is None:
+            return float("-inf"), None  # the caller reports the floor with the common gain
+        # What the answers certify (>= the bracket's lo), on the lattice and at most the cap.
+        cert, (F, _X) = search.best
+        return max(found.lo, min(L.floor(cert), L.floor(cap))), F
     try:  # no floor: the full search from the open-loop rate
-        res = design_common_gain({0: A}, {0: B}, T, tol=tol, solver=solver, theta_cap=theta_cap, resolve=False)
+        res = design_common_gain({0: A}, {0: B}, T, tol=tol, solver=solver, theta_cap=theta_cap, resolve=False,
+                                 split=split)
     except InfeasibleError:
         return float("-inf"), None
     return float(res.theta_max), res.F
@@ -660,17 +706,21 @@ def best_decay_per_delay(
     theta_floor: float | None = None,
     floor_gain: np.ndarray | None = None,
     workers: int = 1,
+    split: Split | None = None,
 ) -> dict[int, DelayDecay]:
     """The same search with one delay at a time (what each delay alone allows).
 
     ``theta_floor``: a rate every delay is known to reach (the common gain's
     certified theta_max certifies each delay alone), where each search starts
-    instead of climbing from the open-loop rate.  Each search returns its best
+    instead of climbing from the open-loop rate: it probes the cap, then
+    bisects down to the floor to a bracket of ``tol``, and reports the lattice
+    floor of the largest rate an answer certified.  Each search returns its best
     verified gain without the backed-off re-solve.  ``floor_gain`` is the gain
     that certifies the floor (the common gain): a delay whose own search ends
     below the floor (a coarse tolerance) reports the floor and that gain.
     ``workers`` > 1 runs the delays' searches in that many processes (each
-    search is deterministic, so the result does not depend on it).
+    search is deterministic, so the result does not depend on it).  ``split``
+    solves each rate as :func:`design_common_gain`'s does (the symmetric split).
 
     Returns
     -------
@@ -680,7 +730,7 @@ def best_decay_per_delay(
         theta_max = -inf and F of zeros.
     """
     ds, A_list, B_list = _validate(A_stars, B_stars, T)
-    jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor) for d in ds]
+    jobs = [(A_stars[d], B_stars[d], T, tol, solver, theta_cap, theta_floor, split) for d in ds]
 
     found = fork_map(_delay_alone, jobs, workers)
     out: dict[int, DelayDecay] = {}

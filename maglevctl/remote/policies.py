@@ -176,9 +176,10 @@ def refine_single_pair(A: Mapping[int, Array], B: Mapping[int, Array], T: float,
     Near its optimum the margin LMI's feasible set is thin and the interior-point answers are not
     monotone in theta (on the rig with the integrator a solve fails at 60 1/s and one at 61.5 certifies
     62.3), so the upward search from the open loop can stop short.  The bisection of the per-delay
-    report (:func:`maglevctl.remote.lmi.best_decay_per_delay`: probe the cap, bisect down from it,
-    every verified answer lifting the floor) is run from the search's rate; if it certifies more, that
-    is theta_max, and a backoff-rate gain is re-solved at the new rate.
+    report (:func:`maglevctl.remote.lmi.best_decay_per_delay`: probe the cap, bisect down from it
+    on verdicts alone, report the lattice floor of the largest rate an answer certified) is run from
+    the search's rate; if it certifies more, that is theta_max, and a backoff-rate gain is re-solved at
+    the new rate.
     """
     (d,) = tuple(A)
     found = best_decay_per_delay(A, B, T, tol=tol, solver=solver, theta_floor=result.theta_max,
