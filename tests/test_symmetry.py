@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from maglevctl.remote.lmi import certified_decay, design_common_gain
-from maglevctl.remote.symmetry import cyclic_blocks, design_common_gain_blocks, lifted_rotation
+from maglevctl.remote.symmetry import cyclic_blocks, lifted_rotation
 from maglevctl.domain.spec import validate_spec
 from maglevctl.remote.family import lift_design, symmetry_blocks
 from maglevctl.local.design import local_loop_of
@@ -77,7 +77,7 @@ def test_split_design_matches_the_full_lmi(four, integral):
     blocks = symmetry_blocks(spec, design, loop, fam, integral)
     tol = 0.1
     full = design_common_gain(A, B, T, tol=tol)
-    split = design_common_gain_blocks(blocks, A, B, T, tol=tol)
+    split = design_common_gain(A, B, T, tol=tol, split=blocks)
     # Same optimum (the symmetric problem loses nothing), to the searches' tolerance.
     assert split.theta_max == pytest.approx(full.theta_max, abs=2 * tol)
     assert certified_decay(A, B, split.F, split.X, T) >= split.theta_used * (1 - 1e-6)
@@ -96,7 +96,7 @@ def test_split_never_certifies_less_than_the_whole_lmi(n):
     assert blocks is not None
     tol = 0.1
     full = design_common_gain(A, B, T, tol=tol, resolve=False)
-    split = design_common_gain_blocks(blocks, A, B, T, tol=tol)
+    split = design_common_gain(A, B, T, tol=tol, split=blocks)
     assert split.theta_max >= full.theta_max - tol
     assert certified_decay(A, B, split.F, split.X, T) >= split.theta_used * (1 - 1e-6)
 

@@ -13,7 +13,7 @@ from maglevctl.local.closed_loop import LocalClosedLoop
 from maglevctl.lifted.lifting import augment_integral, integrator_map, lift_dual_rate, output_map
 from maglevctl.network.grid import design_grid
 from maglevctl.remote.lmi import THETA_CAP_CONTRACTION, best_decay_per_delay
-from maglevctl.remote.symmetry import best_decay_per_delay_blocks, cyclic_blocks, lifted_rotation
+from maglevctl.remote.symmetry import cyclic_blocks, lifted_rotation
 
 
 @dataclass(frozen=True)
@@ -116,9 +116,7 @@ def _per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result
     rel = per_delay_rel_tolerance(n_states) if blocks is None else PER_DELAY_REL_TOLERANCE
     kw = dict(tol=max(tol, PER_DELAY_TOLERANCE, rel * result.theta_max), solver=solver,
               theta_cap=per_delay_cap(result.theta_max, T), theta_floor=result.theta_max)
-    if blocks is not None:
-        return best_decay_per_delay_blocks(blocks, A, B, T, **kw)
-    workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES else 1
-    return best_decay_per_delay(A, B, T, floor_gain=result.F, workers=workers, **kw)
+    workers = (os.cpu_count() or 1) if n_states >= PER_DELAY_PARALLEL_STATES and blocks is None else 1
+    return best_decay_per_delay(A, B, T, floor_gain=result.F, workers=workers, split=blocks, **kw)
 
 

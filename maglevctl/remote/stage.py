@@ -32,11 +32,11 @@ from maglevctl.remote.lmi import (
     DelayDecay,
     OpenLoopDecay,
     design_common_gain,
+    margin_solves,
     open_loop_decay,
-    solve_at,
 )
 from maglevctl.remote.scenario_models import load_input_chi, scenario_model
-from maglevctl.remote.symmetry import SymmetryBlocks, design_common_gain_blocks, solve_blocks_at
+from maglevctl.remote.symmetry import SymmetryBlocks
 
 
 @dataclass(frozen=True)
@@ -134,10 +134,7 @@ def run_design_remote(
     if deployable and blocks is None:
         # theta_max of the decay-rate LMI alone bounds the deployable search; its gain is not written
         common_kw["resolve"] = False
-    if blocks is None:
-        result = design_common_gain(A, B, T, **common_kw)
-    else:
-        result = design_common_gain_blocks(blocks, A, B, T, **common_kw)
+    result = design_common_gain(A, B, T, split=blocks, **common_kw)
     if pol.policy == "buffered":
         result = policies.refine_single_pair(A, B, T, result, tol=opts.tolerance, solver=result.solver,
                                              backoff=opts.backoff, theta_design=opts.theta_design)
@@ -345,18 +342,13 @@ def rate_tradeoff(spec: LoadedSpec | PlantSpec, stage: RemoteStage, points: int,
     if points < 1 or not hi > lo:
         return []
     thetas = np.linspace(lo + (hi - lo) / points, hi, points)
-    blocks = stage.symmetry
-    parts = None if blocks is None else blocks.split(A, B)
+    solves = margin_solves(A, B, r.T, use_solver, split=stage.symmetry)
     rows = []
     for theta in thetas:
-        if blocks is None:
-            got = solve_at(A, B, r.T, float(theta), use_solver)
-            F = None if got is None else got[0]
-        else:
-            got = solve_blocks_at(parts, r.T, float(theta), use_solver)
-            F = None if any(g is None for g in got) else blocks.join_gain([g[0] for g in got])
-        if F is None:
+        got = solves.verdict(float(theta))
+        if not got.passed or got.answer is None:
             continue
+        F = got.answer[0]
         rho = max(spectral_radius(A[d] - B[d] @ F) for d in sorted(A))
         offset = None
         if spec.disturbances.load is not None:

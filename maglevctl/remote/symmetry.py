@@ -33,24 +33,12 @@ scratch like any other design.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
-import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from maglevctl.domain.errors import DesignError
-from maglevctl.domain.linalg import spectral_radius
-from maglevctl.remote.lmi import (
-    BACKOFF_FRACTION,
-    CommonGainResult,
-    DelayDecay,
-    best_decay_per_delay,
-    certified_decay,
-    design_common_gain,
-    design_rate,
-    open_loop_decay,
-    solve_at,
-)
+from maglevctl.domain.lattice import Verdict
+from maglevctl.remote.lmi import certified_decay, margin_solves, open_loop_decay
 from scipy.linalg import block_diag
 from scipy.sparse.csgraph import connected_components
 
@@ -108,6 +96,11 @@ class SymmetryBlocks:
         """X = sum_c T_c X_c T_c' (block certificates to the full one)."""
         X = sum(t @ x @ t.T for t, x in zip(self.T, Xs))
         return 0.5 * (X + X.T)
+
+    def solves(self, A_stars: Mapping[int, Array], B_stars: Mapping[int, Array], T: float, solver: str,
+               on_step=None) -> BlockSolves:
+        """The split's solve at theta of the lifted pairs (a :class:`maglevctl.remote.lmi.Split`)."""
+        return BlockSolves(self, A_stars, B_stars, T, solver, on_step)
 
 
 def cyclic_permutation(n: int) -> Array:
@@ -277,132 +270,74 @@ def _block_mask(rows: list[int] | tuple[int, ...], cols: list[int] | tuple[int, 
     return mask
 
 
-def solve_blocks_at(parts: list[tuple[dict[int, Array], dict[int, Array]]], T: float, theta: float,
-                    solver: str = "auto") -> list:
-    """One margin solve per block pair (from :meth:`SymmetryBlocks.split`) at ``theta``:
-    :func:`maglevctl.remote.lmi.solve_at`'s answer per block ((F_c, X_c, certified theta, step), or None
-    where the block's check fails), in block order."""
-    return [solve_at(a, b, T, theta, solver) for a, b in parts]
-
-
-def design_common_gain_blocks(
-    blocks: SymmetryBlocks,
-    A_stars: Mapping[int, Array],
-    B_stars: Mapping[int, Array],
-    T: float,
-    *,
-    theta_bounds: tuple[float, float] | None = None,
-    tol: float = 0.1,
-    solver: str = "auto",
-    on_step=None,
-    backoff: float | None = None,
-    theta_design: float | None = None,
-):
-    """:func:`maglevctl.remote.lmi.design_common_gain` block by block.
-
-    theta_max is the smallest block optimum (each block's best verified rate);
-    every block is then re-solved at the common theta_used (a block whose
-    re-solve fails keeps its best gain, which certifies a higher rate), and
-    the assembled (F, X) is re-checked on the full lifted pairs.
-
-    Raises
-    ------
-    InfeasibleError, DesignError
-        As design_common_gain; DesignError also if the assembled pair fails
-        the full check.
-    """
-    t0 = time.perf_counter()
-    backoff = BACKOFF_FRACTION if backoff is None else backoff
-    parts = blocks.split(A_stars, B_stars)
-    results = [design_common_gain(a, b, T, theta_bounds=theta_bounds, tol=tol, solver=solver, on_step=on_step,
-                                  resolve=False) for a, b in parts]
-
-    def whole(reason: str) -> CommonGainResult:
-        # The split is exact in exact arithmetic (the whole problem's optimum is a symmetric pair), so it
-        # can only lose to the whole LMI numerically; where it may have, the whole LMI decides.
-        full = design_common_gain(A_stars, B_stars, T, theta_bounds=theta_bounds, tol=tol, solver=solver,
-                                  on_step=on_step, backoff=backoff, theta_design=theta_design)
-        return replace(full, split_fallback=reason)
-
-    suspect = _suspect_block(parts, results, T, tol)
-    if suspect is not None:
-        return whole(suspect)
-    theta_max = min(r.theta_max for r in results)
-    theta_used = design_rate(theta_max, backoff, theta_design)
-    Fs, Xs, steps = [], [], [s for r in results for s in r.steps]
-    for got, r in zip(solve_blocks_at(parts, T, theta_used, solver), results):
-        if got is None:
-            Fs.append(r.F)
-            Xs.append(r.X)
-            continue
-        F, X, _, step = got
-        steps.append(step)
-        if on_step is not None:
-            on_step(step)
-        Fs.append(F)
-        Xs.append(X)
-    F = blocks.join_gain(Fs)
-    # The closed loop is block diagonal, so each block's certificate may be
-    # scaled freely: give every block lambda_max(X_c) = 1, or blocks solved at
-    # different scales would make the assembled X needlessly ill conditioned.
-    X = blocks.join_state([Xc / float(np.linalg.eigvalsh(0.5 * (Xc + Xc.T))[-1]) for Xc in Xs])
-    theta_cert = certified_decay(A_stars, B_stars, F, X, T)
-    if not theta_cert >= theta_used * (1 - 1e-6):
-        return whole(f"the gain assembled from the {len(parts)} blocks certifies only {theta_cert:.4g} 1/s on the "
-                     f"full lifted model (asked {theta_used:.4g})")
-    ds = sorted(A_stars)
-    return CommonGainResult(
-        F=F, X=X, theta_max=float(theta_max), theta_used=float(theta_used), theta_certified=float(theta_cert),
-        backoff=float(theta_used / theta_max) if theta_max > 0 else 1.0, lam=float(np.exp(-2 * theta_used * T)),
-        spectral_radii={d: spectral_radius(A_stars[d] - B_stars[d] @ F) for d in ds}, solver=results[0].solver,
-        n_solves=len(steps), solve_time_s=time.perf_counter() - t0, steps=tuple(steps),
-        scaling=np.ones(F.shape[1]),
-    )
-
-
 #: A block search whose solver reported one of these statuses may have stopped short of the block's
 #: optimum (the check rejects what it cannot verify, so it never certifies too much, only too little).
 UNRELIABLE_STATUSES = frozenset({"inaccurate", "optimal_inaccurate", "unknown"})
 
-
-def _suspect_block(parts, results, T: float, tol: float) -> str | None:
-    """Why a block's answer may be below what the whole LMI certifies, or None.
-
-    Two signs: a solve the solver itself calls inaccurate, and a block
-    optimum below the block's open-loop rate (F = 0 reaches every rate below
-    it on a lifted pair, docs/method.md §4.2, so a search that ends lower has
-    failed numerically)."""
-    for k, ((A, _), r) in enumerate(zip(parts, results)):
-        bad = sorted({s.status for s in r.steps} & UNRELIABLE_STATUSES)
-        if bad:
-            return f"block {k}'s solver reported '{bad[0]}'"
-        ol = open_loop_decay(A, T).bound
-        if np.isfinite(ol) and r.theta_max < ol - tol:
-            return (f"block {k} certifies {r.theta_max:.4g} 1/s, below its open-loop rate {ol:.4g} 1/s")
-    return None
+#: The assembled pair must certify the rate it is written at on the full lifted model to this relative
+#: tolerance (the blocks' checks and the full one differ by rounding).
+ASSEMBLED_REL_TOL = 1e-6
 
 
-def best_decay_per_delay_blocks(
-    blocks: SymmetryBlocks,
-    A_stars: Mapping[int, Array],
-    B_stars: Mapping[int, Array],
-    T: float,
-    *,
-    tol: float = 0.1,
-    solver: str = "auto",
-    theta_floor: float | None = None,
-    theta_cap: float | None = None,
-):
-    """:func:`maglevctl.remote.lmi.best_decay_per_delay` block by block: each delay's rate is its
-    smallest block rate, its gain the assembled block gains."""
-    ds = sorted(A_stars)
-    per_block = [best_decay_per_delay(a, b, T, tol=tol, solver=solver, theta_floor=theta_floor, theta_cap=theta_cap)
-                 for a, b in blocks.split(A_stars, B_stars)]
-    # (no floor gain per block: a block search ending below the common rate reports what it found)
-    out = {}
-    for d in ds:
-        theta = min(pb[d].theta_max for pb in per_block)
-        F = blocks.join_gain([pb[d].F for pb in per_block])
-        out[d] = DelayDecay(d=d, theta_max=float(theta), F=F,
-                            spectral_radii={dd: spectral_radius(A_stars[dd] - B_stars[dd] @ F) for dd in ds})
-    return out
+class BlockSolves:
+    """The margin LMI solved at a rate block by block: the split's "solve at theta".
+
+    The one search of :func:`maglevctl.remote.lmi.design_common_gain` (and of
+    :func:`maglevctl.remote.lmi.best_decay_per_delay`) runs on :meth:`verdict`: a rate
+    passes if every block's answer passes its own check there (each block in its
+    own balanced coordinates, an exact similarity of the full problem's); the
+    answer is the assembled (F, X) and certifies the smallest of the blocks'
+    rates.  The pair to be written is re-checked on the full lifted model.
+    """
+
+    def __init__(self, blocks: SymmetryBlocks, A_stars: Mapping[int, Array], B_stars: Mapping[int, Array],
+                 T: float, solver: str, on_step) -> None:
+        self.blocks, self.A_stars, self.B_stars, self.T = blocks, A_stars, B_stars, T
+        self.parts = blocks.split(A_stars, B_stars)
+        self.solves = [margin_solves(a, b, T, solver, on_step) for a, b in self.parts]
+        self.steps: list = []
+        self.scaling = np.ones(next(iter(A_stars.values())).shape[0])
+        #: the lowest rate each block's answer was rejected at [1/s]
+        self.rejected = [float("inf")] * len(self.parts)
+
+    def verdict(self, theta: float) -> Verdict:
+        got = []
+        for k, S in enumerate(self.solves):
+            v = S.verdict(theta)
+            self.steps.append(S.steps[-1])
+            if not v.passed:
+                self.rejected[k] = min(self.rejected[k], float(theta))
+            got.append(v)
+        passed = all(v.passed for v in got)
+        if any(v.answer is None for v in got):
+            return Verdict(passed)
+        F = self.blocks.join_gain([v.answer[0] for v in got])
+        # The closed loop is block diagonal, so each block's certificate may be
+        # scaled freely: give every block lambda_max(X_c) = 1, or blocks solved at
+        # different scales would make the assembled X needlessly ill conditioned.
+        X = self.blocks.join_state([Xc / float(np.linalg.eigvalsh(0.5 * (Xc + Xc.T))[-1])
+                                    for _F, Xc in (v.answer for v in got)])
+        return Verdict(passed, min(v.certified for v in got), (F, X))
+
+    def recheck(self, F: Array, X: Array, theta: float) -> tuple[float, str | None]:
+        cert = certified_decay(self.A_stars, self.B_stars, F, X, self.T)
+        if cert >= theta * (1 - ASSEMBLED_REL_TOL):
+            return cert, None
+        return cert, (f"the gain assembled from the {len(self.parts)} blocks certifies only {cert:.4g} 1/s on the "
+                      f"full lifted model (asked {theta:.4g})")
+
+    def doubt(self, tol: float) -> str | None:
+        """Why the blocks' answers may be below what the whole LMI certifies, or None.
+
+        Two signs: a solve the solver itself calls inaccurate, and a block
+        rejected below its own open-loop rate (F = 0 reaches every rate below
+        it on a lifted pair, docs/method.md §4.2, so a rejection there is a
+        numerical failure)."""
+        for k, ((A, _), S) in enumerate(zip(self.parts, self.solves)):
+            bad = sorted({st.status for st in S.steps} & UNRELIABLE_STATUSES)
+            if bad:
+                return f"block {k}'s solver reported '{bad[0]}'"
+            ol = open_loop_decay(A, self.T).bound
+            if np.isfinite(ol) and self.rejected[k] < ol - tol:
+                return f"block {k} fails at {self.rejected[k]:.4g} 1/s, below its open-loop rate {ol:.4g} 1/s"
+        return None
