@@ -124,3 +124,22 @@ def test_nothing_passes_and_the_cap():
     found = always.bracket(floor=0.0, cap=123.456)
     assert found.lo == found.hi == pytest.approx(123.4, abs=1e-12)
     assert max(theta for theta, _, _ in always.trace) == pytest.approx(123.4, abs=1e-12)
+
+
+def test_ahead_names_both_successors_of_each_bisection_probe():
+    """The look-ahead hook is told, before each bisection probe, the probe that follows it if it passes and
+    if it is rejected; the probe that does follow is always one of the two (and the hook changes none)."""
+    threshold, step, width = 33.3, 0.125, 2.0
+    told = []
+    search = LatticeSearch(oracle(threshold), RateLattice(step))
+    search.bracket(floor=0.0, floor_known=True, hi=100.0, cap=100.0, width=width,
+                   ahead=lambda mid, if_passes, if_fails: told.append((mid, if_passes, if_fails)))
+    plain = LatticeSearch(oracle(threshold), RateLattice(step))
+    plain.bracket(floor=0.0, floor_known=True, hi=100.0, cap=100.0, width=width)
+    assert search.trace == plain.trace
+    probes = [theta for theta, _, _ in search.trace]
+    assert [mid for mid, _, _ in told] == probes
+    for (mid, if_passes, if_fails), (theta, passed, _), nxt in zip(told, search.trace, probes[1:] + [None]):
+        assert nxt == (if_passes if passed else if_fails)
+    # the first bisection of [0, 100] on the 1/8 lattice: 50, then 75 if it passes or 25 if not
+    assert told[0] == (50.0, 75.0, 25.0)

@@ -158,6 +158,7 @@ class LatticeSearch:
         first_step: float | None = None,
         width: float | None = None,
         start_bounds: bool = True,
+        ahead: Callable[[float, float | None, float | None], None] | None = None,
     ) -> Bracket:
         """Bracket the largest passing lattice rate in [floor, cap].
 
@@ -181,6 +182,10 @@ class LatticeSearch:
         start_bounds : bool
             A rejected start is the upper end of the bracket (default); False: it was only a hint, and
             the search climbs from the floor as if there had been none.
+        ahead : callable, optional
+            Called before each bisection probe with its rate and the bisection's next probe if it
+            passes and if it is rejected (None where the bisection would stop): for a caller that
+            solves the next probe side by side with this one.  It changes no probe.
 
         Returns
         -------
@@ -233,9 +238,17 @@ class LatticeSearch:
             mid = L.mid(lo, upper)
             if mid is None:  # lo and upper are neighbours on the lattice
                 break
+            if ahead is not None:
+                ahead(mid, self._next(mid, upper, width), self._next(lo, mid, width))
             v = self.probe(mid)
             if v.passed:
                 lo, at_lo = mid, v.answer
             else:
                 upper = mid
         return Bracket(lo, upper, at_lo)
+
+    def _next(self, lo: float, hi: float, width: float | None) -> float | None:
+        """The bisection's probe on (lo, hi), or None if it stops there."""
+        if width is not None and not hi - lo > width:
+            return None
+        return self.lattice.mid(lo, hi)

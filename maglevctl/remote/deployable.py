@@ -31,7 +31,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from maglevctl.domain.design import Array
 from maglevctl.domain.errors import InfeasibleError
-from maglevctl.domain.lattice import RateLattice
+from maglevctl.domain.lattice import LatticeSearch, RateLattice, Verdict
 from maglevctl.domain.parallel import default_workers, fork_map, spare_workers
 from maglevctl.remote.lmi_ipm import BlockSDP, LMIBlock
 from maglevctl.remote.scenario_models import ScenarioModel
@@ -599,23 +599,29 @@ def design_deployable(nominal: ScenarioModel, check_models: Sequence[ScenarioMod
                 lo, lo_sol = start, got
             else:
                 failed = start
-        # Bisect on (base, h) before confirming base itself: the mids are the same as after confirming
-        # it first, so the answer is too, and base costs a solve only if no rate above it passes.  A mid
-        # at or above a rate that failed fails without a solve (a rate that fails at theta fails above).
+        # Bisect on (base, h) before confirming base itself (the one lattice search, its floor taken as
+        # passing): the mids are the same as after confirming it first, so the answer is too, and base
+        # costs a solve only if no rate above it passes.  A mid at or above a rate that failed fails
+        # without a solve (a rate that fails at theta fails above).
+
+        def verdict(theta: float) -> Verdict:
+            got = probe(theta) if theta < failed else None
+            return Verdict(got is not None, answer=got)
+
+        def ahead(mid: float, if_passes: float | None, if_fails: float | None) -> None:
+            # side by side with mid: the probe after it if mid passes, else (at the last level above) the
+            # one after it if mid fails; a wrong guess costs CPU only
+            if mid < failed:
+                nxt = if_passes if if_passes is not None and if_passes < failed else None
+                probe.ahead(mid, nxt if nxt is not None else
+                            (if_fails if if_fails is not None and if_fails < failed else None))
+
         base = lo if lo is not None else theta_lo
         while True:
-            while h - base > tol:
-                mid = L.mid(base, h)
-                if mid < failed:
-                    # side by side with mid: the probe after it if mid passes, else (at the last level above)
-                    # the one after it if mid fails; a wrong guess costs CPU only
-                    nxt = after(mid, h, failed)
-                    probe.ahead(mid, nxt if nxt is not None else after(base, mid, failed))
-                got = probe(mid) if mid < failed else None
-                if got is not None:
-                    base, lo, lo_sol = mid, mid, got
-                else:
-                    h = mid
+            found = LatticeSearch(verdict, L).bracket(floor=base, floor_known=True, hi=h, cap=h, width=tol,
+                                                      ahead=ahead)
+            if found.at_lo is not None:
+                lo, lo_sol = found.lo, found.at_lo
             if lo is not None:
                 break
             got = probe(base)
