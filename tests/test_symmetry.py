@@ -200,3 +200,51 @@ def test_design_file_round_trips_C_int(four, tmp_path):
     plain = run_design_remote(spec, design, integral=False, per_delay=False).design
     write_design(tmp_path / "p.h5", dataclasses.replace(plain))
     assert read_design(tmp_path / "p.h5").remote.C_int is None
+
+
+def _two_scalar_blocks():
+    """Two decoupled scalar loops, each its own block: x1+ = 2 x1 + b1(d) u1, b1 in {1, 2}, and
+    x2+ = 1.5 x2 + b2(d) u2, b2 in {1, 3}, T = 1.  For a scalar loop any p > 0 is a Lyapunov function, so
+    a block's best common rate is -ln of min_f max_d |a - b_d f| (where the two lines cross zero with
+    opposite signs): 2/3 for the first (f = 4/3), 3/4 for the second (f = 3/4).  The split's optimum is
+    the smaller rate, ln(4/3) = 0.2877 1/s."""
+    from maglevctl.remote.symmetry import SymmetryBlocks
+
+    A = {1: np.diag([2.0, 1.5]), 2: np.diag([2.0, 1.5])}
+    B = {1: np.diag([1.0, 1.0]), 2: np.diag([2.0, 3.0])}
+    e = np.eye(2)
+    blocks = SymmetryBlocks(n=2, frequencies=(0, 1), T=(e[:, :1], e[:, 1:]), U=(e[:, :1], e[:, 1:]))
+    return A, B, blocks
+
+
+def test_the_split_is_the_solve_at_a_rate_of_the_one_search():
+    from maglevctl.remote.lmi import CHECK_REL_MARGIN
+
+    A, B, blocks = _two_scalar_blocks()
+    tol = 0.01
+    res = design_common_gain(A, B, 1.0, tol=tol, split=blocks)
+    assert res.split_fallback is None
+    assert np.log(4 / 3) - tol <= res.theta_max <= np.log(4 / 3) * (1 + CHECK_REL_MARGIN)
+    assert res.theta_max == design_common_gain(A, B, 1.0, tol=tol).theta_max  # the whole LMI's
+    # every rate is solved block by block (both blocks at each probe), on the lattice of step tol
+    asked = [s.theta for s in res.steps]
+    assert asked[0::2] == asked[1::2]
+    assert all(abs(th / tol - round(th / tol)) < 1e-9 for th in asked[:-2])  # the last: the backed-off re-solve
+    assert certified_decay(A, B, res.F, res.X, 1.0) >= res.theta_used * (1 - 1e-6)
+    np.testing.assert_allclose(res.F, np.diag(np.diag(res.F)), atol=0)  # the assembled gain is block diagonal
+
+
+def test_a_split_that_doubts_its_answer_hands_the_design_to_the_whole_lmi():
+    A, B, blocks = _two_scalar_blocks()
+
+    class Doubting:
+        def solves(self, A_stars, B_stars, T, solver, on_step):
+            inner = blocks.solves(A_stars, B_stars, T, solver, on_step)
+            inner.doubt = lambda tol: "block 1 looked wrong"
+            return inner
+
+    whole = design_common_gain(A, B, 1.0, tol=0.01)
+    res = design_common_gain(A, B, 1.0, tol=0.01, split=Doubting())
+    assert res.split_fallback == "block 1 looked wrong"
+    assert res.theta_max == whole.theta_max and res.n_solves == whole.n_solves
+    np.testing.assert_array_equal(res.F, whole.F)
