@@ -143,3 +143,33 @@ def test_ahead_names_both_successors_of_each_bisection_probe():
         assert nxt == (if_passes if passed else if_fails)
     # the first bisection of [0, 100] on the 1/8 lattice: 50, then 75 if it passes or 25 if not
     assert told[0] == (50.0, 75.0, 25.0)
+
+
+def test_search_rate_never_returns_less_than_a_known_certified_rate():
+    """search_rate's ``known`` (a rate another design's gain was checked to certify) is the floor: with
+    a solver that certifies nothing the result is that rate's lattice floor and its answer; with one that
+    passes below 5 1/s (certifying the rate asked), a rejected start at 6 bisects down to the known
+    floor, not to 0, and ends on the lattice step below 5."""
+    from maglevctl.remote.rate_search import search_rate
+
+    asked: list[float] = []
+
+    def nothing(theta):
+        asked.append(theta)
+        return None
+
+    got = search_rate(nothing, start=6.0, cap=50.0, tol=0.1, known=(3.14, "the other gain"))
+    assert got.theta_max == pytest.approx(3.1) and got.best == "the other gain"
+    assert asked and all(t >= 3.1 for t in asked)  # never below the known floor
+
+    asked.clear()
+
+    def below_five(theta):
+        asked.append(theta)
+        return (theta, f"gain at {theta:g}") if theta < 5.0 else None
+
+    got = search_rate(below_five, start=6.0, cap=50.0, tol=0.1, known=(3.14, "the other gain"))
+    assert got.theta_max == pytest.approx(4.9) and got.best == "gain at 4.9"
+    assert min(asked) > 3.1 and asked[0] == pytest.approx(6.0)
+    without = search_rate(below_five, start=6.0, cap=50.0, tol=0.1)
+    assert without.theta_max == pytest.approx(4.9)  # the same answer, from the 0 floor

@@ -210,6 +210,9 @@ class CommonGainResult:
         Set when a symmetric split was asked but the whole LMI was solved
         instead: why the split's answer could not be trusted
         (:class:`maglevctl.remote.symmetry.BlockSolves`).
+    best : (F, X) or None
+        The answer whose independent check certified theta_max (the search's best; F and X are
+        the gain re-solved at theta_used): a certificate a caller may check for its own floor.
     """
 
     F: np.ndarray
@@ -226,6 +229,7 @@ class CommonGainResult:
     steps: tuple[SearchStep, ...]
     scaling: np.ndarray
     split_fallback: str | None = None
+    best: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -643,7 +647,7 @@ def design_common_gain(
         backoff=float(theta_used / theta_max) if theta_max > 0 else 1.0,
         lam=float(np.exp(-2 * theta_used * T)), spectral_radii=radii, solver=s,
         n_solves=len(S.steps), solve_time_s=time.perf_counter() - t_start,
-        steps=tuple(S.steps), scaling=np.array(S.scaling, dtype=float),
+        steps=tuple(S.steps), scaling=np.array(S.scaling, dtype=float), best=search.best[1],
     )
 
 

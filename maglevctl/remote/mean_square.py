@@ -29,7 +29,7 @@ of the gridded LMI, not for this one block.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import warnings
 
@@ -165,6 +165,7 @@ def design_mean_square_gain(
     theta_cap: float | None = None,
     backoff: float = 0.9,
     theta_design: float | None = None,
+    floor_gains: Sequence[tuple[Array, Array]] = (),
 ) -> MeanSquareResult:
     """Largest certified mean-square decay rate and the gain written at the design rate.
 
@@ -185,6 +186,10 @@ def design_mean_square_gain(
         Upper end of the search [1/s] (default as the gridded design's).
     backoff, theta_design
         As for :func:`maglevctl.remote.lmi.design_common_gain`.
+    floor_gains : sequence of (F, X)
+        Gains and certificates of the same pairs (e.g. the common design's): the largest mean-square
+        rate :func:`mean_square_certified_decay` proves for one of them, with the check's margin, is
+        the search's floor (no solve), so the result never certifies less than they do.
 
     Raises
     ------
@@ -219,7 +224,19 @@ def design_mean_square_gain(
         return float(th), (Fs / D[None, :], D[:, None] * Xs * D[None, :])
 
     cap = float(np.log(1.0 / THETA_CAP_CONTRACTION) / T) if theta_cap is None else float(theta_cap)
-    found = search_rate(attempt, start, cap, tol)
+    known = None
+    for gain in floor_gains:
+        F0, X0 = (np.asarray(a, dtype=float) for a in gain)
+        if F0.shape != (B_list[0].shape[1], A_list[0].shape[0]) or X0.shape != A_list[0].shape:
+            continue  # a gain of other pairs proves nothing here
+        # Checked as attempt() checks its own answers: in the balanced coordinates (an exact similarity
+        # of the original ones, powers of two), where X is well conditioned.
+        Xs0 = X0 / D[:, None] / D[None, :]
+        th0 = mean_square_certified_decay(sA, sB, F0 * D[None, :], 0.5 * (Xs0 + Xs0.T), sp, T)
+        th0 += np.log(1.0 - CHECK_REL_MARGIN) / T
+        if np.isfinite(th0) and (known is None or th0 > known[0]):
+            known = (float(th0), (F0, X0))
+    found = search_rate(attempt, start, cap, tol, known=known)
     theta_used = design_rate(found.theta_max, backoff, theta_design)
     final = attempt(theta_used)
     n = found.n_solves + 1

@@ -156,7 +156,11 @@ def written_gain(choice: PolicyChoice, A: Mapping[int, Array], B: Mapping[int, A
         Am, Bm, pm = stochastic_modes(A, B, probs, choice.policy, spec.network.late_probability,
                                       spec.sampling.N, late.A_gain, late.B_gain)
         start = common.theta_max if choice.policy == "gridded" else 0.0
-        ms = design_mean_square_gain(Am, Bm, pm, T, start=start, **kw)
+        # The common design's certificates (the one at its theta_max and the written gain's) may prove a
+        # mean-square rate of these modes too (they do for the gridded modes, which the common X covers):
+        # checked, not assumed, the larger is the search's floor.
+        floors = [g for g in (common.best, (common.F, common.X)) if g is not None]
+        ms = design_mean_square_gain(Am, Bm, pm, T, start=start, floor_gains=floors, **kw)
         return WrittenGain(ms.F, ms.X, ms.theta_max, ms.theta_used, ms.theta_certified, ms.n_solves,
                            "CLARABEL (mean-square)", {}, False)
     if choice.certificate == "delay-dependent":

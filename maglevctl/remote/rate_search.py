@@ -7,6 +7,7 @@ fixed lattice ``i * tol``, chosen from the earlier verdicts alone.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ def search_rate(
     start: float,
     cap: float,
     tol: float,
+    known: tuple[float, object] | None = None,
 ) -> RateSearch:
     """Largest certified decay rate: expand upward from ``start``, then bisect to ``tol``.
 
@@ -51,6 +53,10 @@ def search_rate(
     the verdicts ``theta_certified >= theta``: a rejected start is the upper
     end, and plain stabilisation (0) is solved below it.  theta_max is the
     lattice floor of the largest rate an answer certified (at most the cap).
+
+    ``known``: a rate [1/s] and an answer that the caller's independent check already certified (e.g.
+    another design's gain): its lattice floor is the search's floor, taken as passing without a
+    solve, so a rejected start bisects down to it instead of to 0, and theta_max is never below it.
 
     Raises
     ------
@@ -68,7 +74,11 @@ def search_rate(
 
     L = RateLattice(tol)
     search = LatticeSearch(verdict, L)
-    found = search.bracket(start=start, floor=0.0, cap=cap)
+    if known is not None and math.isfinite(known[0]) and L.floor(known[0]) >= 0.0:
+        search.best = (float(known[0]), known[1])
+        found = search.bracket(start=start, floor=L.floor(known[0]), floor_known=True, cap=cap)
+    else:
+        found = search.bracket(start=start, floor=0.0, cap=cap)
     if found.lo is None or search.best is None:
         raise InfeasibleError(f"no certified answer at theta = {L.floor(start):.4g} 1/s nor at 0")
     trace = tuple((theta, cert) for theta, _passed, cert in search.trace)
