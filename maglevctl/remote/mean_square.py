@@ -208,6 +208,11 @@ def design_mean_square_gain(
     lmi = _MeanSquareLMI(As, Bs, [p[d] for d in ds])
     sA, sB, sp = dict(zip(ds, As)), dict(zip(ds, Bs)), p
 
+    def checked(Fs: Array, Xs: Array) -> float:
+        """The mean-square rate a gain proves, with the check's margin, in the balanced coordinates (an
+        exact similarity of the original ones, powers of two), where X is well conditioned."""
+        return mean_square_certified_decay(sA, sB, Fs, Xs, sp, T) + np.log(1.0 - CHECK_REL_MARGIN) / T
+
     def attempt(theta: float) -> tuple[float, tuple[Array, Array]] | None:
         got = lmi.solve(float(np.exp(-2.0 * theta * T)))
         if got is None:
@@ -218,7 +223,7 @@ def design_mean_square_gain(
             Fs = np.linalg.solve(Xs, Ms.T).T
         except np.linalg.LinAlgError:
             return None
-        th = mean_square_certified_decay(sA, sB, Fs, Xs, sp, T) + np.log(1.0 - CHECK_REL_MARGIN) / T
+        th = checked(Fs, Xs)
         if not np.isfinite(th):
             return None
         return float(th), (Fs / D[None, :], D[:, None] * Xs * D[None, :])
@@ -229,11 +234,8 @@ def design_mean_square_gain(
         F0, X0 = (np.asarray(a, dtype=float) for a in gain)
         if F0.shape != (B_list[0].shape[1], A_list[0].shape[0]) or X0.shape != A_list[0].shape:
             continue  # a gain of other pairs proves nothing here
-        # Checked as attempt() checks its own answers: in the balanced coordinates (an exact similarity
-        # of the original ones, powers of two), where X is well conditioned.
         Xs0 = X0 / D[:, None] / D[None, :]
-        th0 = mean_square_certified_decay(sA, sB, F0 * D[None, :], 0.5 * (Xs0 + Xs0.T), sp, T)
-        th0 += np.log(1.0 - CHECK_REL_MARGIN) / T
+        th0 = checked(F0 * D[None, :], 0.5 * (Xs0 + Xs0.T))  # as attempt() checks its own answers
         if np.isfinite(th0) and (known is None or th0 > known[0]):
             known = (float(th0), (F0, X0))
     found = search_rate(attempt, start, cap, tol, known=known)
