@@ -156,6 +156,45 @@ def test_exact_pd_agrees_with_lapack_on_well_conditioned_matrices(seed: int) -> 
         assert _fr(res.first_nonpositive_pivot) == minors[k] / prev
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_ball_congruence_decides_only_what_the_minors_say(seed: int) -> None:
+    # Graded matrices (eigenvalues from 1 down to 1e-12, some negative): the ball-arithmetic
+    # congruence may prove "positive definite" only when every leading minor (FLINT's determinant,
+    # not our code) is positive, and the whole test gives the minors' verdict either way.
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(3, 14))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    w = np.logspace(0, -12, n) * (1.0 if seed % 2 == 0 else rng.choice([-1.0, 1.0], n))
+    S = (Q * w) @ Q.T
+    S = 0.5 * (S + S.T)
+    Sq = exact.rationalise(S)
+    minors_pd = all(m > 0 for m in _leading_minors(S))
+    if exact._congruence_proves_pd(Sq):
+        assert minors_pd
+    assert exact.is_positive_definite_exact(Sq).positive_definite == minors_pd
+
+
+def test_ball_congruence_proves_a_well_conditioned_matrix() -> None:
+    S = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.25], [0.5, 0.25, 2.0]])
+    assert np.linalg.eigvalsh(S)[0] > 1.0  # clearly positive definite
+    assert exact._congruence_proves_pd(exact.rationalise(S))
+    assert not exact._congruence_proves_pd(exact.rationalise(-S))
+
+
+def test_positive_definite_beyond_double_precision_falls_back_to_elimination() -> None:
+    # [[1, 1], [1, 1 + 2^-80]]: determinant 2^-80 > 0, so positive definite, but its nearest
+    # doubles are the singular [[1, 1], [1, 1]]: the float step cannot decide, elimination does.
+    eps = fmpq(1, 2**80)
+    S = fmpq_mat(2, 2, [fmpq(1), fmpq(1), fmpq(1), 1 + eps])
+    assert not exact._congruence_proves_pd(S)
+    res = exact.is_positive_definite_exact(S)
+    assert res.positive_definite
+    T = fmpq_mat(2, 2, [fmpq(1), fmpq(1), fmpq(1), 1 - eps])  # determinant -2^-80
+    res = exact.is_positive_definite_exact(T)
+    assert (res.positive_definite, res.first_nonpositive_index, res.first_nonpositive_sign) == (False, 1, -1)
+    assert _fr(res.first_nonpositive_pivot) == Fraction(-1, 2**80)
+
+
 def test_exact_pd_zero_pivot_on_singular_matrix() -> None:
     # [[1,1],[1,1]] is singular: second LDL' pivot is exactly 0.
     res = exact.is_positive_definite_exact(exact.rationalise(np.ones((2, 2))))

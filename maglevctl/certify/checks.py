@@ -196,7 +196,8 @@ def lyapunov_check_exact(
             "exact rational arithmetic (python-flint) on the exact values of the stored doubles; "
             "P symmetrised exactly"
             + (f" and rounded to {p_significant_bits} significant bits" if p_significant_bits else "")
-            + "; definiteness by symmetric fraction-free (Bareiss) elimination: all leading "
+            + "; definiteness proved by a congruence Z S Z' in outward-rounded ball arithmetic "
+            "(Gershgorin), else decided by symmetric fraction-free (Bareiss) elimination: all leading "
             "principal minors > 0 (Sylvester)"
         ),
     )

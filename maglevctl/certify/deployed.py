@@ -459,7 +459,7 @@ def attenuation_check(spec: PlantSpec, design: Design, fam: SimulatedFamily) -> 
                 "C_z (the gaps, C* / K3) and D_zw (zero) rebuilt from the spec and compared with the stored ones; "
                 "E_w's load column against the fast-rate rebuild; the dual bounded-real matrix "
                 "[[X, A X - B M, E_w, 0], [., X, 0, X C_z'], [., ., gamma I, D_zw'], [., ., ., gamma I]] with "
-                "M = F X exactly positive definite per delay (python-flint, Bareiss); on the other design "
+                "M = F X exactly positive definite per delay (python-flint: a ball-arithmetic congruence, else Bareiss); on the other design "
                 "scenarios the same matrix in floating point (their own load column) with a margin"),
         tolerances={"load_column_rtol": MODEL_MATCH_RTOL, "scenario_margin_rel": SCENARIO_LMI_MARGIN},
         numbers={"gamma": gamma, "sweep_peak": peaks, "sweep_peak_omega": omegas, "dc_gain": dc,

@@ -46,7 +46,8 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from flint import arb, fmpq, fmpq_mat, fmpz
+from flint import arb, arb_mat, ctx, fmpq, fmpq_mat, fmpz
+from scipy.linalg import solve_triangular
 
 from maglevctl.domain.errors import ArgumentError
 
@@ -86,9 +87,10 @@ class ExactPDResult:
         Exact value of that ``LDL'`` pivot (``minor_k / minor_{k-1}``) of the
         *rational* matrix that was tested.
     max_integer_bits : int
-        Largest bit length of the integer-scaled input entries and of the
-        pivots met (leading minors of the integer matrix): the cost driver,
-        reported so that slow cases can be understood.
+        Largest bit length of the integer-scaled input entries: what an exact
+        elimination's cost grows with, reported so that slow cases can be
+        understood (the same whichever step of
+        :func:`is_positive_definite_exact` decided).
     """
 
     positive_definite: bool
@@ -284,6 +286,48 @@ def closed_loop_exact(A_star: np.ndarray, B_star: np.ndarray, F: np.ndarray) -> 
     return rationalise(A_star) - rationalise(B_star) * rationalise(F)
 
 
+#: Working precision [bits] of the ball-arithmetic congruence (the stored doubles carry 53).
+CONGRUENCE_PRECISION = 128
+
+
+def _congruence_proves_pd(S: fmpq_mat) -> bool:
+    """True if ``Z S Z'`` (``Z`` a float inverse Cholesky factor of ``S``) is proved positive definite.
+
+    ``S`` enters as balls enclosing its exact rational entries and ``Z`` exactly (doubles); the
+    product is enclosed in outward-rounded ``arb`` arithmetic, and every Gershgorin disc
+    ``K_ii - sum_{j != i} |K_ij|`` of the enclosure must be certainly positive.  False decides
+    nothing (the caller falls back to exact elimination): a failed floating-point factor, a
+    non-finite entry, or discs that the rounding lets reach zero.
+    """
+    n = S.nrows()
+    Sf = np.array([float(q) for q in S.entries()], dtype=np.float64).reshape(n, n)
+    if not np.all(np.isfinite(Sf)):
+        return False
+    try:
+        Lc = np.linalg.cholesky(Sf)
+    except np.linalg.LinAlgError:
+        return False
+    with np.errstate(all="ignore"):
+        Z = solve_triangular(Lc, np.eye(n), lower=True)
+    if not np.all(np.isfinite(Z)) or np.any(np.diag(Z) == 0):
+        return False
+    old = ctx.prec
+    ctx.prec = CONGRUENCE_PRECISION
+    try:
+        Zb = arb_mat(Z.tolist())
+        K = Zb * arb_mat(S) * Zb.transpose()
+        for i in range(n):
+            disc = K[i, i]
+            for j in range(n):
+                if j != i:
+                    disc -= abs(K[i, j])
+            if not disc > 0:
+                return False
+        return True
+    finally:
+        ctx.prec = old
+
+
 def _integer_scaled(S: fmpq_mat) -> tuple[list[list[fmpz]], fmpz]:
     """``S = N / den`` with ``N`` integer and ``den > 0``; returns rows of ``N``."""
     N, den = S.numer_denom()
@@ -291,14 +335,30 @@ def _integer_scaled(S: fmpq_mat) -> tuple[list[list[fmpz]], fmpz]:
 
 
 def is_positive_definite_exact(S: fmpq_mat) -> ExactPDResult:
-    """Decide exactly whether a symmetric rational matrix is positive definite.
+    """Decide rigorously whether a symmetric rational matrix is positive definite.
 
-    Method: multiply by the positive common denominator, then symmetric
-    fraction-free (Bareiss) elimination without pivoting.  Pivot ``k`` equals
-    the leading principal minor of order ``k + 1``; by Sylvester's criterion
-    the matrix is positive definite iff all are positive.  Elimination stops
-    at the first non-positive pivot.  Only the upper triangle of the active
-    block is updated (it stays symmetric), halving the work.
+    Method, in two steps, each a proof; the verdict is the same whichever
+    decides:
+
+    1. A congruence in outward-rounded ball arithmetic
+       (:func:`_congruence_proves_pd`): ``Z S Z'`` with ``Z`` the inverse of a
+       floating-point Cholesky factor of ``S``, enclosed in python-flint's
+       ``arb`` balls at :data:`CONGRUENCE_PRECISION` bits, is shown positive
+       definite by Gershgorin's theorem.  ``Z`` is lower triangular with a
+       nonzero diagonal, hence invertible, so ``S`` is positive definite.
+       This decides only "positive definite"; it costs two ball matrix
+       products instead of an elimination on integers of thousands of bits.
+    2. Otherwise (the floating-point factor fails, or the discs reach 0):
+       multiply by the positive common denominator, then symmetric
+       fraction-free (Bareiss) elimination without pivoting.  Pivot ``k``
+       equals the leading principal minor of order ``k + 1``; by Sylvester's
+       criterion the matrix is positive definite iff all are positive.
+       Elimination stops at the first non-positive pivot, which is reported.
+       Only the upper triangle of the active block is updated (it stays
+       symmetric), halving the work.
+
+    ``max_integer_bits`` is that of the integer-scaled input, whichever step
+    decides, so that the result does not depend on the floating-point step.
 
     Parameters
     ----------
@@ -323,6 +383,8 @@ def is_positive_definite_exact(S: fmpq_mat) -> ExactPDResult:
         return ExactPDResult(True, 0, None, None, None, 0)
     M, den = _integer_scaled(S)
     max_bits = max(int(abs(x)).bit_length() for row in M for x in row)
+    if _congruence_proves_pd(S):
+        return ExactPDResult(True, n, None, None, None, max_bits)
     prev = fmpz(1)
     for k in range(n):
         pivot = M[k][k]
@@ -331,7 +393,6 @@ def is_positive_definite_exact(S: fmpq_mat) -> ExactPDResult:
             # LDL' pivot of S: (minor_{k+1}(N) / minor_k(N)) / den.
             value = fmpq(pivot) / fmpq(prev) / fmpq(den)
             return ExactPDResult(False, n, k, sign, value, max_bits)
-        max_bits = max(max_bits, int(pivot).bit_length())
         row_k = M[k]
         # Only the upper triangle is ever read or written: the active block
         # stays symmetric, so M[i][k] is row_k[i].

@@ -237,8 +237,8 @@ def delay_dependent_check(r: RemoteController, Acls: Mapping[int, Array], Acls_e
     return {
         "passed": bool(passed),
         "method": "exact rational arithmetic on the stored doubles: P_d = X_delay[d]^-1 symmetrised exactly, "
-                  "P_d > 0 and lam P_i - Acl(i)' P_j Acl(i) > 0 for every delay pair (i, j) by fraction-free "
-                  "elimination; lam a rational lower bound of exp(-2 theta T)",
+                  "P_d > 0 and lam P_i - Acl(i)' P_j Acl(i) > 0 for every delay pair (i, j) (a ball-arithmetic "
+                  "congruence, else fraction-free elimination); lam a rational lower bound of exp(-2 theta T)",
         "tolerances": {},
         "numbers": {"lam_exact": f"{lam_q.p}/{lam_q.q}", "lam": lam_f, "p_positive_definite": pd,
                     "pair_decrease_positive_definite": pairs, "pair_contraction_float": contraction,
