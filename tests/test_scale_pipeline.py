@@ -58,7 +58,11 @@ def test_full_pipeline_verifies(tmp_path, n, N, remote_options):
     # The state-feedback gate: these generated designs carry no schema-2 (attenuation, amplitude)
     # certificate; the schema-2 checks still run and must not fail to run.
     _ok(["verify", str(design), "-o", str(cert), "--require", ",".join(STATE_FEEDBACK_REQUIRED)])
-    assert json.loads(cert.read_text())["verdict"]["passed"] is True
+    certificate = json.loads(cert.read_text())
+    assert certificate["verdict"]["passed"] is True
+    # The output-feedback loop's decrease is proved exactly up to 160 joint states (12 maglevs: 144).
+    observer = next(c for c in certificate["checks"] if c["name"] == "observer")
+    assert observer["numbers"]["proof"] == ("exact" if observer["numbers"]["dimension"] <= 160 else "float")
 
     with h5py.File(design, "r") as f:
         F = f["remote/F"][()]

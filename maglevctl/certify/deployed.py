@@ -692,11 +692,13 @@ def runtime_joint_loops(remote: RemoteController, kalman: KalmanGains, A: Mappin
 
 #: Largest joint-loop dimension whose Lyapunov decrease is proved in exact
 #: arithmetic.  The candidate composed from X^-1 carries entries of hundreds
-#: of bits, and the fraction-free elimination grows like n^3 in operations on
-#: integers growing like n: 0.5 s per delay at 48 states (the rig), minutes at
-#: 144 (12 maglevs).  Above it the decrease is checked in floating point with
-#: the margin of lyapunov_check_float, and the method says so.
-OBSERVER_EXACT_MAX_DIM = 64
+#: of bits; forming ``P - M'PM`` exactly and proving it positive definite by the
+#: ball-arithmetic congruence (certify/exact.py) took 2.5 s for the three delays
+#: at 100 states (an 8-maglev polygon) and 3.1 s at 144 (12 maglevs), against
+#: minutes for the fraction-free elimination alone, which now runs only when the
+#: congruence cannot decide.  Above it the decrease is checked in floating point
+#: with the margin of lyapunov_check_float, and the method says so.
+OBSERVER_EXACT_MAX_DIM = 160
 
 #: Largest block weight tried when composing the observer loop's Lyapunov candidate.
 OBSERVER_MAX_WEIGHT = 2.0**60
@@ -842,7 +844,7 @@ def observer_check(design: Design, fam: SimulatedFamily) -> CheckResult:
                 "error dynamics' own, or from discrete Lyapunov equations), its decrease P - M(d)' P M(d) > 0 "
                 + ("proved in exact rational arithmetic" if proof == "exact" else
                    f"checked in floating point with a margin (joint loop of {dim} states > "
-                   f"{OBSERVER_EXACT_MAX_DIM}: exact elimination too costly)")),
+                   f"{OBSERVER_EXACT_MAX_DIM}: the exact proof too costly)")),
         tolerances={} if proof == "exact" else {"margin_rel": FLOAT_LYAPUNOV_MARGIN},
         numbers={"radii": radii, "pair_radii": pair_radii, "estimator_radii": est, "state_fields": fields,
                  "inert_fields": inert, "candidate": how, "dimension": dim, "proof": proof, "switching_certified": certified, "decrease_exact": decrease,
