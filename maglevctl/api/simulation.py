@@ -22,7 +22,8 @@ from maglevctl.domain.spec import LoadedSpec, PlantSpec
 from maglevctl.io.inputs import require_input_file
 from maglevctl.network.delays import delay_model
 from maglevctl.network.events import bus_simulator
-from maglevctl.simulate.engine import DEFAULT_CHUNK, MonteCarloResult, check_delay_trace, monte_carlo
+from maglevctl.simulate.engine import (DEFAULT_CHUNK, MonteCarloResult, check_delay_trace, check_monte_carlo_spreads,
+                                       monte_carlo)
 from maglevctl.simulate.scenarios import Scenario, ScenarioResult, build_scenario, run_scenario
 
 #: The largest --seed: it is stored in the traces file as a 64-bit signed integer.
@@ -128,6 +129,8 @@ def _no_progress(_runs: int, _label: str) -> AbstractContextManager[Any]:
 def _monte_carlo(exp: Any, runs: int, seed: int, scheduler: str | None, plant_model: str,
                  progress: Progress) -> MonteCarloResult:
     mc_exp = replace(exp, uncertainty=plant_model == "nonlinear")
+    if mc_exp.uncertainty:
+        check_monte_carlo_spreads(exp.spec)  # before any run: the geometry and T0 cannot move per run
     label = f"Monte Carlo ({runs} runs{' on ' + scheduler if scheduler else ''})"
     with progress(runs, label) as bar:
         if scheduler is None:

@@ -85,7 +85,9 @@ def period_sweep(spec: PlantSpec, periods: Sequence[float], runs: int, seed: int
             continue
         if spec.platform.kind == "rigid":
             rho = _platform_rho(spec, T, ctrls)
-            share = (sum(1 for p in plants if _platform_rho(p, T, ctrls) < 1.0) / len(plants)) if plants else None
+            # a scenario's T0 factor (the clock's error) moves the period the plant is sampled at
+            share = (sum(1 for p in plants if _platform_rho(p, T * p.sampling.T0 / spec.sampling.T0, ctrls) < 1.0)
+                     / len(plants)) if plants else None
         else:
             G = actuator_discrete_model(spec, 0, T)
             rho = spectral_radius(local_closed_loop(G.A, G.B, G.C, ctrls).A0)

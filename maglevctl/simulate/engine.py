@@ -323,11 +323,34 @@ def _switch_state(exp: Experiment, e: Array, v_prev: Array) -> Array:
     return _matvec(new.g_v, v_prev) + _matvec(new.g_e, e)
 
 
+def unsimulated_spreads(spec: PlantSpec) -> list[str]:
+    """The spec's spreads the Monte Carlo cannot draw: the actuators' positions and the period ``T0``.
+
+    The batch shares one sensor map ``J`` (the geometry) and one fast step ``T0`` (the RK4 step and the
+    controllers' period are the same clock) across its runs, so a run cannot move either; rather than leave
+    them at nominal silently, a Monte Carlo over the spreads of such a spec is refused
+    (:func:`check_monte_carlo_spreads`).  verify's robust checks (``robust_sampled`` and the proof) do move them.
+    """
+    return [f"uncertainty.{name}" for name in ("position", "T0") if getattr(spec.uncertainty, name) > 0]
+
+
+def check_monte_carlo_spreads(spec: PlantSpec) -> None:
+    """Refuse a Monte Carlo over the spreads when the spec has some it cannot draw (InputFileError)."""
+    missing = unsimulated_spreads(spec)
+    if missing:
+        raise InputFileError(
+            f"the Monte Carlo cannot draw {' and '.join(missing)} (every run of a batch shares the geometry and "
+            "the time step): give them 0 for the Monte Carlo, or check them with verify (robust_sampled and "
+            "the robust proof move them)")
+
+
 def _draws(exp: Experiment, runs: Sequence[int], seed: int
            ) -> tuple[dict[str, Array], NDArray[np.int64], Array, NDArray[np.bool_]]:
     """Per-run parameter factors (n, K), delay indices (K, n_periods), noise (n_steps, n, K) and, under
     the buffered policy, late packets (K, n_periods), drawn last so the other streams do not change."""
     spec = exp.spec
+    if exp.uncertainty:
+        check_monte_carlo_spreads(spec)
     n = spec.n_actuators
     K = len(runs)
     unc = spec.uncertainty

@@ -642,10 +642,17 @@ class Uncertainty(_Frozen):
     mass: Spread = 0.0
     K3: Spread = Field(0.0, description="Relative spread of each sensor gain K3 (the gap sensor's "
                        "calibration); drawn after the mass, only when above 0.")
+    position: float = Field(0.0, ge=0, description="Absolute standard deviation [m] of each coordinate of each "
+                            "actuator's position (x_i + sigma xi, y_i + sigma xi, independent draws); drawn after "
+                            "K3, only when above 0.  3 sigma must stay below a third of the smallest distance "
+                            "between two actuators and keep the rigid platform's geometry non-degenerate.")
+    T0: Spread = Field(0.0, description="Relative spread of the fast sampling period (the embedded clock's error: the "
+                       "controllers run at T0 (1 + sigma xi) in real time with their coefficients fixed, the plant "
+                       "is sampled at that period, the delays scale with it); drawn last, only when above 0.")
 
     @model_validator(mode="after")
     def _keeps_sign(self) -> Uncertainty:
-        for name in ("R", "L", "K1", "K2", "Q", "mass", "K3"):
+        for name in ("R", "L", "K1", "K2", "Q", "mass", "K3", "T0"):
             value = getattr(self, name)
             if not value < MAX_SPREAD:
                 raise _FieldError(name, f"must be < 1/{UNCERTAINTY_CLIP_SIGMAS:g} (got {value:g}): draws reach "
@@ -730,8 +737,13 @@ class PlantSpec(_Frozen):
                     f"actuators[{i}].position",
                     f"the centre of mass lies outside the actuators' support polygon ({self.actuators[i].name} "
                     f"would carry {share[i]:.3g} of the weight; the nonlinear force law needs every share > 0)")
+            _check_position_spread(self.actuators, self.uncertainty.position,
+                                   self.platform.linear_model is None)
         elif len(self.actuators) != 1:
             raise _FieldError("actuators", f"a single maglev has exactly 1 actuator (got {len(self.actuators)})")
+        elif self.uncertainty.position > 0:
+            raise _FieldError("uncertainty.position", "a single maglev has no geometry to move (its model does not "
+                                                      "depend on the actuator's position): leave it 0")
         for key in ("controllers", "integral_controllers"):
             given = getattr(self.local_design, key)
             if given is None:
@@ -791,6 +803,48 @@ def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
     if not np.all(np.isfinite(J)) or _collinear(actuators):
         return None
     return [float(x) for x in np.linalg.pinv(J.T)[:, 0]]
+
+
+def _check_position_spread(actuators: list[Actuator], sigma: float, geometric: bool) -> None:
+    """Refuse a position spread whose 3-sigma moves could make two actuators coincide or the rigid
+    platform's geometry degenerate (``uncertainty.position``).
+
+    Every coordinate moves by at most ``delta = 3 sigma``.  The sensor map with its position columns scaled
+    by ``c`` (``J D``, rows ``[1, c y_i, -c x_i]``, ``c`` the inverse RMS coordinate: better conditioned, same
+    collinearity and the same weight shares ``pinv(J')[:, 0]``) moves by ``E`` with
+    ``||E||_2 <= ||E||_F <= c delta sqrt(2 n)``.  Required: ``delta`` below a third of the smallest distance
+    between two actuators; ``||E||`` below the smallest singular value ``s`` of ``J D`` (Weyl: the moved
+    positions stay non-collinear); and every weight share above Wedin's bound
+    ``sqrt(2) ||E|| / (s (s - ||E||))`` on its change (every maglev keeps carrying weight).
+    """
+    if sigma <= 0:
+        return
+    delta = UNCERTAINTY_CLIP_SIGMAS * sigma
+    pos = np.array([a.position for a in actuators], dtype=float)
+    gaps = [float(np.hypot(*(pos[i] - pos[j]))) for i in range(len(pos)) for j in range(i)]
+    smallest = min(gaps)
+    if not delta < smallest / 3.0:
+        raise _FieldError("uncertainty.position",
+                          f"3 sigma = {delta:.3g} m must be below a third of the smallest distance between two "
+                          f"actuators ({smallest:.3g} m / 3): the drawn positions could coincide")
+    if not geometric:
+        return
+    rms = float(np.sqrt(np.mean(pos * pos)))
+    c = 1.0 / rms if rms > 0 else 1.0
+    J = np.column_stack([np.ones(len(pos)), c * pos[:, 1], -c * pos[:, 0]])
+    s = float(np.linalg.svd(J, compute_uv=False)[-1])
+    e = c * delta * math.sqrt(2 * len(pos))
+    if not e < s:
+        raise _FieldError("uncertainty.position",
+                          f"3-sigma moves ({delta:.3g} m per coordinate) could make the positions collinear "
+                          f"(smallest singular value of the scaled sensor map {s:.3g} <= {e:.3g})")
+    share = np.linalg.pinv(J.T)[:, 0]
+    bound = math.sqrt(2.0) * e / (s * (s - e))
+    if not float(np.min(share)) > bound:
+        raise _FieldError("uncertainty.position",
+                          f"3-sigma moves ({delta:.3g} m per coordinate) could move the centre of mass out of the "
+                          f"actuators' support polygon (smallest weight share {np.min(share):.3g}, its change is "
+                          f"bounded only by {bound:.3g})")
 
 
 def _collinear(actuators: list[Actuator]) -> bool:
