@@ -263,7 +263,7 @@ def _assert_mean_value_encloses(spec, design) -> None:
     from maglevctl.certify import robust_proof as rp
 
     loop = rp.build_loop(spec, design, design.remote.delays)
-    M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    M = rp.deployed_loops(loop, loop.box.base)
     W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
     cert = rp._certificate(loop, W, how)
     lo, hi = _box(loop, -0.01, 0.03)
@@ -276,7 +276,7 @@ def _assert_mean_value_encloses(spec, design) -> None:
     rng = np.random.default_rng(23)
     points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
     for u in points:
-        Mp = rp.deployed_loops(loop, 1.0 + loop.box.sigma * u)
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
         for d in loop.delays:
             WZ = W @ cert.Z[d]
             K = W @ Mp[d] @ cert.Z[d]

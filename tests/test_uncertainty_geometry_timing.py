@@ -179,3 +179,121 @@ def test_the_monte_carlo_refuses_spreads_it_cannot_draw(paper_design):
                      noise=False)
     with pytest.raises(InputFileError, match="uncertainty.position and uncertainty.T0"):
         _draws(exp, [0], 1)
+
+
+# --------------------------------------------------------------------------
+# the proof and the sampled check
+
+
+def _only(**spreads: float):
+    """The rig with only the given spreads (the proof's box then moves those parameters alone: fast)."""
+    from maglevctl.domain.spec import parse_spec
+
+    data = yaml.safe_load((PLANTS / "triple_maglev.yaml").read_text())
+    data["uncertainty"] = dict(spreads)
+    return parse_spec(yaml.safe_dump(data, sort_keys=False))
+
+
+@pytest.fixture(scope="module")
+def design(paper_design):
+    from maglevctl.io.design_h5 import read_design
+
+    return read_design(paper_design)
+
+
+@pytest.mark.parametrize("spreads", [{"position": POSITION_SPREAD}, {"T0": T0_SPREAD},
+                                     {"R": 0.05, "K3": 0.05, "position": POSITION_SPREAD, "T0": T0_SPREAD}])
+def test_deployed_loop_of_a_moved_geometry_and_period_is_the_runtime_on_the_rebuilt_plant(design, spreads):
+    from maglevctl.plant.uncertainty import sample_scenarios
+    from tests.test_robust_proof import _assert_deployed_loop_is_the_runtime
+
+    spec = _only(**spreads)
+    sc = sample_scenarios(spec, 1, 11)[0]
+    _assert_deployed_loop_is_the_runtime(spec, design, sc)
+
+
+@pytest.mark.parametrize("spreads", [{"position": POSITION_SPREAD}, {"T0": T0_SPREAD},
+                                     {"L": 0.05, "position": POSITION_SPREAD, "T0": T0_SPREAD}])
+def test_the_enclosures_contain_the_decrease_at_points_of_their_box(design, spreads):
+    """Soundness with the new parameters: the float decrease at plants of a sub-box (vertices and interior
+    points, positions and period moved) lies inside the mean-value form's balls, and the fast loop of those
+    plants (scipy's expm at the moved period) inside the direct enclosure."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+    from tests.test_robust_proof import _assert_mean_value_encloses, _box, _within
+
+    spec = _only(**spreads)
+    _assert_mean_value_encloses(spec, design)
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    lo, hi = _box(loop, -0.5, 0.3)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        fast = rp._enclosed_fast(loop, rp._box_factors(loop, lo, hi))
+    finally:
+        ctx.prec = old
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        _, A0, B0 = rp.fast_loop(loop, loop.box.base + loop.box.sigma * rng.uniform(lo, hi))
+        # to the float side's own rounding (entries that do not move are balls of radius ~0)
+        assert _within(fast.A0, A0, 1e-12 * float(np.max(np.abs(A0))))
+        assert _within(fast.B0, B0, 1e-12 * float(np.max(np.abs(B0))))
+
+
+@pytest.mark.parametrize("spreads, moved", [({"position": POSITION_SPREAD}, ["x[", "y["]), ({"T0": T0_SPREAD}, ["T0"])])
+def test_the_proof_moves_the_geometry_and_the_period_and_lists_what_stays(design, spreads, moved):
+    """k_proven > 0 on a box that moves the new parameters (their labels in the box, not in fixed_at_nominal);
+    the other parameters, without spreads, are listed as fixed."""
+    from maglevctl.certify.robust_proof import robust_proof_check
+
+    spec = _only(**spreads)
+    check = robust_proof_check(spec, design, required_k=0.01)
+    nums = check.numbers
+    assert nums["vacuous"] is None and nums["k_proven"] > 0.01 and check.passed
+    assert nums["moving_parameters"] and all(lab.startswith(tuple(moved)) for lab in nums["moving_parameters"])
+    assert not any(lab.startswith(tuple(moved)) for lab in nums["fixed_at_nominal"])
+    names = [a.name for a in spec.actuators]
+    assert {f"R[{a}]" for a in names} | {f"K3[{a}]" for a in names} | {"mass"} <= set(nums["fixed_at_nominal"])
+    assert ("T0" in nums["fixed_at_nominal"]) == ("T0" not in spreads)
+    assert (f"x[{names[0]}]" in nums["fixed_at_nominal"]) == ("position" not in spreads)
+
+
+def test_a_nominal_spec_lists_the_geometry_and_the_period_as_fixed():
+    from maglevctl.certify.robust_proof import fixed_at_nominal
+
+    spec = _spec()
+    fixed = fixed_at_nominal(spec)
+    names = [a.name for a in spec.actuators]
+    assert fixed[-(3 * len(names) + 1):] == ([f"K3[{a}]" for a in names] + [f"x[{a}]" for a in names]
+                                             + [f"y[{a}]" for a in names] + ["T0"])
+
+
+def test_a_destabilising_period_the_search_reports_is_unstable_by_brute_force(design):
+    """The search's counterexample along T0 (a slow clock), 3 % beyond it: the simulated loop on the rebuild
+    at that period grows under the reported delay sequence."""
+    from maglevctl.certify.robust_proof import robust_margin
+    from maglevctl.plant.uncertainty import scenario_from_vector, vector_base, vector_labels
+    from tests.test_robust_proof import _growth
+
+    spec = _only(T0=T0_SPREAD)
+    m = robust_margin(spec, design)
+    assert m.k_unstable is not None and m.unstable_factors is not None
+    v = np.array([m.unstable_factors[lab] for lab in vector_labels(spec)])
+    base = vector_base(spec)
+    beyond = scenario_from_vector(spec, base + 1.03 * (v - base), "beyond")
+    assert _growth(spec, design, beyond, m.unstable_sequence) > 1.0
+    short = scenario_from_vector(spec, base + 0.9 * (v - base), "short")
+    assert _growth(spec, design, short, m.unstable_sequence) < 1.0
+
+
+def test_robust_sampled_moves_the_new_parameters_and_lists_the_rest(design):
+    from maglevctl.certify.deployed import robust_check
+
+    spec = _only(T0=T0_SPREAD, position=POSITION_SPREAD)
+    check = robust_check(spec, design, samples=2, seed=1)
+    nums = check.numbers
+    names = [a.name for a in spec.actuators]
+    assert nums["one_at_a_time_points"] == 2 * (2 * len(names) + 1)
+    assert "T0" not in nums["fixed_at_nominal"] and f"x[{names[0]}]" not in nums["fixed_at_nominal"]
+    assert "mass" in nums["fixed_at_nominal"]

@@ -33,7 +33,7 @@ from maglevctl.certify.checks import (
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.certify.gates import MODEL_MATCH_RTOL, rel_diff
 from maglevctl.certify.rebuild import SimulatedFamily, simulate_lifted
-from maglevctl.certify.robust_proof import vacuous_reason
+from maglevctl.certify.robust_proof import fixed_at_nominal, vacuous_reason
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design, KalmanGains, RemoteController
 from maglevctl.domain.linalg import SWEEP_POINTS, frequency_peak, spectral_radius
@@ -48,6 +48,7 @@ from maglevctl.plant.uncertainty import (
     one_at_a_time_points,
     perturbed_spec,
     sample_scenarios,
+    vector_size,
     scenario_from_vector,
 )
 
@@ -231,7 +232,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
     overlap = 0
     if r.scenarios is not None:
         stored = np.atleast_2d(np.asarray(r.scenarios, dtype=float))
-        overlap = int(sum(bool(np.any(np.all(stored == s.as_vector(), axis=1))) for s in mine))
+        if stored.shape[1] == vector_size(spec):  # a design made before the spec gained a spread has shorter ones
+            overlap = int(sum(bool(np.any(np.all(stored == s.as_vector(), axis=1))) for s in mine))
     searches = 0
     # The LMI is spent on confirming a claim: a deployable design states robustness (its scenario set);
     # a decay-rate design does not, and is judged on its P, their products and the equations alone.
@@ -263,6 +265,8 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
                 "scenario": sc.name,
                 "factors": dict(sc.factors),
                 "mass": sc.mass,
+                **({} if sc.position is None else {"position_offsets_m": sc.position.tolist()}),
+                **({} if sc.T0 is None else {"T0_factor": sc.T0}),
                 "worst_radius": radii[d_worst], "worst_radius_delay": d_worst,
                 "worst_pair_radius": max(pairs.values()) if pairs else None,
                 "worst_pair": list(max(pairs, key=pairs.get)) if pairs else None,
@@ -297,6 +301,7 @@ def robust_check(spec: PlantSpec, design: Design, *, samples: int = ROBUST_SAMPL
             "worst_pair_scenario": worst["pair"][1] if pairs else None,
             "worst_contraction": worst["contraction"],
             "overlap_with_design_set": overlap,
+            "fixed_at_nominal": fixed_at_nominal(spec),
             "design_P_certified": (len(mine) + len(corners) - len(own_certified) - len(product_certified)
                                    - len(failures)),
             "product_norm_certified": product_certified,

@@ -57,7 +57,8 @@ def load_loop(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[
     pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "load"))
     fast = fast_loop(loop, factors)
     A, A0, _ = fast
-    Ed = zoh_disturbance(A, platform_matrices(pspec).E, loop.T0) @ load_generalised_force(pspec)
+    # the load's ZOH at the period the plant is sampled at (the scenario's T0 factor, when T0 has a spread)
+    Ed = zoh_disturbance(A, platform_matrices(pspec).E, pspec.sampling.T0) @ load_generalised_force(pspec)
     E0 = np.zeros(A0.shape[0])
     E0[:loop.n_x] = Ed
     over_period = np.zeros_like(E0)
@@ -67,7 +68,11 @@ def load_loop(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[
     H = measurement_maps(loop, factors)
     M = deployed_loops(loop, factors, fast, H)
     K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
-    Cz = (loop.C_star / K3[:, None]) @ loop.Jp
+    if pspec.uncertainty.position > 0:  # the gaps at the scenario's own actuator positions
+        Cz = np.hstack([platform_matrices(pspec).C / np.array([a.K3 for a in pspec.actuators])[:, None],
+                        np.zeros((loop.n, loop.C_star.shape[1] - loop.n_x))]) @ loop.Jp
+    else:
+        Cz = (loop.C_star / K3[:, None]) @ loop.Jp
     return M, {d: (H[d] @ e_psi)[:, None] for d in loop.delays}, Cz, loop
 
 
@@ -79,7 +84,7 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
     r = design.remote
     assert r is not None and design.kalman is not None
     delays = sorted(r.A_star) if delays is None else sorted(delays)
-    M, e, _, loop = load_loop(spec, design, factors, delays, loop)
+    M, e, Cz, loop = load_loop(spec, design, factors, delays, loop)
     K3 = np.array([a.K3 for a in spec.actuators], dtype=float)
     out: dict[int, float | None] = {}
     for d in delays:
@@ -87,7 +92,10 @@ def static_offsets(spec: PlantSpec, design: Design, factors: Array, delays: Sequ
             out[d] = None
             continue
         z = np.linalg.solve(np.eye(M[d].shape[0]) - M[d], e[d][:, 0])
-        out[d] = float(np.linalg.norm((loop.C_star @ (loop.Jp @ z)) / K3))
+        if spec.uncertainty.position > 0:  # the gaps at the scenario's own positions
+            out[d] = float(np.linalg.norm(Cz @ z))
+        else:
+            out[d] = float(np.linalg.norm((loop.C_star @ (loop.Jp @ z)) / K3))
     return out
 
 

@@ -74,13 +74,22 @@ from maglevctl.certify.dual_balls import DualBall, dual_inputs
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.plant.model import platform_matrices
-from maglevctl.plant.uncertainty import optional_parameters, spreads, vector_labels
+from maglevctl.plant.uncertainty import (
+    OPTIONAL_ACTUATOR_PARAMETERS,
+    optional_parameters,
+    period_index,
+    position_index,
+    spreads,
+    vector_base,
+    vector_labels,
+)
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
+from maglevctl.domain.spec.model import position_move_limit
 
 __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "fast_loop", "build_loop",
-           "measurement_maps", "vacuous_reason", "ROBUST_REQUIRED_K"]
+           "measurement_maps", "vacuous_reason", "fixed_at_nominal", "ROBUST_REQUIRED_K"]
 
 #: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
 ROBUST_REQUIRED_K = 1.0
@@ -157,6 +166,10 @@ class _Box:
     labels: list[str]
     nominal: Array  # nominal values, as_vector order of maglevctl.plant.uncertainty
     sigma: Array
+    #: each entry's value at nominal: 1 for a factor, 0 for a position offset (the entry is base + sigma u)
+    base: Array
+    #: what never moves in the proof although the schema could move it (no spread): labels
+    fixed_extra: list[str]
 
 
 def _parameter_box(spec: PlantSpec) -> _Box:
@@ -164,8 +177,54 @@ def _parameter_box(spec: PlantSpec) -> _Box:
     extra = optional_parameters(spec)
     labels = vector_labels(spec)
     nominal = np.array([getattr(a, p) for p in PARAMETERS for a in acts] + [spec.platform.mass]
-                       + [getattr(a, p) for p in extra for a in acts], dtype=float)
-    return _Box(labels, nominal, np.asarray(spreads(spec), dtype=float))
+                       + [getattr(a, p) for p in extra for a in acts]
+                       + ([a.position[c] for c in (0, 1) for a in acts] if position_index(spec) is not None
+                          else [])
+                       + ([spec.sampling.T0] if period_index(spec) is not None else []), dtype=float)
+    names = [a.name for a in acts]
+    absent = [f"{p}[{a}]" for p in OPTIONAL_ACTUATOR_PARAMETERS if p not in extra for a in names]
+    if spec.platform.kind == "rigid" and position_index(spec) is None:
+        absent += [f"{c}[{a}]" for c in ("x", "y") for a in names]
+    if period_index(spec) is None:
+        absent.append("T0")
+    return _Box(labels, nominal, np.asarray(spreads(spec), dtype=float), vector_base(spec), absent)
+
+
+def _period(spec: PlantSpec, T0: float, f: Sequence[Any], one: Any) -> Any:
+    """The fast period the plant is sampled at: ``T0`` times the ``T0`` factor when it has a spread."""
+    t = period_index(spec)
+    return one * T0 if t is None else one * T0 * f[t]
+
+
+def _sensor_rows(spec: PlantSpec, f: Sequence[Any], one: Any) -> list[list[Any]]:
+    """The sensor map's rows ``J_i = [1, y_i, -x_i]`` (floats when the positions have no spread, else numbers
+    of ``one``'s type with the offsets of ``f`` added)."""
+    acts = spec.actuators
+    p = position_index(spec)
+    if p is None:
+        return [[1.0, float(a.position[1]), -float(a.position[0])] for a in acts]
+    n = len(acts)
+    return [[1.0, one * float(a.position[1]) + f[p + n + i], -(one * float(a.position[0]) + f[p + i])]
+            for i, a in enumerate(acts)]
+
+
+def _output_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> list[list[Any]]:
+    """The platform's output map ``C`` (rows ``K3_i J_i`` at z, alpha, beta) as numbers of ``one``'s type, with
+    the factors and offsets of ``f`` (used when the geometry moves)."""
+    acts = spec.actuators
+    n = len(acts)
+    k3 = _sensor_factors(spec, f, one)
+    J = _sensor_rows(spec, f, one)
+    zero = one * 0
+    C = [[zero] * (n + 6) for _ in range(n)]
+    for i in range(n):
+        for c, col in enumerate((n, n + 2, n + 4)):
+            C[i][col] = k3[i] * float(acts[i].K3) * J[i][c]
+    return C
+
+
+def _geometry_moves(spec: PlantSpec) -> bool:
+    return position_index(spec) is not None
 
 
 def _sensor_factors(spec: PlantSpec, f: Sequence[Any], one: Any) -> list[Any]:
@@ -180,8 +239,8 @@ def _sensor_factors(spec: PlantSpec, f: Sequence[Any], one: Any) -> list[Any]:
 def _platform_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> tuple[list[list[Any]], list[list[Any]]]:
     """A and B of the platform (docs/method.md §2.2) as nested lists of numbers (float or arb).
 
-    ``f`` are the parameter *factors* in as_vector order (mass after ``R, L, K1, K2, Q``); the
-    nominal values are the spec's.  Same physics as
+    ``f`` are the parameter *factors* in as_vector order (mass after ``R, L, K1, K2, Q``; the position
+    entries are offsets [m]); the nominal values are the spec's.  Same physics as
     :func:`maglevctl.plant.model.geometric_platform`, written for any number type.
     """
     acts = spec.actuators
@@ -199,7 +258,7 @@ def _platform_entries(spec: PlantSpec, f: Sequence[Any], one: Any) -> tuple[list
         return A, [[one / L], [zero], [zero]]
     inr = spec.platform.inertia
     assert inr is not None
-    J = [[1.0, float(a.position[1]), -float(a.position[0])] for a in acts]
+    J = _sensor_rows(spec, f, one)
     minv = [one / (one * spec.platform.mass * mf), one / (one * inr.Jxx * mf), one / (one * inr.Jyy * mf)]
     nx = n + 6
     A = [[zero] * nx for _ in range(nx)]
@@ -243,7 +302,8 @@ class _Loop:
     Bc: Array
     Cc: Array
     Dc: Array
-    C: Array  # nominal plant output map (rows scaled by the K3 factors when K3 has a spread; the geometry has none)
+    C: Array  # nominal plant output map (rows scaled by the K3 factors when K3 has a spread; rebuilt from the
+    # moved geometry when the positions have one)
     # joint loop on the kept coordinates: M(d) = H Y(d) + K0(d), Y(d) = A*(d) Jp + B*(d) Er Jq
     H: dict[int, Array]
     K0: dict[int, Array]
@@ -358,19 +418,36 @@ def fast_loop(loop: _Loop, factors: Array) -> tuple[Array, Array, Array]:
     A_l, B_l = _platform_entries(loop.spec, list(factors), 1.0)
     A, B = np.array(A_l, dtype=float), np.array(B_l, dtype=float)
     n_x, n = loop.n_x, loop.n
+    T0 = _period(loop.spec, loop.T0, list(factors), 1.0)
     big = np.zeros((n_x + n, n_x + n))
-    big[:n_x, :n_x], big[:n_x, n_x:] = A * loop.T0, B * loop.T0
+    big[:n_x, :n_x], big[:n_x, n_x:] = A * T0, B * T0
     E = expm(big)
     Ad, Bd = E[:n_x, :n_x], E[:n_x, n_x:]
-    C = np.array(_sensor_factors(loop.spec, list(factors), 1.0), dtype=float)[:, None] * loop.C
+    C = _float_output_map(loop, factors)
     A0 = np.block([[Ad - Bd @ loop.Dc @ C, Bd @ loop.Cc], [-loop.Bc @ C, loop.Ac]])
     B0 = np.vstack([Bd @ loop.Dc, loop.Bc])
     return A, A0, B0
 
 
+def _float_output_map(loop: _Loop, factors: Array) -> Array:
+    """The plant's output map at one parameter vector (floating point): the nominal one with its rows scaled
+    by the K3 factors, or rebuilt from the moved geometry when the positions have a spread."""
+    if _geometry_moves(loop.spec):
+        return np.array(_output_entries(loop.spec, list(factors), 1.0), dtype=float)
+    return np.array(_sensor_factors(loop.spec, list(factors), 1.0), dtype=float)[:, None] * loop.C
+
+
+def _star(loop: _Loop, C: Array) -> Array:
+    """``C* = [C, 0]`` on the lifted state Psi."""
+    return np.hstack([C, np.zeros((loop.n, loop.C_star.shape[1] - loop.n_x))])
+
+
 def measurement_maps(loop: _Loop, factors: Array) -> dict[int, Array]:
     """``H(d) = Jp' + Gq(d) C*(p)``: the joint state after a period from the true lifted state (the runtime
-    controller reads ``y = C*(p) Psi``, with the true sensor gains)."""
+    controller reads ``y = C*(p) Psi``, with the true sensor gains and the true geometry)."""
+    if _geometry_moves(loop.spec):
+        C_star = _star(loop, _float_output_map(loop, factors))
+        return {d: loop.Jp.T + loop.Gq[d] @ C_star for d in loop.delays}
     k3 = np.array(_sensor_factors(loop.spec, list(factors), 1.0), dtype=float)
     if np.all(k3 == 1.0):
         return dict(loop.H)
@@ -435,7 +512,7 @@ def _worst_growth(M: dict[int, Array], seqs: Sequence[tuple[int, ...]]) -> tuple
 
 
 def _factors(loop: _Loop, u: Array) -> Array:
-    return 1.0 + loop.box.sigma * u
+    return loop.box.base + loop.box.sigma * u
 
 
 def _search_unstable(loop: _Loop, k_max: float) -> dict[str, Any] | None:
@@ -691,7 +768,7 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes
 
 
 def _certificate(loop: _Loop, W: Array, how: str) -> _Certificate:
-    M = deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    M = deployed_loops(loop, loop.box.base)
     Wi = np.linalg.inv(W)
     n_chi, n = loop.n_chi, loop.n
     Pchi = np.hstack([np.eye(n_chi), np.zeros((n_chi, n))])  # chi from Psi
@@ -745,7 +822,22 @@ def _ball(lo: float, hi: float) -> arb:
 
 
 def _box_factors(loop: _Loop, lo: Array, hi: Array) -> list[arb]:
-    return [arb(1) + arb(float(s)) * _ball(float(a), float(b)) for s, a, b in zip(loop.box.sigma, lo, hi)]
+    return [arb(float(c)) + arb(float(s)) * _ball(float(a), float(b))
+            for c, s, a, b in zip(loop.box.base, loop.box.sigma, lo, hi)]
+
+
+def _ball_output_map(loop: _Loop, f: Sequence[Any]) -> arb_mat:
+    """The measured output map ``C`` over the parameter balls ``f`` (arb)."""
+    if _geometry_moves(loop.spec):
+        return arb_mat(_output_entries(loop.spec, f, arb(1)))
+    return _scaled_rows(loop.C, _sensor_factors(loop.spec, f, arb(1)))
+
+
+def _ball_star(loop: _Loop, C: arb_mat) -> arb_mat:
+    """``[C, 0]`` in balls (the zero columns exact)."""
+    z = arb(0)
+    width = loop.C_star.shape[1]
+    return arb_mat([[C[i, j] if j < loop.n_x else z for j in range(width)] for i in range(loop.n)])
 
 
 @dataclasses.dataclass
@@ -784,7 +876,7 @@ def _enclosed_fast(loop: _Loop, f: Sequence[Any]) -> _Fast:
     vals = [x.v if isinstance(x, DualBall) else x for x in f]
     A_l, B_l = _platform_entries(loop.spec, vals, arb(1))
     n_x, n = loop.n_x, loop.n
-    T0 = arb(loop.T0)
+    T0 = arb(loop.T0) if period_index(loop.spec) is None else _period(loop.spec, loop.T0, vals, arb(1))
     big = [[arb(0)] * (n_x + n) for _ in range(n_x + n)]
     for i in range(n_x):
         for j in range(n_x):
@@ -793,7 +885,7 @@ def _enclosed_fast(loop: _Loop, f: Sequence[Any]) -> _Fast:
             big[i][n_x + j] = B_l[i][j] * T0
     E = arb_mat(big).exp()
     Ad, Bd = _block(E, 0, n_x, 0, n_x), _block(E, 0, n_x, n_x, n_x + n)
-    Cm, Dc = _scaled_rows(loop.C, _sensor_factors(loop.spec, vals, arb(1))), _arb_mat(loop.Dc)
+    Cm, Dc = _ball_output_map(loop, vals), _arb_mat(loop.Dc)
     A0, B0 = _fast_blocks(loop, Ad - Bd * Dc * Cm, Bd * _arb_mat(loop.Cc), _arb_mat(-loop.Bc) * Cm, Bd * Dc, True)
     return _Fast(Ad, Bd, Cm, A0, B0, big)
 
@@ -860,7 +952,11 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
     A_l, B_l = _platform_entries(loop.spec, f, DualBall(arb(1)))
     k3 = _sensor_factors(loop.spec, f, DualBall(arb(1)))
     k3_moves = "K3" in optional_parameters(loop.spec)
+    geometry = _geometry_moves(loop.spec)
+    C_dual = _output_entries(loop.spec, f, DualBall(arb(1))) if geometry else None
     T0 = arb(loop.T0)
+    # with a T0 spread the exponent T0 (1 + sigma u) G moves with u too: its slope is d(T0 G)/du_i
+    T0_dual = None if period_index(loop.spec) is None else _period(loop.spec, loop.T0, f, DualBall(arb(1)))
     Dc = _arb_mat(loop.Dc)
     out = {}
     for q, i in enumerate(moving):
@@ -870,13 +966,17 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
                 big[a][b] = big[s + a][s + b] = fast.big[a][b]
         for a in range(n_x):
             for b in range(n_x):
-                big[a][s + b] = A_l[a][b].grad(q) * T0
+                big[a][s + b] = A_l[a][b].grad(q) * T0 if T0_dual is None else (A_l[a][b] * T0_dual).grad(q)
             for b in range(n):
-                big[a][s + n_x + b] = B_l[a][b].grad(q) * T0
+                big[a][s + n_x + b] = (B_l[a][b].grad(q) * T0 if T0_dual is None
+                                       else (B_l[a][b] * T0_dual).grad(q))
         E = arb_mat(big).exp()
         dAd, dBd = _block(E, 0, n_x, s, s + n_x), _block(E, 0, n_x, s + n_x, 2 * s)
         dk3 = [x.grad(q) for x in k3]
-        dCm = _scaled_rows(loop.C, dk3)
+        if C_dual is not None:
+            dCm = arb_mat([[x.grad(q) for x in row] for row in C_dual])
+        else:
+            dCm = _scaled_rows(loop.C, dk3)
         dA0, dB0 = _fast_blocks(loop, dAd - dBd * Dc * fast.Cm - fast.Bd * Dc * dCm, dBd * _arb_mat(loop.Cc),
                                 _arb_mat(-loop.Bc) * dCm, dBd * Dc, False)
         dAN = dA0  # d(A0^k) = dA0 A0^(k-1) + A0 d(A0^(k-1))
@@ -886,7 +986,11 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
         for j in range(1, N):
             dterms.append(dA0 * terms[j - 1] + fast.A0 * dterms[j - 1])
         dS_prev, dS_new = _delay_sums(loop, dterms, arb_mat(fast.A0.nrows(), n))
-        dC = _scaled_rows(loop.C_star, dk3) if k3_moves and any(bool(x != 0) for x in dk3) else None
+        if C_dual is not None:
+            moves_C = any(bool(x.grad(q) != 0) for row in C_dual for x in row)
+            dC = _ball_star(loop, dCm) if moves_C else None
+        else:
+            dC = _scaled_rows(loop.C_star, dk3) if k3_moves and any(bool(x != 0) for x in dk3) else None
         out[i] = _Slope(dAN, dS_prev, dS_new, dC)
     return out
 
@@ -942,7 +1046,10 @@ class _BoxParts:
         fast = _enclosed_fast(loop, f)
         AN, S_prev, S_new, pw, terms = _lift(loop, fast.A0, fast.B0)
         k3_moves = "K3" in optional_parameters(loop.spec)
-        C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, f, arb(1))) if k3_moves else None
+        if _geometry_moves(loop.spec):
+            C_star = _ball_star(loop, fast.Cm)
+        else:
+            C_star = _scaled_rows(loop.C_star, _sensor_factors(loop.spec, f, arb(1))) if k3_moves else None
         X = {d: AN * cert.Ga[d] + S_prev[d] * cert.Gb[d] + S_new[d] * cert.Gc[d] for d in loop.delays}
         parts = {d: _measured_parts(loop, d, cert.Wa, cert.Za[d], C_star) if C_star is not None
                  else (cert.Lw[d], cert.C0[d]) for d in loop.delays}
@@ -1072,6 +1179,14 @@ class RobustMargin:
         return self.k_unstable / self.k_proven
 
 
+def fixed_at_nominal(spec: PlantSpec) -> list[str]:
+    """Labels of what the robust checks leave at nominal: the parameters with no spread (those of the vector
+    with sigma 0, then the optional ones the spec gives none: ``K3[a]``, ``x[a]``, ``y[a]`` on a rigid
+    platform, ``T0``)."""
+    box = _parameter_box(spec)
+    return [lab for lab, s in zip(box.labels, box.sigma) if s == 0] + box.fixed_extra
+
+
 def vacuous_reason(spec: PlantSpec) -> str | None:
     """Why no parameter of the spec moves the model (None: some parameter does)."""
     box = _parameter_box(spec)
@@ -1099,6 +1214,20 @@ def _cache_key(spec: PlantSpec, design: Design, delays: Sequence[int], k_max: fl
     return h.hexdigest()
 
 
+def _largest_k(spec: PlantSpec, box: _Box) -> float:
+    """Largest ``k`` the search looks at: no factor may reach zero (``1 - sigma k > 0``, by
+    :data:`MAX_FACTOR_SHRINK`) and no position move may leave the geometry the schema proves sound
+    (:func:`maglevctl.domain.spec.model.position_move_limit`, by the same margin)."""
+    relative = box.sigma[box.base == 1.0]
+    smax = float(np.max(relative)) if relative.size and np.any(relative > 0) else 0.0
+    out = MAX_FACTOR_SHRINK / smax if smax > 0 else 0.0
+    if position_index(spec) is not None:
+        limit, _ = position_move_limit(list(spec.actuators), spec.platform.linear_model is None)
+        reach = MAX_FACTOR_SHRINK * limit / spec.uncertainty.position
+        out = reach if smax == 0 else min(out, reach)
+    return out
+
+
 def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None = None,
                   k_max: float | None = None) -> RobustMargin:
     """``[k_proven, k_unstable]`` of the deployed loop (cached per spec, design and delays)."""
@@ -1106,19 +1235,19 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
     assert r is not None and design.kalman is not None
     delays = sorted(r.A_star) if delays is None else sorted(delays)
     box = _parameter_box(spec)
-    smax = float(np.max(box.sigma)) if np.any(box.sigma > 0) else 0.0
-    k_max = (MAX_FACTOR_SHRINK / smax if smax > 0 else 0.0) if k_max is None else k_max
+    if k_max is None:
+        k_max = _largest_k(spec, box)
     key = _cache_key(spec, design, delays, k_max)
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
     moving = [lab for lab, s in zip(box.labels, box.sigma) if s > 0]
-    fixed = [lab for lab, s in zip(box.labels, box.sigma) if s == 0]
+    fixed = fixed_at_nominal(spec)
     old = ctx.prec
     ctx.prec = ARB_PREC
     try:
         loop = build_loop(spec, design, delays)
-        M = deployed_loops(loop, np.ones(len(box.sigma)))
+        M = deployed_loops(loop, box.base)
         vacuous = vacuous_reason(spec)
         nominal_stable = _worst_growth(M, _sequences(loop.delays, 2))[0] < 1.0
         t_search = time.perf_counter()
@@ -1193,7 +1322,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         ctx.prec = old
     fac = None
     if found is not None:
-        fac = {lab: float(v) for lab, v in zip(box.labels, 1.0 + box.sigma * found["u"])}
+        fac = {lab: float(v) for lab, v in zip(box.labels, box.base + box.sigma * found["u"])}
     out = RobustMargin(
         k_proven=float(k_proven), k_unstable=None if found is None else float(found["k"]),
         unstable_factors=fac, unstable_sequence=None if found is None else found["sequence"],

@@ -805,6 +805,30 @@ def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
     return [float(x) for x in np.linalg.pinv(J.T)[:, 0]]
 
 
+def position_move_limit(actuators: list[Actuator], geometric: bool = True) -> tuple[float, str]:
+    """The largest move ``delta`` [m] of every coordinate of every actuator's position that provably keeps
+    the geometry sound, and which condition sets it (see :func:`_check_position_spread`)."""
+    return min(_position_limits(actuators, geometric))
+
+
+def _position_limits(actuators: list[Actuator], geometric: bool) -> list[tuple[float, str]]:
+    """Each condition's largest move [m]: ``distance``, then (rigid, geometric model) ``collinear``, ``share``."""
+    pos = np.array([a.position for a in actuators], dtype=float)
+    gaps = [float(np.hypot(*(pos[i] - pos[j]))) for i in range(len(pos)) for j in range(i)]
+    limits = [(min(gaps) / 3.0 if gaps else math.inf, "distance")]
+    if geometric and len(pos) >= 3:
+        rms = float(np.sqrt(np.mean(pos * pos)))
+        c = 1.0 / rms if rms > 0 else 1.0
+        J = np.column_stack([np.ones(len(pos)), c * pos[:, 1], -c * pos[:, 0]])
+        s = float(np.linalg.svd(J, compute_uv=False)[-1])
+        per = c * math.sqrt(2 * len(pos))  # ||E||_F per metre of move
+        limits.append((s / per, "collinear"))
+        share = float(np.min(np.linalg.pinv(J.T)[:, 0]))
+        # share > sqrt(2) e / (s (s - e))  <=>  e < share s^2 / (sqrt(2) + share s)
+        limits.append((max(share, 0.0) * s * s / (math.sqrt(2.0) + max(share, 0.0) * s) / per, "share"))
+    return limits
+
+
 def _check_position_spread(actuators: list[Actuator], sigma: float, geometric: bool) -> None:
     """Refuse a position spread whose 3-sigma moves could make two actuators coincide or the rigid
     platform's geometry degenerate (``uncertainty.position``).
@@ -820,31 +844,20 @@ def _check_position_spread(actuators: list[Actuator], sigma: float, geometric: b
     if sigma <= 0:
         return
     delta = UNCERTAINTY_CLIP_SIGMAS * sigma
-    pos = np.array([a.position for a in actuators], dtype=float)
-    gaps = [float(np.hypot(*(pos[i] - pos[j]))) for i in range(len(pos)) for j in range(i)]
-    smallest = min(gaps)
-    if not delta < smallest / 3.0:
-        raise _FieldError("uncertainty.position",
-                          f"3 sigma = {delta:.3g} m must be below a third of the smallest distance between two "
-                          f"actuators ({smallest:.3g} m / 3): the drawn positions could coincide")
-    if not geometric:
+    broken = [(limit, why) for limit, why in _position_limits(actuators, geometric) if not delta < limit]
+    if not broken:
         return
-    rms = float(np.sqrt(np.mean(pos * pos)))
-    c = 1.0 / rms if rms > 0 else 1.0
-    J = np.column_stack([np.ones(len(pos)), c * pos[:, 1], -c * pos[:, 0]])
-    s = float(np.linalg.svd(J, compute_uv=False)[-1])
-    e = c * delta * math.sqrt(2 * len(pos))
-    if not e < s:
-        raise _FieldError("uncertainty.position",
-                          f"3-sigma moves ({delta:.3g} m per coordinate) could make the positions collinear "
-                          f"(smallest singular value of the scaled sensor map {s:.3g} <= {e:.3g})")
-    share = np.linalg.pinv(J.T)[:, 0]
-    bound = math.sqrt(2.0) * e / (s * (s - e))
-    if not float(np.min(share)) > bound:
-        raise _FieldError("uncertainty.position",
-                          f"3-sigma moves ({delta:.3g} m per coordinate) could move the centre of mass out of the "
-                          f"actuators' support polygon (smallest weight share {np.min(share):.3g}, its change is "
-                          f"bounded only by {bound:.3g})")
+    limit, why = broken[0]
+    reason = {"distance": "must be below a third of the smallest distance between two actuators: the drawn "
+                          "positions could coincide",
+              "collinear": "could make the positions collinear (Weyl's bound on the scaled sensor map's "
+                           "smallest singular value)",
+              "share": "could move the centre of mass out of the actuators' support polygon (Wedin's bound on "
+                       "the change of the weight shares)"}[why]
+    raise _FieldError("uncertainty.position",
+                      f"3 sigma = {delta:.3g} m per coordinate {reason}; the largest provably sound move is "
+                      f"{min(_position_limits(actuators, geometric))[0]:.3g} m "
+                      f"(sigma < {min(_position_limits(actuators, geometric))[0] / UNCERTAINTY_CLIP_SIGMAS:.3g} m)")
 
 
 def _collinear(actuators: list[Actuator]) -> bool:
