@@ -82,7 +82,11 @@ def test_counterexample_just_above_k_unstable_grows_in_simulation(rig):
     spec, design = rig
     res = robust_proof_check(spec, design)
     n = res.numbers
-    assert n["vacuous"] is None and len(n["moving_parameters"]) == 16 and n["fixed_at_nominal"] == []
+    names = [a.name for a in spec.actuators]
+    # the rig gives K3, the positions and T0 no spread: they stay at nominal, and are listed
+    assert n["vacuous"] is None and len(n["moving_parameters"]) == 16
+    assert n["fixed_at_nominal"] == ([f"K3[{a}]" for a in names] + [f"x[{a}]" for a in names]
+                                     + [f"y[{a}]" for a in names] + ["T0"])
     assert 0.0 < n["k_proven"] < n["k_unstable"]
     assert n["bracket_ratio"] == pytest.approx(n["k_unstable"] / n["k_proven"])
     assert n["sub_boxes"] >= 1
