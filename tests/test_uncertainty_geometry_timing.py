@@ -297,3 +297,27 @@ def test_robust_sampled_moves_the_new_parameters_and_lists_the_rest(design):
     assert nums["one_at_a_time_points"] == 2 * (2 * len(names) + 1)
     assert "T0" not in nums["fixed_at_nominal"] and f"x[{names[0]}]" not in nums["fixed_at_nominal"]
     assert "mass" in nums["fixed_at_nominal"]
+
+
+def test_robust_sampled_reports_a_slow_clock_that_destabilises_the_loop(design):
+    """T0 at +3 sigma of a 20 % spread (the clock 1.6 times slow; the proof's search on 1 % finds the
+    output-feedback loop unstable from 1.585): the state-feedback loop rebuilt at that period has a spectral
+    radius above 1 (numpy's eigenvalues of A* - B* F on the rebuild), the check fails there and says so."""
+    from maglevctl.api.headlines import _robust_headline
+    from maglevctl.certify.deployed import robust_check
+    from maglevctl.certify.rebuild import simulate_lifted
+    from maglevctl.plant.uncertainty import one_at_a_time_points, perturbed_spec
+
+    spec = _only(T0=0.2)
+    slow = next(p for p in one_at_a_time_points(spec) if p.name.startswith("T0+"))
+    assert slow.T0 == pytest.approx(1.6, rel=0, abs=1e-15)
+    r = design.remote
+    fam = simulate_lifted(perturbed_spec(spec, slow), design.local, r.delays)
+    F = np.asarray(r.F)
+    n_xi = F.shape[1]
+    A, B = fam.pairs(None)
+    assert max(float(np.max(np.abs(np.linalg.eigvals(A[d][:n_xi, :n_xi] - B[d][:n_xi] @ F)))) for d in r.delays) > 1.0
+    check = robust_check(spec, design, samples=0, seed=1)
+    fails = {f["scenario"]: f for f in check.numbers["failures"]}
+    assert not check.passed and fails[slow.name]["T0_factor"] == slow.T0
+    assert "T0=1.6000" in _robust_headline(check.numbers)

@@ -16,8 +16,13 @@ SHOWN_ROBUST_FAILURES = 3
 
 
 def _factors(f: dict[str, Any]) -> str:
-    return ", ".join(f"{p}=[{', '.join(f'{x:.4f}' for x in v)}]" for p, v in f["factors"].items()) + \
+    out = ", ".join(f"{p}=[{', '.join(f'{x:.4f}' for x in v)}]" for p, v in f["factors"].items()) + \
         f", mass={f['mass']:.4f}"
+    if "position_offsets_m" in f:
+        out += ", position offsets [m]=[" + ", ".join(f"({x:.2e}, {y:.2e})" for x, y in f["position_offsets_m"]) + "]"
+    if "T0_factor" in f:
+        out += f", T0={f['T0_factor']:.4f}"
+    return out
 
 
 def _robust_headline(n: dict[str, Any]) -> str:

@@ -1193,6 +1193,10 @@ def vacuous_reason(spec: PlantSpec) -> str | None:
     if not np.any(box.sigma > 0):
         return "every spread of the spec's uncertainty is 0: the box is the nominal plant alone"
     if spec.platform.linear_model is not None:
+        if period_index(spec) is not None:
+            return ("the spec gives an explicit platform.linear_model, whose A, B, C do not move with the "
+                    "parameters; its T0 spread moves the sampled plant (robust_sampled checks it), which this "
+                    "proof does not cover: nothing is proven over the box")
         return ("the spec gives an explicit platform.linear_model, whose A, B, C do not move with the "
                 "parameters: the box is the nominal plant alone")
     return None

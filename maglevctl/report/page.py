@@ -109,8 +109,10 @@ def plant_section(art: ArtefactDir) -> dict[str, Any] | None:
         blocks.append(table("Actuators (plant spec embedded in design.h5)", head, body))
         unc = spec.get("uncertainty")
         if unc is not None and unc.value:
-            blocks.append(table("Parameter spreads (relative, for robustness and Monte Carlo)",
-                                [k for k in unc.value], [[value(c) for _, c in unc.items()]]))
+            blocks.append(table("Parameter spreads (relative, for robustness and Monte Carlo; position absolute "
+                                "[m], not drawn by the Monte Carlo, nor T0)",
+                                [f"{k} [m]" if k == "position" else k for k in unc.value],
+                                [[value(c) for _, c in unc.items()]]))
     if check is not None:
         rows = []
         for key, label in (("model", "platform model"), ("n_states", "states"), ("n_actuators", "actuators")):
