@@ -10,8 +10,12 @@ true lifted state and the runtime controller's memory) moves by
 
 **The box.**  ``p_i = p_i^nom (1 + sigma_i u_i)`` with ``sigma_i`` the spec's
 relative standard deviation of parameter ``i`` and ``|u_i| <= k`` for every
-``i`` at once (``k`` in standard deviations).  Parameters with no spread stay
-at nominal and are listed.
+``i`` at once (``k`` in standard deviations); an actuator's position
+coordinate moves additively, ``p_i^nom + sigma u_i`` (``uncertainty.position``
+[m]: the sensor rows ``J_i`` of ``A`` and ``C``), and the fast period is a
+factor (``uncertainty.T0``: the plant is sampled at ``T0 (1 + sigma u)``, the
+ZOH's exponent a ball, the controllers' coefficients fixed).  Parameters with
+no spread stay at nominal and are listed (``fixed_at_nominal``).
 
 **k_proven.**  One common quadratic Lyapunov function ``V(z) = |W z|^2`` (``W``
 computed in floating point from the nominal loop, any way: it is only a
@@ -1353,8 +1357,9 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
         passed=not problems,
         method=("PROVEN, output feedback, over the set: the deployed loop (plant, local controllers, lifted remote "
                 "gain on the runtime Kalman predictor with its known-delay update, arbitrary delay switching "
-                "within the design's delays) on the box p_i = p_i_nom (1 + sigma_i u_i), |u_i| <= k for every "
-                "parameter with a spread at once; one common quadratic Lyapunov function (float candidate) whose "
+                "within the design's delays) on the box p_i = p_i_nom (1 + sigma_i u_i) (a position coordinate "
+                "p_i_nom + sigma u_i [m]; T0 a factor on the period the plant is sampled at), |u_i| <= k for every "
+                "parameter with a spread at once, the others at nominal (fixed_at_nominal); one common quadratic Lyapunov function (float candidate) whose "
                 "decrease is proved on an adaptive subdivision of the box in outward-rounded ball arithmetic "
                 "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
                 "Gershgorin on a congruence; the direct enclosure, and a mean-value one from ball slopes when "
