@@ -149,6 +149,10 @@ def test_a_period_factor_samples_the_plant_at_the_moved_period():
 
 def test_the_schema_refuses_position_spreads_that_can_degenerate_the_geometry():
     from maglevctl.domain.errors import SpecError
+    from maglevctl.domain.spec.model import PlantSpec
+
+    props = PlantSpec.model_json_schema()["$defs"]["Uncertainty"]["properties"]
+    assert "[m]" in props["position"]["description"] and props["T0"]["default"] == 0.0
 
     _spec(position=5e-3)  # 3 sigma = 15 mm on a 117 mm triangle: fine
     for sigma, what in ((0.01, "support polygon"), (0.02, "collinear"), (0.05, "smallest distance")):

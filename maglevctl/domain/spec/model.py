@@ -631,8 +631,9 @@ Spread = Annotated[float, Field(ge=0)]
 
 
 class Uncertainty(_Frozen):
-    """Relative parameter spreads for Monte Carlo (one standard deviation, fraction, below 1/3:
-    draws are clipped at 3 standard deviations and must not change a parameter's sign)."""
+    """Parameter spreads for the robust checks and the Monte Carlo (one standard deviation; relative, a
+    fraction below 1/3: draws are clipped at 3 standard deviations and must not change a parameter's sign;
+    ``position`` absolute [m], validated against the actuators' geometry in :class:`PlantSpec`)."""
 
     R: Spread = 0.0
     L: Spread = 0.0
