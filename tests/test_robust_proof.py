@@ -82,7 +82,11 @@ def test_counterexample_just_above_k_unstable_grows_in_simulation(rig):
     spec, design = rig
     res = robust_proof_check(spec, design)
     n = res.numbers
-    assert n["vacuous"] is None and len(n["moving_parameters"]) == 16 and n["fixed_at_nominal"] == []
+    names = [a.name for a in spec.actuators]
+    # the rig gives K3, the positions and T0 no spread: they stay at nominal, and are listed
+    assert n["vacuous"] is None and len(n["moving_parameters"]) == 16
+    assert n["fixed_at_nominal"] == ([f"K3[{a}]" for a in names] + [f"x[{a}]" for a in names]
+                                     + [f"y[{a}]" for a in names] + ["T0"])
     assert 0.0 < n["k_proven"] < n["k_unstable"]
     assert n["bracket_ratio"] == pytest.approx(n["k_unstable"] / n["k_proven"])
     assert n["sub_boxes"] >= 1
@@ -263,7 +267,7 @@ def _assert_mean_value_encloses(spec, design) -> None:
     from maglevctl.certify import robust_proof as rp
 
     loop = rp.build_loop(spec, design, design.remote.delays)
-    M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    M = rp.deployed_loops(loop, loop.box.base)
     W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
     cert = rp._certificate(loop, W, how)
     lo, hi = _box(loop, -0.01, 0.03)
@@ -276,7 +280,7 @@ def _assert_mean_value_encloses(spec, design) -> None:
     rng = np.random.default_rng(23)
     points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
     for u in points:
-        Mp = rp.deployed_loops(loop, 1.0 + loop.box.sigma * u)
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
         for d in loop.delays:
             WZ = W @ cert.Z[d]
             K = W @ Mp[d] @ cert.Z[d]

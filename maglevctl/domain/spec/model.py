@@ -631,8 +631,9 @@ Spread = Annotated[float, Field(ge=0)]
 
 
 class Uncertainty(_Frozen):
-    """Relative parameter spreads for Monte Carlo (one standard deviation, fraction, below 1/3:
-    draws are clipped at 3 standard deviations and must not change a parameter's sign)."""
+    """Parameter spreads for the robust checks and the Monte Carlo (one standard deviation; relative, a
+    fraction below 1/3: draws are clipped at 3 standard deviations and must not change a parameter's sign;
+    ``position`` absolute [m], validated against the actuators' geometry in :class:`PlantSpec`)."""
 
     R: Spread = 0.0
     L: Spread = 0.0
@@ -642,10 +643,17 @@ class Uncertainty(_Frozen):
     mass: Spread = 0.0
     K3: Spread = Field(0.0, description="Relative spread of each sensor gain K3 (the gap sensor's "
                        "calibration); drawn after the mass, only when above 0.")
+    position: float = Field(0.0, ge=0, description="Absolute standard deviation [m] of each coordinate of each "
+                            "actuator's position (x_i + sigma xi, y_i + sigma xi, independent draws); drawn after "
+                            "K3, only when above 0.  3 sigma must stay below a third of the smallest distance "
+                            "between two actuators and keep the rigid platform's geometry non-degenerate.")
+    T0: Spread = Field(0.0, description="Relative spread of the fast sampling period (the embedded clock's error: the "
+                       "controllers run at T0 (1 + sigma xi) in real time with their coefficients fixed, the plant "
+                       "is sampled at that period, the delays scale with it); drawn last, only when above 0.")
 
     @model_validator(mode="after")
     def _keeps_sign(self) -> Uncertainty:
-        for name in ("R", "L", "K1", "K2", "Q", "mass", "K3"):
+        for name in ("R", "L", "K1", "K2", "Q", "mass", "K3", "T0"):
             value = getattr(self, name)
             if not value < MAX_SPREAD:
                 raise _FieldError(name, f"must be < 1/{UNCERTAINTY_CLIP_SIGMAS:g} (got {value:g}): draws reach "
@@ -730,8 +738,13 @@ class PlantSpec(_Frozen):
                     f"actuators[{i}].position",
                     f"the centre of mass lies outside the actuators' support polygon ({self.actuators[i].name} "
                     f"would carry {share[i]:.3g} of the weight; the nonlinear force law needs every share > 0)")
+            _check_position_spread(self.actuators, self.uncertainty.position,
+                                   self.platform.linear_model is None)
         elif len(self.actuators) != 1:
             raise _FieldError("actuators", f"a single maglev has exactly 1 actuator (got {len(self.actuators)})")
+        elif self.uncertainty.position > 0:
+            raise _FieldError("uncertainty.position", "a single maglev has no geometry to move (its model does not "
+                                                      "depend on the actuator's position): leave it 0")
         for key in ("controllers", "integral_controllers"):
             given = getattr(self.local_design, key)
             if given is None:
@@ -791,6 +804,61 @@ def _weight_shares(actuators: list[Actuator]) -> list[float] | None:
     if not np.all(np.isfinite(J)) or _collinear(actuators):
         return None
     return [float(x) for x in np.linalg.pinv(J.T)[:, 0]]
+
+
+def position_move_limit(actuators: list[Actuator], geometric: bool = True) -> tuple[float, str]:
+    """The largest move ``delta`` [m] of every coordinate of every actuator's position that provably keeps
+    the geometry sound, and which condition sets it (see :func:`_check_position_spread`)."""
+    return min(_position_limits(actuators, geometric))
+
+
+def _position_limits(actuators: list[Actuator], geometric: bool) -> list[tuple[float, str]]:
+    """Each condition's largest move [m]: ``distance``, then (rigid, geometric model) ``collinear``, ``share``."""
+    pos = np.array([a.position for a in actuators], dtype=float)
+    gaps = [float(np.hypot(*(pos[i] - pos[j]))) for i in range(len(pos)) for j in range(i)]
+    limits = [(min(gaps) / 3.0 if gaps else math.inf, "distance")]
+    if geometric and len(pos) >= 3:
+        rms = float(np.sqrt(np.mean(pos * pos)))
+        c = 1.0 / rms if rms > 0 else 1.0
+        J = np.column_stack([np.ones(len(pos)), c * pos[:, 1], -c * pos[:, 0]])
+        s = float(np.linalg.svd(J, compute_uv=False)[-1])
+        per = c * math.sqrt(2 * len(pos))  # ||E||_F per metre of move
+        limits.append((s / per, "collinear"))
+        share = float(np.min(np.linalg.pinv(J.T)[:, 0]))
+        # share > sqrt(2) e / (s (s - e))  <=>  e < share s^2 / (sqrt(2) + share s)
+        limits.append((max(share, 0.0) * s * s / (math.sqrt(2.0) + max(share, 0.0) * s) / per, "share"))
+    return limits
+
+
+def _check_position_spread(actuators: list[Actuator], sigma: float, geometric: bool) -> None:
+    """Refuse a position spread whose 3-sigma moves could make two actuators coincide or the rigid
+    platform's geometry degenerate (``uncertainty.position``).
+
+    Every coordinate moves by at most ``delta = 3 sigma``.  The sensor map with its position columns scaled
+    by ``c`` (``J D``, rows ``[1, c y_i, -c x_i]``, ``c`` the inverse RMS coordinate: better conditioned, same
+    collinearity and the same weight shares ``pinv(J')[:, 0]``) moves by ``E`` with
+    ``||E||_2 <= ||E||_F <= c delta sqrt(2 n)``.  Required: ``delta`` below a third of the smallest distance
+    between two actuators; ``||E||`` below the smallest singular value ``s`` of ``J D`` (Weyl: the moved
+    positions stay non-collinear); and every weight share above Wedin's bound
+    ``sqrt(2) ||E|| / (s (s - ||E||))`` on its change (every maglev keeps carrying weight).
+    """
+    if sigma <= 0:
+        return
+    delta = UNCERTAINTY_CLIP_SIGMAS * sigma
+    broken = [(limit, why) for limit, why in _position_limits(actuators, geometric) if not delta < limit]
+    if not broken:
+        return
+    limit, why = broken[0]
+    reason = {"distance": "must be below a third of the smallest distance between two actuators: the drawn "
+                          "positions could coincide",
+              "collinear": "could make the positions collinear (Weyl's bound on the scaled sensor map's "
+                           "smallest singular value)",
+              "share": "could move the centre of mass out of the actuators' support polygon (Wedin's bound on "
+                       "the change of the weight shares)"}[why]
+    raise _FieldError("uncertainty.position",
+                      f"3 sigma = {delta:.3g} m per coordinate {reason}; the largest provably sound move is "
+                      f"{min(_position_limits(actuators, geometric))[0]:.3g} m "
+                      f"(sigma < {min(_position_limits(actuators, geometric))[0] / UNCERTAINTY_CLIP_SIGMAS:.3g} m)")
 
 
 def _collinear(actuators: list[Actuator]) -> bool:
