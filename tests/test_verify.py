@@ -178,7 +178,7 @@ def test_a_gate_alone_gives_the_full_verdict_without_the_informational_checks(pa
     gate = verify_design(design, sha, loaded, DEFAULT_REQUIRED, informational=False)
     assert full.passed and gate.passed and full.failed == gate.failed == []
     names = {c["name"] for c in full.certificate["checks"]}
-    skipped = {"jsr", "robust", "offset_sampled", "attenuation_output"}
+    skipped = {"jsr", "robust", "offset_sampled", "attenuation_output", "amplitude_output"}
     assert {c["name"] for c in gate.certificate["checks"]} == names - skipped
     same = {c["name"]: c for c in full.certificate["checks"]}
     for c in gate.certificate["checks"]:

@@ -87,6 +87,15 @@ def check_headline(c: dict[str, Any]) -> str:
                 f"H-infinity load-to-gap gain of the deployed loop {nominal}, worst sampled "
                 + (f"{fmt(worst * 1e3, 4, 'g')} mm" if worst is not None else "-")
                 + f" over {n['plants']} plants (gamma {fmt(n['gamma'] * 1e3, 4, 'g')} mm)")
+        if name == "amplitude_output":
+            proven = [max(v) for v in n["v_bound_proven"].values() if v is not None]
+            proven_r = [max(v) for v in n["r_bound_proven"].values() if v is not None]
+            nominal = (f"proven |r| <= {fmt(max(proven_r), 3, 'g')} V, |v| <= {fmt(max(proven), 3, 'g')} V at "
+                       "nominal per held delay" if proven and len(proven) == len(n["v_bound_proven"])
+                       else "not proven at nominal")
+            return "; ".join(n["problems"][:2]) or (
+                f"deployed loop {nominal}; worst sampled {fmt(n['worst_sampled_ratio'], 3, 'g')} x the limits over "
+                f"{n['plants']} plants (r_max {fmt(max(n['r_max']), 3, 'g')} V, v_max {fmt(min(n['v_max']), 3, 'g')} V)")
         if name == "amplitude":
             return "; ".join(n["problems"][:3]) or (
                 "r_max " + ", ".join(fmt(x, 3, "g") for x in n["r_max"]) + " V, v_max "

@@ -49,6 +49,7 @@ from maglevctl.certify.policies import policy_checks, required_for
 from maglevctl.certify.rebuild import simulate_lifted
 from maglevctl.certify.fallback import fallback_check
 from maglevctl.certify.offset import offset_sampled_check
+from maglevctl.certify.output_amplitude import amplitude_output_check
 from maglevctl.certify.output_attenuation import attenuation_output_check
 from maglevctl.certify.robust_proof import robust_proof_check, vacuous_reason
 from maglevctl.io.certificate import build_certificate
@@ -218,6 +219,8 @@ def verify_design(
         checks["offset_sampled"] = offset_sampled_check(spec, design, sorted(fam.A_star))
     if wanted("attenuation_output"):
         checks["attenuation_output"] = attenuation_output_check(spec, design, sorted(fam.A_star))
+    if wanted("amplitude_output"):
+        checks["amplitude_output"] = amplitude_output_check(spec, design, sorted(fam.A_star))
     checks["attenuation"] = deployed.attenuation_check(spec, design, fam)
     checks["amplitude"] = deployed.amplitude_check(spec, design, fam)
 

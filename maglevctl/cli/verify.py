@@ -23,7 +23,7 @@ def verify(
         help="Comma-separated gating checks [default: model_match,spectral_radius,lyapunov_exact,mean_square,"
              "robust_sampled,attenuation,amplitude,observer,fallback]. Names: spectral_radius, lyapunov_float, "
              "lyapunov_exact, mean_square, jsr, observer, out_of_grid, model_match, robust (proven bracket), "
-             "robust_sampled, attenuation, amplitude, offset_sampled, attenuation_output, late_packet, mean_square_exact, "
+             "robust_sampled, attenuation, amplitude, offset_sampled, attenuation_output, amplitude_output, late_packet, mean_square_exact, "
              "lyapunov_delay_dependent, fallback.",
     ),
     junit: Path | None = typer.Option(

@@ -104,6 +104,9 @@ CHECK_NAMES: tuple[str, ...] = (
     # the deployed loop's H-infinity attenuation: proven at nominal per held delay, sampled over the box
     # (certify/output_attenuation.py)
     "attenuation_output",
+    # the deployed loop's reference and coil-voltage bounds: proven at nominal per held delay, sampled
+    # over the box (certify/output_amplitude.py)
+    "amplitude_output",
     # delay policies, objectives and certificates (certify/policies.py)
     "late_packet",
     "mean_square_exact",
