@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import json
 import sys
+import traceback
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn, TypeVar
 
@@ -26,6 +28,8 @@ import typer
 from typer.core import TyperGroup
 
 from maglevctl.domain.documents import stamped
+from maglevctl.domain.errors import MaglevError
+from maglevctl.domain.text import shown
 
 T = TypeVar("T")
 
@@ -39,8 +43,6 @@ EXIT_INTERRUPTED = 130
 
 def report_error(message: str, code: int, field: str | None = None) -> None:
     """Print one error: the ``Error:`` line, or under ``--json`` the error object (both on stderr)."""
-    from maglevctl.domain.text import shown
-
     # whitespace collapsed to one line, non-printables escaped (a name may hold a newline or an escape)
     text = " ".join(shown(part) for part in str(message).split())
     if STATE["json"]:
@@ -77,10 +79,6 @@ def run(body: Callable[[], T]) -> T:
     an operating-system error (a file that cannot be read or written) and any
     unexpected error exit 2.  With ``--debug`` the traceback is shown as well.
     """
-    import warnings
-
-    from maglevctl.domain.errors import MaglevError
-
     try:
         with warnings.catch_warnings():
             if not STATE["debug"]:
@@ -113,8 +111,6 @@ def run(body: Callable[[], T]) -> T:
 
 def _traceback_if_debug() -> None:
     if STATE["debug"]:
-        import traceback
-
         traceback.print_exc()
 
 

@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from maglevctl.cli._common import echo_json, run
+from maglevctl.domain.errors import InputFileError
 
 ANALYSES = ("local-only", "period")
 
@@ -38,8 +39,7 @@ def analyze(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
-        from maglevctl.domain.errors import InputFileError
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         if what not in ANALYSES:
             raise InputFileError(f"unknown analysis '{what}'; choose one of {', '.join(ANALYSES)}")

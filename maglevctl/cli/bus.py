@@ -7,7 +7,9 @@ from typing import Any
 
 import typer
 
+from maglevctl import api
 from maglevctl.cli._common import echo_json, run
+from maglevctl.domain.text import shown_all
 
 def bus(
     plant: Path = typer.Argument(..., help="Plant spec (YAML) with a network.profibus section."),
@@ -23,8 +25,6 @@ def bus(
     """
 
     def body() -> None:
-        from maglevctl import api
-
         summary = api.bus(plant)
         if json_out:
             echo_json(summary)
@@ -40,8 +40,6 @@ def _rate(baud: int) -> str:
 
 def print_bus(s: dict[str, Any]) -> None:
     """The text form of :func:`maglevctl.api.bus`."""
-    from maglevctl.domain.text import shown_all
-
     s = shown_all(s)  # names and paths from the input, non-printables escaped
     def ms(x: float) -> str:
         return f"{x * 1e3:.3f} ms"

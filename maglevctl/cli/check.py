@@ -8,6 +8,8 @@ from typing import Any
 import typer
 
 from maglevctl.cli._common import echo_json, run
+from maglevctl.domain.format import format_poles
+from maglevctl.domain.text import shown_all
 
 
 def check(
@@ -17,7 +19,7 @@ def check(
     """Validate a plant spec; print open-loop poles, controllability and observability."""
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         summary = commands.check(plant)
         if json_out:
@@ -34,9 +36,6 @@ def _c(values: list[Any]) -> list[complex]:
 
 def print_check(s: dict[str, Any]) -> None:
     """The human-readable check summary (the same for ``check`` and ``pipeline``)."""
-    from maglevctl.domain.format import format_poles
-    from maglevctl.domain.text import shown_all
-
     s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"plant {s['name']}: {s['n_actuators']} actuator(s), {s['n_states']} states, model {s['model']}")
     typer.echo(f"sampling: T0 = {s['T0'] * 1e3:g} ms, N = {s['N']}, T = {s['N'] * s['T0'] * 1e3:g} ms")
@@ -54,8 +53,6 @@ def print_check(s: dict[str, Any]) -> None:
 
 def _hidden(modes: list[complex], word: str) -> str:
     """'no, but <word>' when every hidden mode is stable (continuous time), else 'NO' with the modes."""
-    from maglevctl.domain.format import format_poles
-
     stable = all(m.real < 0 for m in modes)
     head = f"no, but {word} (the hidden modes are stable)" if stable else f"NO, not {word}"
     return f"{head}: modes {format_poles(modes)}"

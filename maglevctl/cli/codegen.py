@@ -46,7 +46,7 @@ def codegen(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         summary = commands.codegen(design, target, output, certificate, force=force, uncertified=uncertified)
         if json_out:

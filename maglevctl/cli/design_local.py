@@ -8,6 +8,8 @@ from typing import Any
 import typer
 
 from maglevctl.cli._common import FORCE_HELP, echo_json, note, run
+from maglevctl.domain.format import fmt_mm, format_poles
+from maglevctl.domain.text import shown_all
 
 
 def design_local(
@@ -25,7 +27,7 @@ def design_local(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         summary = commands.design_local(plant, output, plots, force=force, note=note)
         if json_out:
@@ -37,9 +39,6 @@ def design_local(
 
 
 def print_local_summary(s: dict[str, Any]) -> None:
-    from maglevctl.domain.format import format_poles
-    from maglevctl.domain.text import shown_all
-
     s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"local H-infinity design for {s['plant']} at T0 = {s['T0'] * 1e3:g} ms")
     for r in s["actuators"]:
@@ -58,8 +57,6 @@ def print_local_summary(s: dict[str, Any]) -> None:
     typer.echo(f"local-only platform loop: spectral radius {lo['spectral_radius']:.4f} at T0, "
                f"decay rate {lo['decay_rate']:.3g} 1/s: {verdict}")
     if lo["load_offset_gap_m"] is not None:
-        from maglevctl.domain.format import fmt_mm
-
         gaps = ", ".join(fmt_mm(g, 4, "f") for g in lo["load_offset_gap_m"])
         typer.echo(f"  static offset under the spec's load, per actuator gap: {gaps}")
     typer.echo(f"wrote {s['output']}")

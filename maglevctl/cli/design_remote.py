@@ -9,6 +9,8 @@ import typer
 
 from maglevctl.cli._common import FORCE_HELP, echo_json, note, run
 from maglevctl.cli.compare import print_comparison
+from maglevctl.domain.format import fmt, fmt_mm
+from maglevctl.domain.text import shown_all
 
 
 def design_remote(
@@ -65,7 +67,7 @@ def design_remote(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         if compare:
             doc = commands.compare(plant, design, integral=integral, solver=solver, policy=policy,
@@ -104,9 +106,6 @@ def _times(ratio: float) -> str:
 
 def print_remote_summary(s: dict[str, Any]) -> None:
     """The human-readable design-remote summary (the same for ``design-remote`` and ``pipeline``)."""
-    from maglevctl.domain.format import fmt, fmt_mm
-    from maglevctl.domain.text import shown_all
-
     s = shown_all(s)  # names and paths from the input, non-printables escaped
     typer.echo(f"remote design for {s['plant']}: N = {s['N']}, T = {s['T'] * 1e3:g} ms, delays {s['delays']}, "
                f"{'with' if s['integral'] else 'without'} integral action, F is {s['F_shape'][0]} x {s['F_shape'][1]}")

@@ -15,7 +15,7 @@ import sys
 
 def _run() -> int:
     try:
-        from maglevctl.cli.main import app
+        from maglevctl.cli.main import app  # lazy: inside the try, so Ctrl-C while importing exits 130
 
         app()
     except SystemExit as exc:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from maglevctl.cli._common import FORCE_HELP, echo_json, run
+from maglevctl.domain.text import shown
 
 if TYPE_CHECKING:
     from maglevctl.io.logs import QLogData
@@ -58,7 +59,7 @@ def identify(
     """Fit the motional-EMF constant Q of one actuator from an open-circuit log."""
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         done = commands.identify(log, plant, actuator, position_units=position_units, offset=offset, window=window,
                                  plot=plot, write=write, force=force)
@@ -66,8 +67,6 @@ def identify(
         if json_out:
             echo_json(done.summary)
         else:
-            from maglevctl.domain.text import shown
-
             # Names and paths come from the input: non-printables escaped.
             for line in _text(fit, data, shown(actuator)):
                 typer.echo(shown(line))

@@ -6,6 +6,7 @@ bodies, never here, so ``maglevctl --help`` starts fast.
 
 from __future__ import annotations
 
+import importlib
 import os
 
 # BLAS threads are the library's business (maglevctl.domain.threads), not an
@@ -62,8 +63,6 @@ def main(
 def _register() -> None:
     # Each command lives in its own module; importing them is cheap because
     # they import numerics lazily inside the command body.
-    import importlib
-
     for module_name, command_name in _COMMANDS:
         module = importlib.import_module(f"maglevctl.cli.{module_name}")
         app.command(command_name)(getattr(module, module_name))

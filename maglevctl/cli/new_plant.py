@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from maglevctl.cli._common import echo_json, run
+from maglevctl.domain.text import shown
 
 #: Defaults shown in --help; the numbers live in maglevctl.plant.generator
 #: (imported lazily so --help stays fast) and a test checks they agree.
@@ -50,12 +51,11 @@ def new_plant(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         summary = commands.new_plant(output, actuators, shape=shape, radius=radius, mass=mass,
                                      armature_fraction=armature_fraction, rate_ratio=rate_ratio, delays=delays,
                                      probabilities=probabilities, jitter=jitter, seed=seed, name=name, force=force)
-        from maglevctl.domain.text import shown
 
         if json_out:
             echo_json(summary)

@@ -13,6 +13,13 @@ from typing import Any
 import typer
 
 from maglevctl.cli._common import FORCE_HELP, echo_json, note, run
+from maglevctl.cli.check import print_check
+from maglevctl.cli.codegen import print_codegen
+from maglevctl.cli.design_local import print_local_summary
+from maglevctl.cli.design_remote import print_remote_summary
+from maglevctl.cli.simulate import print_summary
+from maglevctl.cli.verify import print_verify
+from maglevctl.domain.format import fmt, fmt_mm
 
 
 def pipeline(
@@ -45,13 +52,6 @@ def pipeline(
 
 def _printers() -> dict[str, Any]:
     """The printer of each kind of :func:`maglevctl.api.pipeline.pipeline`'s ``on_stage`` (the command's own)."""
-    from maglevctl.cli.check import print_check
-    from maglevctl.cli.codegen import print_codegen
-    from maglevctl.cli.design_local import print_local_summary
-    from maglevctl.cli.design_remote import print_remote_summary
-    from maglevctl.cli.simulate import print_summary
-    from maglevctl.cli.verify import print_verify
-
     return {"say": typer.echo, "check": print_check, "design_local": print_local_summary,
             "design_remote": print_remote_summary, "verify": print_verify, "codegen": print_codegen,
             "simulate": print_summary}
@@ -63,7 +63,7 @@ def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool 
 
     ``quiet`` suppresses the per-stage printouts (``--json``: stdout carries only the summary).
     """
-    from maglevctl.api.pipeline import pipeline as run_pipeline
+    from maglevctl.api.pipeline import pipeline as run_pipeline  # lazy: the whole library, ~2.6 s
 
     printers = _printers()
 
@@ -75,8 +75,6 @@ def pipeline_command(plant: Path, out: Path, integral: bool = True, force: bool 
 
 def print_pipeline_summary(s: dict[str, Any]) -> None:
     """The closing table of ``pipeline``."""
-    from maglevctl.domain.format import fmt, fmt_mm
-
     typer.echo(f"== summary for {s['plant']} in {s['output']}")
     head = (f"  {'variant':<9} {'theta_max':>9} {'theta':>7} {'||F||':>8} {'verify':>6} {'codegen':>9} "
             f"{'offset (linear)':>15} {'offset (sim)':>12}  stays up")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from maglevctl import api
 from maglevctl.cli._common import run
 
 
@@ -27,8 +28,6 @@ def report(
     """
 
     def body() -> None:
-        from maglevctl import api
-
         for path in api.report(directory, output, reproduction=reproduction, with_reproduction=with_reproduction):
             typer.echo(f"wrote {path}")
 

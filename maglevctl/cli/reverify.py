@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from maglevctl.cli._common import run
+from maglevctl.domain.errors import VerificationFailed
+from maglevctl.domain.text import shown
 
 
 def reverify(
@@ -25,9 +27,7 @@ def reverify(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
-        from maglevctl.domain.errors import VerificationFailed
-        from maglevctl.domain.text import shown
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         verdicts = commands.reverify(files or [], plant)
         for v in verdicts:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from maglevctl import api
 from maglevctl.cli._common import echo_json, run
 
 
@@ -9,8 +10,6 @@ def schema() -> None:
     """Print the JSON schema of the plant spec (fields, types, units, bounds)."""
 
     def body() -> None:
-        from maglevctl import api
-
         echo_json(api.spec_schema())
 
     run(body)

@@ -8,6 +8,9 @@ from typing import Any
 import typer
 
 from maglevctl.cli._common import FORCE_HELP, echo_json, run
+from maglevctl.domain.errors import InputFileError
+from maglevctl.domain.format import fmt_mm
+from maglevctl.domain.text import shown_all
 
 
 def simulate(
@@ -49,8 +52,7 @@ def simulate(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
-        from maglevctl.domain.errors import InputFileError
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         if runs is not None and runs < 1:
             # 0 would be "no Monte Carlo", which is what omitting --runs means: a typo, or a script's empty count.
@@ -73,9 +75,6 @@ def _bar(runs: int, label: str) -> Any:
 
 def print_summary(s: dict[str, Any]) -> None:
     """The human-readable simulate summary (the same for ``simulate`` and ``pipeline``)."""
-    from maglevctl.domain.format import fmt_mm
-    from maglevctl.domain.text import shown_all
-
     s = shown_all(s)  # names and paths from the input, non-printables escaped
     def mm(x: float | None) -> str:
         return fmt_mm(x, 4, "f")

@@ -7,7 +7,9 @@ from typing import Any
 
 import typer
 
+from maglevctl.api.headlines import check_headline
 from maglevctl.cli._common import FORCE_HELP, run
+from maglevctl.domain.text import shown_all
 
 
 def verify(
@@ -40,11 +42,11 @@ def verify(
     """
 
     def body() -> None:
-        from maglevctl.api import commands
+        from maglevctl.api import commands  # lazy: the whole library (numpy, scipy, control, h5py): 2.6 s
 
         result = commands.verify(design, output, plant, require, force=force, junit=junit)
         if json_out:
-            from maglevctl.io.certificate import dumps_certificate
+            from maglevctl.io.certificate import dumps_certificate  # lazy: numpy, 0.13 s of start-up
 
             typer.echo(dumps_certificate(result["certificate"]), nl=False)
         else:
@@ -56,9 +58,6 @@ def verify(
 
 def print_verify(result: dict[str, Any]) -> None:
     """The human-readable verify summary (the same for ``verify`` and ``pipeline``)."""
-    from maglevctl.api.headlines import check_headline
-    from maglevctl.domain.text import shown_all
-
     result = shown_all(result)  # names and paths from the input, non-printables escaped
     for c in result["certificate"]["checks"]:
         flag = "PASS" if c["passed"] else "FAIL"
