@@ -12,6 +12,7 @@ an internal error.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import signal
 import time
@@ -98,8 +99,6 @@ def probe(path: str | os.PathLike[str], what: str) -> None:
     pid = os.fork()
     if pid == 0:  # the child: no output, no cleanup handlers, only the exit status counts
         try:
-            import faulthandler
-
             faulthandler.disable()
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, 1)

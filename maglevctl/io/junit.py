@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from maglevctl._version import __version__
+from maglevctl.io.atomic import atomic_path, atomic_write_bytes
 from maglevctl.io.output import TEXT_MARKER
 
 __all__ = ["SUITE_NAME", "CLASSNAME", "check_reason", "junit_xml", "write_junit", "write_junit_with"]
@@ -173,8 +174,6 @@ def _comment_safe(text: str) -> str:
 def write_junit(path: str | Path, certificate: Mapping[str, Any],
                 describe: Callable[[Mapping[str, Any]], str] | None = None) -> Path:
     """Write :func:`junit_xml` of ``certificate`` to ``path`` atomically (the caller applies the output policy)."""
-    from maglevctl.io.atomic import atomic_write_bytes
-
     atomic_write_bytes(path, junit_xml(certificate, describe))
     return Path(path)
 
@@ -188,8 +187,6 @@ def write_junit_with(path: str | Path, certificate: Mapping[str, Any], write_oth
     that cannot be written leaves no JUnit file of this run behind (and a
     JUnit path that cannot be written is refused before the certificate is).
     """
-    from maglevctl.io.atomic import atomic_path
-
     data = junit_xml(certificate, describe)
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)

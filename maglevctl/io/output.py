@@ -37,6 +37,8 @@ import stat
 from collections.abc import Iterable
 from pathlib import Path
 
+import h5py
+
 from maglevctl.domain.errors import OutputError
 
 #: The marker line of generated text files.
@@ -89,8 +91,6 @@ REPLACEABLE: dict[str, tuple[str, ...]] = {
 
 def _h5_kind(path: Path) -> str | None:
     try:
-        import h5py
-
         with h5py.File(path, "r") as f:
             if "format_version" not in f.attrs or "maglevctl_version" not in f.attrs:
                 return None

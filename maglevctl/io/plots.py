@@ -13,7 +13,12 @@ from maglevctl.io.atomic import atomic_path
 from maglevctl.io.output import PNG_METADATA as _PNG_METADATA  # noqa: E402
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend.
+
+    Lazy: the backend is chosen when a plot is drawn, not when maglevctl is imported (a notebook keeps
+    its own), and pyplot is imported after it.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,7 +29,7 @@ def _pyplot():
 
 def save_figure(fig, path: str | Path) -> None:
     """Save ``fig`` as PNG atomically and close it."""
-    plt = _pyplot()
+    plt = pyplot()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=110, metadata=_PNG_METADATA)
     plt.close(fig)
@@ -45,7 +50,7 @@ def plot_additive_sensitivity(name: str, designs: list[tuple[str, object, object
 
     ``designs``: (label, controller StateSpace, plant StateSpace) at the same dt each.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, K, G in designs:
         nyq = np.pi / K.dt
@@ -64,7 +69,7 @@ def plot_additive_sensitivity(name: str, designs: list[tuple[str, object, object
 
 def plot_loop_bode(name: str, K, G, path: str | Path) -> None:
     """Bode plot of the loop gain L = G K (discrete)."""
-    plt = _pyplot()
+    plt = pyplot()
     nyq = np.pi / K.dt
     w = np.logspace(-1, np.log10(nyq * 0.999), 800)
     L = _freq_response(K.A, K.B, K.C, K.D, K.dt, w) * _freq_response(G.A, G.B, G.C, G.D, G.dt, w)

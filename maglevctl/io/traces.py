@@ -37,7 +37,7 @@ from maglevctl.io.atomic import atomic_path
 from maglevctl.plant.model import state_names
 from maglevctl.simulate.scenarios import ScenarioResult
 from maglevctl.simulate.engine import MonteCarloResult, time_axis
-from maglevctl.io.plots import _pyplot, save_figure
+from maglevctl.io.plots import pyplot, save_figure
 
 FORMAT_VERSION = 1
 
@@ -131,7 +131,7 @@ def plot_scenario(result: ScenarioResult, path: str | Path) -> None:
     """Four panels on a shared time axis: centre-of-mass position error (every variant),
     actuator 1's control signal (every variant), the supervisory signal r and the delays
     of the subject variant."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
     first = result.variants[0]
     spec = first.experiment.spec
@@ -177,7 +177,7 @@ def plot_scenario(result: ScenarioResult, path: str | Path) -> None:
 
 def plot_monte_carlo(mc: MonteCarloResult, title: str, path: str | Path) -> None:
     """Histograms of peak and final centre-of-mass position error over the runs."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
     for ax, data, name in ((a1, mc.peak_error, "peak |z| [mm]"), (a2, mc.final_error, "final z [mm]")):
         v = np.asarray(data)[np.isfinite(data)] * 1e3
