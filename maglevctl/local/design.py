@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 
 import control
 import numpy as np
+import scipy.signal
 
 from maglevctl.domain.design import Array, Design, LocalController
 from maglevctl.domain.errors import DesignError, InputFileError
@@ -49,8 +50,6 @@ def actuator_discrete_model(spec: PlantSpec, index: int, T0: float | None = None
 
 def given_matrices(c: GivenController) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C, D) of a spec's given controller, e = r - y -> v (a ``y-r`` controller's sign flipped)."""
-    import scipy.signal
-
     if c.ss is not None:
         A, B, C, D = (np.array(M, dtype=float) for M in (c.ss.A, c.ss.B, c.ss.C, c.ss.D))
         n = A.shape[0] if A.size else 0

@@ -415,6 +415,7 @@ def _lft_closed_loop_A(A: NDArray, B: NDArray, C: NDArray, D: NDArray,
 
 
 def _slycot():
+    # lazy: the one place a missing slycot becomes a DesignError (python-control imports without it)
     try:
         import slycot
     except ImportError as exc:  # pragma: no cover - slycot is a hard dependency
