@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from distributed import Client, as_completed
+
 from maglevctl.simulate.engine import DEFAULT_CHUNK, Experiment, MonteCarloResult, chunks, merge, run_batch
 from maglevctl.domain.errors import MaglevError
 
@@ -39,8 +41,6 @@ def monte_carlo_dask(
     SchedulerError
         If no scheduler answers at ``address``.
     """
-    from distributed import Client, as_completed
-
     try:
         client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError) as exc:

@@ -74,7 +74,13 @@ from maglevctl.plant.uncertainty import (
     vector_size,
 )
 from maglevctl.simulate.streams import run_generator, run_streams
-from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.domain.controllers import (
+    anti_windup_gain,
+    bumpless_gains,
+    integrator_conditioning_gain,
+    most_probable_delay,
+    reinitialisation_gain,
+)
 from maglevctl.network.grid import design_grid
 from maglevctl.plant.model import platform_matrices
 from maglevctl.simulate.kernel import fast_steps
@@ -302,7 +308,6 @@ def _local_bank(local: Sequence[LocalController]) -> _LocalBank:
         B[o:o + c.order, i] = c.B.reshape(-1)
         C[i, o:o + c.order] = c.C.reshape(-1)
         o += c.order
-    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
 
     aw, g_v, g_e = np.zeros((n_c, n)), np.zeros((n_c, n)), np.zeros((n_c, n))
     o = 0
@@ -568,12 +573,8 @@ def run_batch(exp: Experiment, runs: Sequence[int], seed: int, keep_traces: bool
             raise ValueError("the runtime layer's missed-update policy is simulated for the gridded policy only")
         r_lim = spec.runtime_reference_limit
         hold, ramp = spec.runtime.hold_periods, spec.runtime.ramp_periods
-        from maglevctl.domain.controllers import reinitialisation_gain
-
         reinit = np.stack([reinitialisation_gain(exp.kalman, d) for d in ds])
         if remote.integral and use_aw:
-            from maglevctl.domain.controllers import integrator_conditioning_gain
-
             G_s = integrator_conditioning_gain(remote)
         T = spec.remote_period
         if exp.link_loss is not None:

@@ -139,8 +139,6 @@ def remote_only_controllers(spec: PlantSpec, notes: list[str]) -> tuple[PlantSpe
     """The paper's remote-only option: every maglev's H-infinity controller designed and run at the remote
     period T = N T0, with no fast local loop (a copy of the spec sampled at T; constant weights, W1 = 1 when
     the spec's W1 is a discrete TF tied to its T0)."""
-    from maglevctl.local.design import design_local_controllers, to_local_controller
-
     T = spec.remote_period
     ld = spec.local_design
     update: dict[str, object] = {"controllers": None, "integral_controllers": None}
