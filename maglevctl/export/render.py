@@ -46,7 +46,14 @@ from maglevctl.certify.float_safety import FloatSafetyReport, analyse_float_safe
 from maglevctl.domain.errors import DesignError, GateError, InputFileError
 # The gate is its own module, shared by the CLI and the API; its names stay importable from here.
 from maglevctl.export.gate import CERTIFICATE_NAMES, GateResult, check_gate, find_certificate, gate_result  # noqa: F401
-from maglevctl.domain.controllers import most_probable_delay
+from maglevctl.domain.controllers import (
+    anti_windup_gain,
+    bumpless_gains,
+    integrator_conditioning_gain,
+    most_probable_delay,
+    reinitialisation_gain,
+)
+from maglevctl.domain.spec import validate_spec
 from maglevctl.io import atomic
 from maglevctl.io.design_h5 import design_array_digests, read_design
 from maglevctl.io.output import guard_directory, guard_outputs
@@ -349,11 +356,6 @@ def _cmsis_context(ctx: _Context) -> dict[str, Any]:
 def _runtime_context(ctx: _Context, acts: list[dict[str, Any]]) -> dict[str, Any]:
     """The spec's runtime section for the headers (docs/method.md §10); adds each actuator's amplifier limit,
     anti-windup and bumpless gains (domain/controllers.py) to ``acts`` in place."""
-    import json
-
-    from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
-    from maglevctl.domain.spec import validate_spec
-
     spec = validate_spec(json.loads(ctx.design.plant_json))
     rt = spec.runtime
     local = ctx.design.local
@@ -413,11 +415,6 @@ def _remote_context(ctx: _Context) -> dict[str, Any]:
 def _remote_runtime_context(ctx: _Context, delays: list[int]) -> dict[str, Any]:
     """The remote side of the runtime layer (docs/method.md, section 10): reference clip, integrator
     conditioning gain, predictor re-initialisation gains per mode."""
-    import json
-
-    from maglevctl.domain.controllers import integrator_conditioning_gain, reinitialisation_gain
-    from maglevctl.domain.spec import validate_spec
-
     spec = validate_spec(json.loads(ctx.design.plant_json))
     r, k = ctx.design.remote, ctx.design.kalman
     aw = int(spec.runtime.anti_windup == "observer" and r.integral)
