@@ -24,6 +24,7 @@ PALETTE = ("#1f4e79", "#c55a11", "#548235", "#7030a0", "#bf9000", "#2e75b6", "#8
 
 
 def _pyplot():
+    # lazy: the backend is chosen when a figure is drawn, not when maglevctl is imported, and pyplot after it
     import matplotlib
 
     matplotlib.use("Agg")
@@ -52,12 +53,10 @@ _STYLE = {
 
 def figure(nrows: int = 1, ncols: int = 1, size: tuple[float, float] = (7.0, 3.2), **kw):
     """A figure in the review's style."""
-    import matplotlib
-
     plt = _pyplot()
     style = dict(_STYLE)
     style["axes.prop_cycle"] = cycler(color=list(PALETTE))
-    with matplotlib.rc_context(style):
+    with plt.rc_context(style):
         fig, axes = plt.subplots(nrows, ncols, figsize=size, **kw)
     return fig, axes
 
@@ -67,11 +66,9 @@ _COUNTER = {"n": 0}
 
 def to_svg(fig, label: str) -> str:
     """The figure as an ``<svg>`` element for inlining (ids prefixed by ``label``), figure closed."""
-    import matplotlib
-
     plt = _pyplot()
     buf = io.StringIO()
-    with matplotlib.rc_context(_STYLE | {"axes.prop_cycle": matplotlib.rcParams["axes.prop_cycle"]}):
+    with plt.rc_context(_STYLE | {"axes.prop_cycle": plt.rcParams["axes.prop_cycle"]}):
         fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": "maglevctl report", "Format": None,
                                                  "Type": None})
     plt.close(fig)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 from markupsafe import Markup, escape
 
 from maglevctl.report.artefacts import Val
@@ -52,13 +53,8 @@ def _number(value: Any) -> float | None:
         return float(value)
     if isinstance(value, str) and value in ("inf", "-inf"):  # certificate.json's infinities
         return float(value)
-    try:
-        import numpy as np
-
-        if isinstance(value, np.generic) and np.isreal(value):
-            return float(value)
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(value, np.generic) and np.isreal(value):
+        return float(value)
     return None
 
 

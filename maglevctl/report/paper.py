@@ -24,11 +24,13 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import product
+from pathlib import Path
 from typing import Any
 
 import control
 import numpy as np
 import scipy.signal
+from scipy.linalg import block_diag
 
 from maglevctl.domain.design import Design
 from maglevctl.domain.linalg import spectral_radius
@@ -37,8 +39,12 @@ from maglevctl.domain.spec.model import DiscreteTF
 from maglevctl.local.closed_loop import local_closed_loop
 from maglevctl.local.design import actuator_discrete_model, spec_weight
 from maglevctl.local.hinf import mixsyn_discrete
+from maglevctl.local.margins import margin_table
 from maglevctl.plant.model import discretise, platform_matrices
 from maglevctl.lifted.lifting import lift_dual_rate
+from maglevctl.network.delays import delay_model
+from maglevctl.report.figures import figure, to_svg
+from maglevctl.simulate.scenarios import CONSTANT_W1, PAPER_INTEGRAL_W1, local_with_weight
 
 Controller = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -232,8 +238,6 @@ def remote_gain_check(spec: PlantSpec, design: Design, printed_31: dict[str, Any
     rho_pr = _max_rho(main.A0, main.B0, N, delays, F_pr)
     # Our gain with each controller's states in its own controller canonical form.
     Tinv = [np.linalg.inv(_to_canonical(c)) for c in _our_controllers(design)]
-    from scipy.linalg import block_diag
-
     F_can = np.array(F_ours[:, :n_x + n_c])
     F_can[:, n_x:] = F_ours[:, n_x:n_x + n_c] @ block_diag(*Tinv)
 
@@ -271,8 +275,6 @@ def _tv(p: dict[int, float], q: dict[int, float]) -> float:
 
 def delay_table_check(profibus_spec: PlantSpec, counts: dict[int, int]) -> DelayTableCheck:
     """Compare printed delay counts with the closed-form distribution of the spec's Profibus model."""
-    from maglevctl.network.delays import delay_model
-
     model = delay_model(profibus_spec.network.profibus, profibus_spec.sampling.T0)
     q = model.distribution
     total = sum(counts.values())
@@ -325,8 +327,6 @@ def period_check(spec: PlantSpec, index: int, T: float) -> PeriodCheck:
 
 def sensitivity_figure(checks: Sequence[PeriodCheck], name: str, label: str) -> str:
     """|K / (1 + K G)| of one maglev at each period (the paper's Fig. 8), as inline SVG."""
-    from maglevctl.report.figures import figure, to_svg
-
     fig, ax = figure(1, 1, size=(6.0, 3.0))
     for c in checks:
         ax.semilogx(c.freq_hz, 20 * np.log10(c.ks), label=f"T0 = {c.T * 1e3:g} ms (peak {c.ks_peak:.3g})")
@@ -342,9 +342,6 @@ def margin_tables(spec: PlantSpec, own: Sequence[Any], reference: Any = None) ->
     """The destabilising-margin tables of the local-only loop (maglevctl.local.margins) without and
     with the integral weight: the spec's own controllers, and the other weight's (given in the spec, or
     designed on a copy of it with W1 swapped, as the simulator's scenarios do)."""
-    from maglevctl.local.margins import margin_table
-    from maglevctl.simulate.scenarios import CONSTANT_W1, PAPER_INTEGRAL_W1, local_with_weight
-
     integral = isinstance(spec.local_design.W1, DiscreteTF)
     other = local_with_weight(spec, CONSTANT_W1 if integral else PAPER_INTEGRAL_W1)
     plain, integ = (other, own) if integral else (own, other)
@@ -355,8 +352,6 @@ def margin_tables(spec: PlantSpec, own: Sequence[Any], reference: Any = None) ->
 def printed_on_printed_model(spec: PlantSpec, printed_31: dict[str, Any], reference: Any) -> float:
     """Spectral radius of the local-only loop of the printed (31) on every maglev (v = -G_R e) with the
     paper's printed model (14) (plants/reference/paper_printed_14_*.csv), at the spec's T0."""
-    from pathlib import Path
-
     ref = Path(reference)
     A, B, C = (np.loadtxt(ref / f"paper_printed_14_{k}.csv", delimiter=",", ndmin=2) for k in "ABC")
     sysd = discretise(control.ss(A, B, C, 0), spec.sampling.T0)

@@ -9,6 +9,7 @@ into ``docs/reproduction.md`` (:func:`reproduction_markdown`).
 
 from __future__ import annotations
 
+import hashlib
 import html
 import math
 import re
@@ -18,9 +19,15 @@ from typing import Any
 
 import numpy as np
 from markupsafe import Markup, escape
+from scipy.stats import chi2 as chi2_dist
 import yaml
 
 from maglevctl.domain.errors import InputFileError
+from maglevctl.domain.spec import load_spec_file
+from maglevctl.domain.spec.model import PlantSpec
+from maglevctl.io.design_h5 import read_design
+from maglevctl.local.design import actuator_discrete_model
+from maglevctl.report import paper as pv
 from maglevctl.report.artefacts import ArtefactDir
 from maglevctl.report.blocks import fig, table
 from maglevctl.report.fmt import derived, flag, num, poles, text
@@ -55,8 +62,6 @@ _COMPUTED_MAX = 16
 
 
 def _computed(art: ArtefactDir, rel: str, kind: str, make: Callable[[], Any]) -> Any:
-    import hashlib
-
     key = (kind, hashlib.sha256((art.root / rel).read_bytes()).hexdigest())
     if key not in _COMPUTED:
         if len(_COMPUTED) >= _COMPUTED_MAX:
@@ -69,8 +74,6 @@ def _design_and_spec(art: ArtefactDir, rel: str) -> tuple[Any, Any] | None:
     """The design in ``rel`` and the spec it was made from (its resolved copy), or None when absent."""
     if not art.exists(rel):
         return None
-    from maglevctl.domain.spec.model import PlantSpec
-    from maglevctl.io.design_h5 import read_design
 
     def make() -> tuple[Any, Any]:
         design = read_design(art.root / rel)
@@ -91,11 +94,9 @@ def _roots(values: Any, how: str) -> Markup:
 
 
 def _printed_zpk(printed: dict[str, Any]) -> Markup:
-    from maglevctl.report.paper import roots
-
     def show(vals: Any) -> str:
         out = []
-        for v in roots(vals):
+        for v in pv.roots(vals):
             if v.imag < 0:
                 continue
             out.append(f"{v.real:g}" if v.imag == 0 else f"{v.real:g} ± {v.imag:g}j")
@@ -116,8 +117,6 @@ def _sign_text(c: Any) -> Markup:
 
 
 def _local_rows(art: ArtefactDir, item: dict[str, Any], build: str, label: str) -> list[dict[str, Any]]:
-    from maglevctl.report import paper as pv
-
     printed = item["printed"]
     paper = _printed_zpk(printed)
     got = _design_and_spec(art, f"{build}design.h5")
@@ -161,9 +160,6 @@ def _local_rows(art: ArtefactDir, item: dict[str, Any], build: str, label: str) 
 
 
 def _integral_reasons(printed: dict[str, Any], spec: Any, c: Any, zs: Any, ps: Any, where: str) -> list[Markup]:
-    from maglevctl.local.design import actuator_discrete_model
-    from maglevctl.report import paper as pv
-
     num, den = pv.printed_tf(printed)
     index = [a.name for a in spec.actuators].index(c.name)
     G = actuator_discrete_model(spec, index)
@@ -193,8 +189,6 @@ def row_local_constant(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, An
 
 
 def row_local_integral(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    from maglevctl.report import paper as pv
-
     rows = _local_rows(art, item, "single/", "the single-maglev spec with the integral weight")
     rig = _design_and_spec(art, "design.h5")
     if rig is not None and rows:
@@ -384,8 +378,6 @@ def _margins(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any], flo
         if got is None:
             ctx["margins"] = None
         else:
-            from maglevctl.report import paper as pv
-
             design, spec = got
             ref = ctx["values_path"].parent
             item = ctx["items"].get("local_constant")
@@ -456,8 +448,6 @@ def _printed_matrix(F: list[list[float]]) -> Markup:
 
 
 def row_remote_gain(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    from maglevctl.report import paper as pv
-
     shape = item["printed"]["shape"]
     paper = Markup(f"{shape[0]} × {shape[1]}: ") + _printed_matrix(item["printed"]["F"])
     got = _design_and_spec(art, "design.h5")
@@ -511,16 +501,11 @@ def row_remote_gain(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any])
 
 
 def _table_i_side(ctx: dict[str, Any], spec_rel: str, counts: dict[int, int]) -> tuple[str, Any]:
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.report import paper as pv
-
     path = (ctx["values_path"].parent / spec_rel).resolve()
     return f"plants/{path.name}", pv.delay_table_check(load_spec_file(path).spec, counts)
 
 
 def row_delay_statistics(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, Any]) -> list[dict[str, Any]]:
-    from scipy.stats import chi2 as chi2_dist
-
     printed = item["printed"]
     counts = {int(k): int(v) for k, v in printed["counts"].items()}
     paper = Markup("; ").join(Markup(f"d = {d} ({d * 5} ms): {n:,} ({printed['shares'][d] * 100:g} %)")
@@ -567,8 +552,6 @@ def row_delay_statistics(art: ArtefactDir, item: dict[str, Any], ctx: dict[str, 
 def _period_checks(art: ArtefactDir, ctx: dict[str, Any]) -> tuple[Any, list[Any]] | None:
     """The rig's maglev 1 designed and closed at T0 = 5 and 20 ms (cached per page)."""
     if "periods" not in ctx:
-        from maglevctl.report import paper as pv
-
         got = _design_and_spec(art, "design.h5")
         ctx["periods"] = None if got is None else _computed(
             art, "design.h5", "periods", lambda: (got[1], [pv.period_check(got[1], 0, T) for T in (0.005, 0.020)]))
@@ -689,14 +672,12 @@ def _margin_block(art: ArtefactDir, ctx: dict[str, Any]) -> list[dict[str, Any]]
 
 def _fig8(ctx: dict[str, Any]) -> list[dict[str, Any]]:
     """The Fig. 8 comparison as a figure (from the designs the rows made)."""
-    from maglevctl.report.paper import sensitivity_figure
-
     got = ctx.get("periods")
     if got is None:
         return []
     spec, checks = got
     name = spec.actuators[0].name
-    return [fig(sensitivity_figure(checks, name, "fig8-sensitivity"),
+    return [fig(pv.sensitivity_figure(checks, name, "fig8-sensitivity"),
                 Markup(f"Fig. 8 on our model: |K/(1+KG)| of {escape(name)} with plant and controller sampled at "
                        "5 and 20 ms (each controller designed at its own period with the spec's weights)"))]
 
