@@ -44,6 +44,8 @@ __all__ = sorted(_NAMES)
 
 
 def __getattr__(name: str) -> Any:
+    # lazy: stages and simulation import the whole library (numpy, scipy, control, h5py: 2.6 s), which
+    # ``import maglevctl``, ``maglevctl --help`` and a usage error must not pay
     module = _NAMES.get(name)
     if module == "stages":
         from maglevctl.api import stages

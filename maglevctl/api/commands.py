@@ -55,7 +55,7 @@ from maglevctl.io.atomic import atomic_path, atomic_write_text
 from maglevctl.io.inputs import require_input_file
 from maglevctl.io.junit import write_junit_with
 from maglevctl.io.output import PLANT_SPEC, PNG_METADATA, artefact_kind, guard_directory, guard_not_inputs, guard_output, guard_outputs
-from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode
+from maglevctl.io.plots import plot_additive_sensitivity, plot_loop_bode, pyplot
 from maglevctl.io.spec_edit import set_actuator_q
 from maglevctl.io.traces import plot_monte_carlo, plot_scenario, write_traces
 from maglevctl.local.design import (
@@ -344,11 +344,7 @@ def simulate(
 
 def write_identify_plot(path: Path, fit: QFit, actuator: str) -> None:
     """Write the fit and its residuals as a PNG (matplotlib Agg), atomically."""
-    import matplotlib  # an optional heavy dependency: imported when a plot is asked for
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 7.0), layout="constrained")
     ax1.plot(fit.velocity * 1e3, fit.voltage * 1e3, ".", ms=1.5, alpha=0.4, label="samples", rasterized=True)
     vx = np.linspace(fit.velocity.min(), fit.velocity.max(), 2)

@@ -132,7 +132,7 @@ def _monte_carlo(exp: Any, runs: int, seed: int, scheduler: str | None, plant_mo
     with progress(runs, label) as bar:
         if scheduler is None:
             return monte_carlo(mc_exp, runs, seed, progress=bar.update)
-        from maglevctl.simulate.dask_cluster import monte_carlo_dask  # dask: an optional heavy dependency
+        from maglevctl.simulate.dask_cluster import monte_carlo_dask  # lazy: dask.distributed, 0.4 s, for --scheduler only
 
         return monte_carlo_dask(mc_exp, runs, seed, scheduler, progress=bar.update)
 
