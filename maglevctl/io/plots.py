@@ -16,8 +16,8 @@ from maglevctl.io.output import PNG_METADATA as _PNG_METADATA  # noqa: E402
 def pyplot():
     """matplotlib.pyplot on the Agg backend.
 
-    Lazy: the backend is chosen when a plot is drawn, not when maglevctl is imported (a notebook keeps
-    its own), and pyplot is imported after it.
+    Lazy: Agg is selected when a plot is drawn, not as a side effect of importing maglevctl, and pyplot
+    is imported after it.
     """
     import matplotlib
 
