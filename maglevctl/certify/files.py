@@ -18,6 +18,11 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
+from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.design_h5 import design_array_digests, read_design
+from maglevctl.io.output import DESIGN, artefact_kind
+
 
 @dataclass(frozen=True)
 class FileVerdict:
@@ -54,11 +59,6 @@ def reverify_files(paths: Iterable[Path], plant: Path | None = None,
     candidates : iterable of Path
         Spec files to look the design's spec up in (a repository's tracked YAML files).
     """
-    from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.domain.spec import load_spec_file
-    from maglevctl.io.design_h5 import design_array_digests, read_design
-    from maglevctl.io.output import DESIGN, artefact_kind
-
     candidates = list(candidates)
     loaded_given = load_spec_file(plant) if plant is not None else None
     out = []
