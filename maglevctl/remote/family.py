@@ -109,8 +109,8 @@ def per_delay_cap(theta_common: float, T: float) -> float:
     return min(full, PER_DELAY_CAP_FACTOR * theta_common) if theta_common > 0 else full
 
 
-def _per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result, blocks, tol: float,
-                      solver: str) -> dict:
+def per_delay_limits(A: dict[int, Array], B: dict[int, Array], T: float, result, blocks, tol: float,
+                     solver: str) -> dict:
     """What each delay alone allows, from the common rate up to PER_DELAY_CAP_FACTOR times it."""
     n_states = next(iter(A.values())).shape[0]
     rel = per_delay_rel_tolerance(n_states) if blocks is None else PER_DELAY_REL_TOLERANCE

@@ -11,7 +11,7 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.spec import LoadedSpec, PlantSpec
 from maglevctl.local.closed_loop import spectral_radius
 from maglevctl.local.design import local_loop_of
-from maglevctl.remote.family import _per_delay_limits, lift_design, symmetry_blocks
+from maglevctl.remote.family import lift_design, symmetry_blocks
 from maglevctl.domain.controllers import most_probable_delay
 from maglevctl.domain.design import KalmanGains, RemoteController
 from maglevctl.domain.errors import InputFileError
@@ -90,6 +90,12 @@ def run_design_remote(
 ) -> RemoteStage:
     """design-remote: common gain by gridded LMIs, per-delay limits, Kalman gains (docs/method.md §4).
 
+    The steps, whatever the choices: lift the local loop; take the plan's pairs
+    (:func:`maglevctl.remote.policies.design_plan`: every delay, or d_max); run the common search;
+    the plan's refinement of it (buffered: the single-pair bisection); the per-delay and open-loop
+    limits; the written gain (the deployable search's, or the plan's objective's: common,
+    mean-square or delay-dependent); the Kalman predictor; the RemoteController.
+
     Before any solve the problem's size and time are estimated
     (:func:`maglevctl.domain.limits.design_time_estimate`): above ``MAGLEVCTL_MAX_DESIGN_S`` it is
     refused (LimitError), else ``on_estimate(estimate)`` is called with it.
@@ -106,67 +112,49 @@ def run_design_remote(
     opts = spec.remote_design
     use_integral = opts.integral if integral is None else integral
     use_solver = opts.solver if solver is None else solver
+    T = spec.remote_period
+    plan = policies.design_plan(spec, policy, objective, certificate)
+
+    # The lifted family of the local loop, and the pairs the plan designs on (every delay, or d_max).
     loop = local_loop_of(spec, design)
     fam = lift_design(spec, loop)
-    A, B = fam.pairs(use_integral)
-    T = spec.remote_period
-
-    pol = policies.resolve(spec, policy, objective, certificate)
-    if pol.policy == "buffered":
-        A, B = policies.buffered_pairs(A, B)
-    blocks = (symmetry_blocks(spec, design, loop, fam, use_integral)
-              if opts.symmetry and pol.policy == "gridded" else None)
-    common_kw = dict(theta_bounds=(opts.theta_search_min, opts.theta_search_max), tol=opts.tolerance,
-                     solver=use_solver,
-                     on_step=on_step, backoff=opts.backoff, theta_design=opts.theta_design)
-    # The deployable requirements (docs/remote-design.md) shape the worst-case common-X design, of either
-    # policy (buffered: on the d_max pair); a mean-square or delay-dependent design is a decay-rate design
-    # (docs/policies.md).
-    deployable = opts.deployable and opts.theta_design is None and pol.objective == "worst-case" \
-        and pol.certificate == "common"
-    # Size and time before the first solve (of the pairs the policy keeps, and the search it runs):
+    A, B = plan.delays.pairs(*fam.pairs(use_integral))
+    kept = tuple(sorted(A))
+    blocks = symmetry_blocks(spec, design, loop, fam, use_integral) if plan.symmetric_split(opts) else None
+    deployable = plan.deployable(opts)
+    # Size and time before the first solve (of the pairs the plan keeps, and the search it runs):
     # refused above the limit, else told to the caller.
-
     estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), deployable)
     check_design_estimate(estimate)
     if on_estimate is not None:
         on_estimate(estimate)
-    if deployable and blocks is None:
-        # theta_max of the decay-rate LMI alone bounds the deployable search; its gain is not written
-        common_kw["resolve"] = False
-    result = design_common_gain(A, B, T, split=blocks, **common_kw)
-    if pol.policy == "buffered":
-        result = policies.refine_single_pair(A, B, T, result, tol=opts.tolerance, solver=result.solver,
-                                             backoff=opts.backoff, theta_design=opts.theta_design)
-    limits = (_per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver)
-              if per_delay and pol.policy == "gridded" else {})
-    ol = open_loop_decay(A, T)
-    dep = _deployable(spec, design, use_integral, result, ol.bound, tuple(sorted(A))) if deployable else None
-    n_psi = next(iter(fam.A_star.values())).shape[0]
-    kept = sorted(A)  # the design's delays: every delay (gridded) or d_max (buffered)
-    late = policies.late_modes(fam, pol.policy, use_integral, spec.sampling.N)
-    if spec.kalman.process_noise == "paper":
-        V = spec.kalman.V * np.eye(n_psi)
-    else:
-        V = _physical_noise(spec, loop)
-    kal = design_kalman({**{d: fam.A_star[d] for d in kept}, **late.kalman_modes}, fam.C_star, V,
-                        spec.kalman.W * np.eye(spec.n_actuators))
 
+    # The common search, the plan's refinement of it, and the limits (per delay, and of the open loop).
+    # Before the deployable search without the split, theta_max of the decay-rate LMI alone bounds
+    # that search; its gain is not written, so not re-solved at the design rate.
+    result = design_common_gain(A, B, T, split=blocks, theta_bounds=(opts.theta_search_min, opts.theta_search_max),
+                                tol=opts.tolerance, solver=use_solver, on_step=on_step, backoff=opts.backoff,
+                                theta_design=opts.theta_design, resolve=not (deployable and blocks is None))
+    result = plan.delays.refine(A, B, T, result, opts)
+    limits = plan.delays.per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver) if per_delay else {}
+    ol = open_loop_decay(A, T)
+
+    # The written gain: the deployable search's (docs/remote-design.md), or the plan's objective's.
+    late = plan.delays.late_modes(fam, use_integral, spec.sampling.N)
     grid = tuple(sorted(fam.A_star))
-    all_probs = dict(zip(grid, _grid_probabilities(spec, grid)))
-    if dep is None:
-        written = policies.written_gain(pol, A, B, T, result, all_probs, spec, late, opts)
-        extra: dict = {}
-    else:
-        written = policies.WrittenGain(dep.F, dep.X, result.theta_max, dep.theta, dep.theta_certified, dep.n_solves,
-                                       f"{result.solver}+BlockSDP", {}, True)
-        extra = _deployable_fields(spec, dep)
+    probs = dict(zip(grid, _grid_probabilities(spec, grid)))
+    dep = _deployable(spec, design, use_integral, result, ol.bound, kept) if deployable else None
+    written = plan.written_gain(A, B, T, result, probs, spec, late, opts) if dep is None \
+        else _deployable_gain(result, dep)
+
+    # The Kalman predictor of Psi on the design's delays and the dropout mode.
+    kal = _kalman(spec, loop, fam, kept, late)
+
     remote = RemoteController(
         F=written.F, X=written.X, theta=written.theta_used, theta_max=written.theta_max,
         backoff=written.theta_used / written.theta_max if written.theta_max > 0 else 1.0,
         lam=float(np.exp(-2 * written.theta_used * T)), N=spec.sampling.N, T0=spec.sampling.T0,
-        delays=tuple(kept),
-        probabilities=tuple(all_probs[d] for d in kept) if pol.policy == "gridded" else (1.0,),
+        delays=kept, probabilities=plan.delays.probabilities(probs, kept),
         A_star={d: fam.A_star[d] for d in kept}, B_star={d: fam.B_star[d] for d in kept}, C_star=fam.C_star,
         integral=use_integral,
         A_aug={d: fam.A_aug[d] for d in kept} if use_integral else {},
@@ -176,18 +164,34 @@ def run_design_remote(
         solve_time_s=result.solve_time_s + (0.0 if dep is None else dep.solve_time_s),
         theta_certified=written.theta_certified,
         theta_open_loop=ol.bound, theta_per_delay={d: v.theta_max for d, v in limits.items()},
-        policy=pol.policy, late_probability=spec.network.late_probability if pol.policy == "buffered" else 0.0,
-        objective=pol.objective, certificate=pol.certificate, X_delay=written.X_delay,
+        policy=plan.choice.policy, late_probability=plan.delays.late_probability(spec),
+        objective=plan.choice.objective, certificate=plan.choice.certificate, X_delay=written.X_delay,
         A_late=late.A_late, B_late=late.B_late,
-        **extra,
+        **({} if dep is None else _deployable_fields(spec, dep)),
     )
     kalman = KalmanGains(V=kal.V, W=kal.W, C=kal.C, L=kal.L, P=kal.P)
-
     new = replace(design, remote=remote, kalman=kalman,
                   local_closed_loop={"A0": loop.A0, "B0": loop.B0, "C0": loop.C0})
     return RemoteStage(new, result, limits, ol, blocks, dep,
                        error_decay({d: fam.A_star[d] for d in kept}, kal.C, kal.L),
                        theta_worst_case=None if written.is_common else result.theta_max)
+
+
+def _deployable_gain(result: CommonGainResult, dep: DeployableResult) -> policies.WrittenGain:
+    """The deployable search's gain, written with the common search's theta_max (the rate it was bounded by)."""
+    return policies.WrittenGain(dep.F, dep.X, result.theta_max, dep.theta, dep.theta_certified, dep.n_solves,
+                                f"{result.solver}+BlockSDP", {}, True)
+
+
+def _kalman(spec: PlantSpec, loop, fam, kept: tuple[int, ...], late: policies.LateModes):
+    """The Kalman predictor gains (remote.kalman.design_kalman) on the kept delays and the dropout mode."""
+    n_psi = next(iter(fam.A_star.values())).shape[0]
+    if spec.kalman.process_noise == "paper":
+        V = spec.kalman.V * np.eye(n_psi)
+    else:
+        V = _physical_noise(spec, loop)
+    return design_kalman({**{d: fam.A_star[d] for d in kept}, **late.kalman_modes}, fam.C_star, V,
+                         spec.kalman.W * np.eye(spec.n_actuators))
 
 
 def requirements(spec: PlantSpec, nominal, integral: bool = False) -> Requirements:
