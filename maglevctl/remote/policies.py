@@ -341,15 +341,11 @@ class DesignPlan:
     choice: PolicyChoice
     delays: DelayPolicy
     gain: GainObjective
-
-    def symmetric_split(self, opts) -> bool:
-        """Whether the LMI is split by the plant's symmetry (``remote_design.symmetry``; several pairs)."""
-        return bool(opts.symmetry) and self.delays.per_delay
-
-    def deployable(self, opts) -> bool:
-        """Whether the deployable search writes the gain (``remote_design.deployable``, no theta_design, and
-        a worst-case common-X gain: of either policy, buffered on the d_max pair)."""
-        return opts.deployable and opts.theta_design is None and self.gain.deployable
+    #: The LMI is split by the plant's symmetry (``remote_design.symmetry``, and several pairs).
+    symmetric_split: bool = False
+    #: The deployable search writes the gain (``remote_design.deployable``, no theta_design, and a
+    #: worst-case common-X gain: of either policy, buffered on the d_max pair).
+    deployable: bool = False
 
     def written_gain(self, A: Mapping[int, Array], B: Mapping[int, Array], T: float, common,
                      probs: Mapping[int, float], spec, late: LateModes, opts) -> WrittenGain:
@@ -372,4 +368,7 @@ def design_plan(spec, policy: str | None = None, objective: str | None = None,
         gain = DelayDependent()
     else:
         gain = CommonWorstCase()
-    return DesignPlan(choice, _DELAY_POLICIES[choice.policy], gain)
+    delays = _DELAY_POLICIES[choice.policy]
+    opts = spec.remote_design
+    return DesignPlan(choice, delays, gain, symmetric_split=bool(opts.symmetry) and delays.per_delay,
+                      deployable=bool(opts.deployable and opts.theta_design is None and gain.deployable))

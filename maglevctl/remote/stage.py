@@ -115,13 +115,15 @@ def run_design_remote(
     T = spec.remote_period
     plan = policies.design_plan(spec, policy, objective, certificate)
 
-    # The lifted family of the local loop, and the pairs the plan designs on (every delay, or d_max).
+    # The lifted family of the local loop, the pairs the plan designs on (every delay, or d_max) and
+    # its dropout mode (buffered).
     loop = local_loop_of(spec, design)
     fam = lift_design(spec, loop)
     A, B = plan.delays.pairs(*fam.pairs(use_integral))
+    late = plan.delays.late_modes(fam, use_integral, spec.sampling.N)
     kept = tuple(sorted(A))
-    blocks = symmetry_blocks(spec, design, loop, fam, use_integral) if plan.symmetric_split(opts) else None
-    deployable = plan.deployable(opts)
+    blocks = symmetry_blocks(spec, design, loop, fam, use_integral) if plan.symmetric_split else None
+    deployable = plan.deployable
     # Size and time before the first solve (of the pairs the plan keeps, and the search it runs):
     # refused above the limit, else told to the caller.
     estimate = design_time_estimate(next(iter(A.values())).shape[0], len(A), deployable)
@@ -140,7 +142,6 @@ def run_design_remote(
     ol = open_loop_decay(A, T)
 
     # The written gain: the deployable search's (docs/remote-design.md), or the plan's objective's.
-    late = plan.delays.late_modes(fam, use_integral, spec.sampling.N)
     grid = tuple(sorted(fam.A_star))
     probs = dict(zip(grid, _grid_probabilities(spec, grid)))
     dep = _deployable(spec, design, use_integral, result, ol.bound, kept) if deployable else None
