@@ -51,7 +51,7 @@ import numpy as np
 from maglevctl.domain.errors import DesignError
 from maglevctl.lifted.modes import buffered_pairs, late_key, late_pair, late_pair_augmented, stochastic_modes
 from maglevctl.remote.delay_dependent import design_delay_dependent_gain
-from maglevctl.remote.family import per_delay_cap, per_delay_limits
+from maglevctl.remote.family import per_delay_cap
 from maglevctl.remote.lmi import best_decay_per_delay, design_rate, solve_at
 from maglevctl.remote.mean_square import design_mean_square_gain
 
@@ -178,7 +178,8 @@ class GriddedDelays:
     """The gridded policy: one gain for every lifted pair of the delay set."""
 
     name: ClassVar[str] = "gridded"
-    #: Several pairs share the gain: the LMI's symmetric split and the per-delay limits apply.
+    #: Several pairs share the gain: the LMI's symmetric split and the per-delay limits
+    #: (:func:`maglevctl.remote.family.per_delay_limits`) apply.
     per_delay: ClassVar[bool] = True
 
     def pairs(self, A: Mapping[int, Array], B: Mapping[int, Array]) -> tuple[Mapping[int, Array], Mapping[int, Array]]:
@@ -188,11 +189,6 @@ class GriddedDelays:
     def refine(self, A: Mapping[int, Array], B: Mapping[int, Array], T: float, result, opts):
         """The common search's result as it is (its gridded search is the design)."""
         return result
-
-    def per_delay_limits(self, A: Mapping[int, Array], B: Mapping[int, Array], T: float, result, blocks,
-                         tol: float, solver: str) -> dict:
-        """What each delay alone allows (:func:`maglevctl.remote.family.per_delay_limits`)."""
-        return per_delay_limits(A, B, T, result, blocks, tol, solver)
 
     def late_modes(self, fam, integral: bool, N: int) -> LateModes:
         """No dropout mode: every packet is applied within the period."""
@@ -233,11 +229,6 @@ class BufferedDelays:
         """The common search's rate raised by the single-pair bisection (:func:`refine_single_pair`)."""
         return refine_single_pair(A, B, T, result, tol=opts.tolerance, solver=result.solver,
                                   backoff=opts.backoff, theta_design=opts.theta_design)
-
-    def per_delay_limits(self, A: Mapping[int, Array], B: Mapping[int, Array], T: float, result, blocks,
-                         tol: float, solver: str) -> dict:
-        """None: the one delay's limit is the design's own."""
-        return {}
 
     def late_modes(self, fam, integral: bool, N: int) -> LateModes:
         """The dropout mode of a lifted family (:class:`maglevctl.remote.family.LiftedFamily`)."""

@@ -11,7 +11,7 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.spec import LoadedSpec, PlantSpec
 from maglevctl.local.closed_loop import spectral_radius
 from maglevctl.local.design import local_loop_of
-from maglevctl.remote.family import lift_design, symmetry_blocks
+from maglevctl.remote.family import lift_design, per_delay_limits, symmetry_blocks
 from maglevctl.domain.controllers import most_probable_delay
 from maglevctl.domain.design import KalmanGains, RemoteController
 from maglevctl.domain.errors import InputFileError
@@ -138,7 +138,8 @@ def run_design_remote(
                                 tol=opts.tolerance, solver=use_solver, on_step=on_step, backoff=opts.backoff,
                                 theta_design=opts.theta_design, resolve=not (deployable and blocks is None))
     result = plan.delays.refine(A, B, T, result, opts)
-    limits = plan.delays.per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver) if per_delay else {}
+    limits = (per_delay_limits(A, B, T, result, blocks, opts.tolerance, use_solver)
+              if per_delay and plan.delays.per_delay else {})
     ol = open_loop_decay(A, T)
 
     # The written gain: the deployable search's (docs/remote-design.md), or the plan's objective's.
