@@ -174,6 +174,30 @@ def test_ball_congruence_decides_only_what_the_minors_say(seed: int) -> None:
     assert exact.is_positive_definite_exact(Sq).positive_definite == minors_pd
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_verdict_alone_agrees_with_the_minors(seed: int) -> None:
+    # The same graded and indefinite matrices: is_positive_definite_verdict (congruence, exact witness,
+    # elimination) gives FLINT's leading minors' verdict, and a witness is found only where it holds.
+    rng = np.random.default_rng(200 + seed)
+    n = int(rng.integers(3, 14))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    w = np.logspace(0, -10, n) * (1.0 if seed % 3 == 0 else rng.choice([-1.0, 1.0], n))
+    S = (Q * w) @ Q.T
+    S = 0.5 * (S + S.T)
+    Sq = exact.rationalise(S)
+    minors_pd = all(m > 0 for m in _leading_minors(S))
+    if exact._witness_not_pd(Sq):
+        assert not minors_pd
+    assert exact.is_positive_definite_verdict(Sq) == minors_pd
+
+
+def test_the_witness_proves_an_indefinite_matrix() -> None:
+    S = np.diag([2.0, 1.0, -1e-6])
+    assert exact._witness_not_pd(exact.rationalise(S))
+    assert not exact._witness_not_pd(exact.rationalise(np.eye(3)))
+    assert not exact.is_positive_definite_verdict(exact.rationalise(S))
+
+
 def test_ball_congruence_proves_a_well_conditioned_matrix() -> None:
     S = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.25], [0.5, 0.25, 2.0]])
     assert np.linalg.eigvalsh(S)[0] > 1.0  # clearly positive definite

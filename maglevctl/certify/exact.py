@@ -60,6 +60,7 @@ __all__ = [
     "round_significant_bits",
     "closed_loop_exact",
     "is_positive_definite_exact",
+    "is_positive_definite_verdict",
     "decay_factor_lower_bound",
     "lyapunov_decrease_exact",
     "exact_matrix_sha256",
@@ -326,6 +327,44 @@ def _congruence_proves_pd(S: fmpq_mat) -> bool:
         return True
     finally:
         ctx.prec = old
+
+
+def _witness_not_pd(S: fmpq_mat) -> bool:
+    """True if a vector ``v`` with ``v' S v <= 0`` is found (``S`` then is not positive definite).
+
+    ``v`` is the floating-point eigenvector of ``S``'s smallest eigenvalue, taken as the exact rational
+    its doubles are; ``v' S v`` is formed exactly, so a non-positive value is a proof.  False decides
+    nothing.
+    """
+    n = S.nrows()
+    Sf = np.array([float(q) for q in S.entries()], dtype=np.float64).reshape(n, n)
+    if not np.all(np.isfinite(Sf)):
+        return False
+    w, V = np.linalg.eigh(0.5 * (Sf + Sf.T))
+    if not w[0] < 0.0:
+        return False
+    v = V[:, 0] / np.max(np.abs(V[:, 0]))
+    vq = rationalise(v[None, :])
+    return bool((vq * S * vq.transpose())[0, 0] <= 0)
+
+
+def is_positive_definite_verdict(S: fmpq_mat) -> bool:
+    """Whether a symmetric rational matrix is positive definite, rigorously, without the diagnostics.
+
+    The congruence of :func:`is_positive_definite_exact` proves "yes"; an exact witness ``v' S v <= 0``
+    (:func:`_witness_not_pd`) proves "no" without an elimination; only when neither decides does the
+    elimination of :func:`is_positive_definite_exact` run.  For callers that need the verdict alone
+    (no first non-positive pivot), such as a search over candidate bounds most of which fail.
+    """
+    if S.nrows() != S.ncols():
+        raise ArgumentError(f"matrix must be square, got {S.nrows()}x{S.ncols()}")
+    if S != S.transpose():
+        raise ArgumentError("matrix is not exactly symmetric; symmetrise it first")
+    if S.nrows() == 0 or _congruence_proves_pd(S):
+        return True
+    if _witness_not_pd(S):
+        return False
+    return is_positive_definite_exact(S).positive_definite
 
 
 def _integer_scaled(S: fmpq_mat) -> tuple[list[list[fmpz]], fmpz]:

@@ -61,9 +61,11 @@ OUTPUT_ATTENUATION_SEED = 0xA77E
 #: bound; too small a one leaves the strictness to rounding).
 RICCATI_REGULARISATIONS = (1e-12, 1e-10, 1e-8)
 
-#: Above this joint dimension the proof is not attempted (exact elimination on the bounded-real matrix
-#: grows as n^3 in operations on integers of growing size); the sweep still runs.
-OUTPUT_ATTENUATION_EXACT_MAX_DIM = 64
+#: Above this joint dimension the proof is not attempted; the sweep still runs.  Each candidate's
+#: bounded-real matrix is decided by the ball-arithmetic congruence when it holds and by an exact
+#: witness ``v' S v <= 0`` when it does not (certify/exact.py), elimination only when neither decides:
+#: an 8-maglev polygon's 100 states cost about 1.5 s per candidate.
+OUTPUT_ATTENUATION_EXACT_MAX_DIM = 160
 
 
 #: The sampled plants' sweep: coarser than the nominal one (whose peak sets the proven bound), as
@@ -98,9 +100,8 @@ def _bounded_real_exact(M: Array, e: Array, Cz: Array, bound: float, regularisat
     k = e.shape[1]
     S = _exact_blocks([[Pq - MtP * Mq - Cq.transpose() * Cq, -(MtP * eq)],
                        [None, _scaled_identity(k, g2) - eq.transpose() * Pq * eq]], [n, k])
-    res = exact.is_positive_definite_exact(S)
-    if not res.positive_definite:
-        return False, f"bounded-real matrix not positive definite (exact, pivot {res.first_nonpositive_index})"
+    if not exact.is_positive_definite_verdict(S):
+        return False, "bounded-real matrix not positive definite (exact)"
     return True, ""
 
 
