@@ -156,19 +156,24 @@ def test_exact_pd_agrees_with_lapack_on_well_conditioned_matrices(seed: int) -> 
         assert _fr(res.first_nonpositive_pivot) == minors[k] / prev
 
 
+def _graded(seed: int, decades: float, all_positive: bool) -> tuple[object, bool]:
+    """A seeded symmetric matrix with eigenvalues from 1 down to 10^-decades (random signs unless
+    ``all_positive``), exactly rationalised, and FLINT's leading minors' verdict on it."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 14))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    w = np.logspace(0, -decades, n) * (1.0 if all_positive else rng.choice([-1.0, 1.0], n))
+    S = (Q * w) @ Q.T
+    S = 0.5 * (S + S.T)
+    return exact.rationalise(S), all(m > 0 for m in _leading_minors(S))
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_ball_congruence_decides_only_what_the_minors_say(seed: int) -> None:
     # Graded matrices (eigenvalues from 1 down to 1e-12, some negative): the ball-arithmetic
     # congruence may prove "positive definite" only when every leading minor (FLINT's determinant,
     # not our code) is positive, and the whole test gives the minors' verdict either way.
-    rng = np.random.default_rng(100 + seed)
-    n = int(rng.integers(3, 14))
-    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
-    w = np.logspace(0, -12, n) * (1.0 if seed % 2 == 0 else rng.choice([-1.0, 1.0], n))
-    S = (Q * w) @ Q.T
-    S = 0.5 * (S + S.T)
-    Sq = exact.rationalise(S)
-    minors_pd = all(m > 0 for m in _leading_minors(S))
+    Sq, minors_pd = _graded(100 + seed, 12, seed % 2 == 0)
     if exact._congruence_proves_pd(Sq):
         assert minors_pd
     assert exact.is_positive_definite_exact(Sq).positive_definite == minors_pd
@@ -176,16 +181,9 @@ def test_ball_congruence_decides_only_what_the_minors_say(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_the_verdict_alone_agrees_with_the_minors(seed: int) -> None:
-    # The same graded and indefinite matrices: is_positive_definite_verdict (congruence, exact witness,
-    # elimination) gives FLINT's leading minors' verdict, and a witness is found only where it holds.
-    rng = np.random.default_rng(200 + seed)
-    n = int(rng.integers(3, 14))
-    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
-    w = np.logspace(0, -10, n) * (1.0 if seed % 3 == 0 else rng.choice([-1.0, 1.0], n))
-    S = (Q * w) @ Q.T
-    S = 0.5 * (S + S.T)
-    Sq = exact.rationalise(S)
-    minors_pd = all(m > 0 for m in _leading_minors(S))
+    # The same kind of graded and indefinite matrices: is_positive_definite_verdict (congruence, exact
+    # witness, elimination) gives FLINT's leading minors' verdict, and a witness is found only where it holds.
+    Sq, minors_pd = _graded(200 + seed, 10, seed % 3 == 0)
     if exact._witness_not_pd(Sq):
         assert not minors_pd
     assert exact.is_positive_definite_verdict(Sq) == minors_pd

@@ -291,6 +291,11 @@ def closed_loop_exact(A_star: np.ndarray, B_star: np.ndarray, F: np.ndarray) -> 
 CONGRUENCE_PRECISION = 128
 
 
+def _nearest_doubles(S: fmpq_mat) -> np.ndarray:
+    """The doubles nearest ``S``'s entries (the floating-point steps' view of it)."""
+    return np.array([float(q) for q in S.entries()], dtype=np.float64).reshape(S.nrows(), S.ncols())
+
+
 def _congruence_proves_pd(S: fmpq_mat) -> bool:
     """True if ``Z S Z'`` (``Z`` a float inverse Cholesky factor of ``S``) is proved positive definite.
 
@@ -301,7 +306,7 @@ def _congruence_proves_pd(S: fmpq_mat) -> bool:
     non-finite entry, or discs that the rounding lets reach zero.
     """
     n = S.nrows()
-    Sf = np.array([float(q) for q in S.entries()], dtype=np.float64).reshape(n, n)
+    Sf = _nearest_doubles(S)
     if not np.all(np.isfinite(Sf)):
         return False
     try:
@@ -336,8 +341,7 @@ def _witness_not_pd(S: fmpq_mat) -> bool:
     its doubles are; ``v' S v`` is formed exactly, so a non-positive value is a proof.  False decides
     nothing.
     """
-    n = S.nrows()
-    Sf = np.array([float(q) for q in S.entries()], dtype=np.float64).reshape(n, n)
+    Sf = _nearest_doubles(S)
     if not np.all(np.isfinite(Sf)):
         return False
     w, V = np.linalg.eigh(0.5 * (Sf + Sf.T))
@@ -356,15 +360,13 @@ def is_positive_definite_verdict(S: fmpq_mat) -> bool:
     elimination of :func:`is_positive_definite_exact` run.  For callers that need the verdict alone
     (no first non-positive pivot), such as a search over candidate bounds most of which fail.
     """
-    if S.nrows() != S.ncols():
-        raise ArgumentError(f"matrix must be square, got {S.nrows()}x{S.ncols()}")
-    if S != S.transpose():
-        raise ArgumentError("matrix is not exactly symmetric; symmetrise it first")
+    _require_symmetric(S)
     if S.nrows() == 0 or _congruence_proves_pd(S):
         return True
     if _witness_not_pd(S):
         return False
-    return is_positive_definite_exact(S).positive_definite
+    M, den = _integer_scaled(S)
+    return _eliminate(M, den, 0).positive_definite
 
 
 def _integer_scaled(S: fmpq_mat) -> tuple[list[list[fmpz]], fmpz]:
@@ -413,17 +415,28 @@ def is_positive_definite_exact(S: fmpq_mat) -> ExactPDResult:
     ValueError
         If ``S`` is not square or not exactly symmetric.
     """
+    _require_symmetric(S)
     n = S.nrows()
-    if S.ncols() != n:
-        raise ArgumentError(f"matrix must be square, got {n}x{S.ncols()}")
-    if S != S.transpose():
-        raise ArgumentError("matrix is not exactly symmetric; symmetrise it first")
     if n == 0:
         return ExactPDResult(True, 0, None, None, None, 0)
     M, den = _integer_scaled(S)
     max_bits = max(int(abs(x)).bit_length() for row in M for x in row)
     if _congruence_proves_pd(S):
         return ExactPDResult(True, n, None, None, None, max_bits)
+    return _eliminate(M, den, max_bits)
+
+
+def _require_symmetric(S: fmpq_mat) -> None:
+    n = S.nrows()
+    if S.ncols() != n:
+        raise ArgumentError(f"matrix must be square, got {n}x{S.ncols()}")
+    if S != S.transpose():
+        raise ArgumentError("matrix is not exactly symmetric; symmetrise it first")
+
+
+def _eliminate(M: list[list[fmpz]], den: fmpz, max_bits: int) -> ExactPDResult:
+    """Symmetric fraction-free elimination of ``S = M / den`` (step 2 of :func:`is_positive_definite_exact`)."""
+    n = len(M)
     prev = fmpz(1)
     for k in range(n):
         pivot = M[k][k]
