@@ -38,7 +38,7 @@ from maglevctl.domain.spec import PlantSpec
 from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
 from maglevctl.plant.uncertainty import nominal_scenario, perturbed_spec, sample_scenarios, scenario_from_vector
 
-__all__ = ["OFFSET_SAMPLES", "OFFSET_SEED", "load_loop", "offset_sampled_check", "static_offsets"]
+__all__ = ["OFFSET_SAMPLES", "OFFSET_SEED", "load_loop", "load_parts", "offset_sampled_check", "static_offsets"]
 
 #: Seeded draws of the spec's spreads the offset is evaluated on (besides the nominal plant).
 OFFSET_SAMPLES = 64
@@ -47,20 +47,30 @@ OFFSET_SAMPLES = 64
 OFFSET_SEED = 0x0FF5E7
 
 
-def load_loop(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[int], loop: Any = None
-              ) -> tuple[dict[int, Array], dict[int, Array], Array, Any]:
-    """``(M, e, C_z, loop)``: the deployed joint loop ``M(d)``, its load input ``e(d)`` (one column, the
-    spec's load) and the gaps' output map ``C_z`` [m] at the parameter factors (``Scenario.as_vector``
-    order)."""
-    loop = build_loop(spec, design, delays) if loop is None else loop
+def load_parts(spec: PlantSpec, loop: Any, factors: Array) -> tuple[tuple[Array, Array, Array], Array, PlantSpec]:
+    """``(fast, E0, pspec)`` at the parameter factors: :func:`fast_loop`'s result, the load's ZOH over one
+    fast step on the fast closed loop's state ``chi`` (the spec's load, at the period the plant is sampled
+    at: the scenario's T0 factor when T0 has a spread) and the moved spec."""
     factors = np.asarray(factors, dtype=float)
     pspec = perturbed_spec(spec, scenario_from_vector(spec, factors, "load"))
     fast = fast_loop(loop, factors)
     A, A0, _ = fast
-    # the load's ZOH at the period the plant is sampled at (the scenario's T0 factor, when T0 has a spread)
     Ed = zoh_disturbance(A, platform_matrices(pspec).E, pspec.sampling.T0) @ load_generalised_force(pspec)
     E0 = np.zeros(A0.shape[0])
     E0[:loop.n_x] = Ed
+    return fast, E0, pspec
+
+
+def load_loop(spec: PlantSpec, design: Design, factors: Array, delays: Sequence[int], loop: Any = None,
+              parts: tuple[tuple[Array, Array, Array], Array, PlantSpec] | None = None
+              ) -> tuple[dict[int, Array], dict[int, Array], Array, Any]:
+    """``(M, e, C_z, loop)``: the deployed joint loop ``M(d)``, its load input ``e(d)`` (one column, the
+    spec's load) and the gaps' output map ``C_z`` [m] at the parameter factors (``Scenario.as_vector``
+    order); ``parts``: :func:`load_parts` at those factors, if the caller has them."""
+    loop = build_loop(spec, design, delays) if loop is None else loop
+    factors = np.asarray(factors, dtype=float)
+    fast, E0, pspec = load_parts(spec, loop, factors) if parts is None else parts
+    A0 = fast[1]
     over_period = np.zeros_like(E0)
     for _ in range(loop.N):
         over_period = A0 @ over_period + E0

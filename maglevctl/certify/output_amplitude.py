@@ -37,18 +37,17 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from flint import arb, fmpq_mat
+from flint import arb
 from scipy.linalg import solve_discrete_lyapunov
 
 from maglevctl.certify import exact
 from maglevctl.certify.deployed import _exact_blocks, _scaled_identity
-from maglevctl.certify.offset import load_loop
-from maglevctl.certify.robust_proof import _float_output_map, fast_loop
+from maglevctl.certify.offset import load_loop, load_parts
+from maglevctl.certify.robust_proof import _float_output_map, build_loop
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
-from maglevctl.plant.model import load_generalised_force, platform_matrices, zoh_disturbance
-from maglevctl.plant.uncertainty import nominal_scenario, perturbed_spec, sample_scenarios, scenario_from_vector
+from maglevctl.plant.uncertainty import nominal_scenario, sample_scenarios
 
 __all__ = ["ALPHAS", "OUTPUT_AMPLITUDE_SAMPLES", "OUTPUT_AMPLITUDE_SEED", "amplitude_output_check",
            "amplitude_rows", "ellipsoid_candidate"]
@@ -72,15 +71,11 @@ OUTPUT_AMPLITUDE_SAMPLES = 64
 OUTPUT_AMPLITUDE_SEED = 0xA3B1
 
 
-def _fast_pieces(spec: PlantSpec, loop: Any, factors: Array) -> tuple[Array, Array, Array, Array]:
-    """``(A0, B0, E0, Cv)`` at the parameter factors: the fast closed loop, the load's ZOH over one fast
-    step on ``chi`` and the local controllers' output map ``u = Cv chi + Dc r``."""
-    _, A0, B0 = fast_loop(loop, factors)
-    pspec = perturbed_spec(spec, scenario_from_vector(spec, np.asarray(factors, dtype=float), "amplitude"))
-    pm = platform_matrices(pspec)
-    Ed = zoh_disturbance(np.array(pm.A, dtype=float), pm.E, pspec.sampling.T0) @ load_generalised_force(pspec)
-    E0 = np.zeros(loop.n_chi)
-    E0[:loop.n_x] = Ed
+def _fast_pieces(loop: Any, factors: Array, parts: tuple) -> tuple[Array, Array, Array, Array]:
+    """``(A0, B0, E0, Cv)`` at the parameter factors, from :func:`maglevctl.certify.offset.load_parts`'
+    ``parts``: the fast closed loop, the load's ZOH over one fast step on ``chi`` and the local
+    controllers' output map ``u = Cv chi + Dc r``."""
+    (_, A0, B0), E0, _ = parts
     C = _float_output_map(loop, factors)
     Cv = np.hstack([-loop.Dc @ C, loop.Cc])  # the local controllers' output u = Cc xc + Dc (r - C x)
     return A0, B0, E0, Cv
@@ -92,7 +87,9 @@ def amplitude_rows(spec: PlantSpec, loop: Any, factors: Array, d: int,
     step of a period with delay ``d`` (rows ``j * n + i``), on the joint state ``z`` of
     :func:`maglevctl.certify.offset.load_loop` at the parameter factors (``pieces``: :func:`_fast_pieces`
     at those factors, if the caller has them)."""
-    A0, B0, E0, Cv = _fast_pieces(spec, loop, factors) if pieces is None else pieces
+    if pieces is None:
+        pieces = _fast_pieces(loop, factors, load_parts(spec, loop, factors))
+    A0, B0, E0, Cv = pieces
     n, n_chi = loop.n, loop.n_chi
     chi0 = loop.Jp[:n_chi]
     held = loop.Jp[n_chi:n_chi + n]
@@ -137,6 +134,11 @@ def _float_bounds(Y: Array, R: Array, G: Array, J: Array) -> tuple[Array, Array]
     return r, v.reshape(-1, n).max(axis=0)
 
 
+def _ratio(r_bound: Array, v_bound: Array, r_max: Array, v_max: Array) -> float:
+    """The largest bound relative to its limit (<= 1: within every limit)."""
+    return max(float(np.max(r_bound / r_max)), float(np.max(v_bound / v_max)))
+
+
 def _best_alpha(M: Array, e: Array, rows: tuple[Array, Array, Array], r_max: Array, v_max: Array,
                 alphas: Sequence[float] = ALPHAS, strict: bool = True) -> tuple[float, Array, Array, Array] | None:
     """``(a, Y, r_bound, v_bound)`` of the ``a`` whose float bounds are smallest relative to the limits."""
@@ -146,7 +148,7 @@ def _best_alpha(M: Array, e: Array, rows: tuple[Array, Array, Array], r_max: Arr
         if Y is None:
             continue
         rb, vb = _float_bounds(Y, *rows)
-        worst = max(float(np.max(rb / r_max)), float(np.max(vb / v_max)))
+        worst = _ratio(rb, vb, r_max, v_max)
         if best is None or worst < best[0]:
             best = (worst, alpha, Y, rb, vb)
     return None if best is None else best[1:]
@@ -193,14 +195,16 @@ def amplitude_output_check(spec: PlantSpec, design: Design, delays: Sequence[int
     delays = sorted(r.A_star) if delays is None else sorted(delays)
     problems: list[str] = []
     nominal = nominal_scenario(spec).as_vector()
-    M, e, _, loop = load_loop(spec, design, nominal, delays)
+    loop = build_loop(spec, design, delays)
+    parts = load_parts(spec, loop, nominal)
+    M, e, _, _ = load_loop(spec, design, nominal, delays, loop, parts)
     exact_run = loop.dim <= OUTPUT_AMPLITUDE_EXACT_MAX_DIM
     alphas: dict[int, float | None] = {}
     r_float: dict[int, list[float] | None] = {}
     v_float: dict[int, list[float] | None] = {}
     r_proven: dict[int, list[float] | None] = {}
     v_proven: dict[int, list[float] | None] = {}
-    pieces = _fast_pieces(spec, loop, nominal)
+    pieces = _fast_pieces(loop, nominal, parts)
     for d in delays:
         rows = amplitude_rows(spec, loop, nominal, d, pieces)
         got = _best_alpha(M[d], e[d], rows, r_max, v_max)
@@ -227,17 +231,18 @@ def amplitude_output_check(spec: PlantSpec, design: Design, delays: Sequence[int
     scen = sample_scenarios(spec, samples, seed)
     for sc in scen:
         vec = sc.as_vector()
-        Ms, es, _, _ = load_loop(spec, design, vec, delays, loop)
+        parts = load_parts(spec, loop, vec)
+        Ms, es, _, _ = load_loop(spec, design, vec, delays, loop, parts)
         bad = False
-        pieces = _fast_pieces(spec, loop, vec)
+        pieces = _fast_pieces(loop, vec, parts)
         for d in delays:
             rows = amplitude_rows(spec, loop, vec, d, pieces)
             # the nominal plant's decay share first (one solve), all of them only where it fails
             first = (alphas[d],) if alphas.get(d) is not None else ALPHAS
             got = _best_alpha(Ms[d], es[d], rows, r_max, v_max, first, strict=False)
-            if got is None or max(float(np.max(got[2] / r_max)), float(np.max(got[3] / v_max))) > 1.0:
+            if got is None or _ratio(got[2], got[3], r_max, v_max) > 1.0:
                 got = _best_alpha(Ms[d], es[d], rows, r_max, v_max, strict=False) or got
-            ratio = np.inf if got is None else max(float(np.max(got[2] / r_max)), float(np.max(got[3] / v_max)))
+            ratio = np.inf if got is None else _ratio(got[2], got[3], r_max, v_max)
             if ratio > worst_ratio:
                 worst_ratio, worst_name, worst_delay = ratio, sc.name, d
             bad = bad or not ratio <= 1.0
