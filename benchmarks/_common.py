@@ -21,7 +21,7 @@ class _Captured(Exception):
 def deployable_inputs(spec_path: Path, integral: bool) -> tuple[tuple[Any, ...], dict[str, Any]]:
     """The positional and keyword arguments ``run_design_remote`` hands ``design_deployable`` for the spec
     (its local design made first), captured by stopping the stage at that call."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote import stage as st
 

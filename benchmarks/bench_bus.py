@@ -43,7 +43,7 @@ def _median_time(fn, repeats: int) -> float:
 def main(argv: list[str]) -> None:
     import numpy as np
 
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.network.delays import delay_model
     from maglevctl.network.events import bus_simulator

@@ -53,7 +53,7 @@ def _cvxpy_solve(blocks, n: int, m: int) -> tuple[str, float, float]:
 def main(argv: list[str]) -> None:
     from pathlib import Path
 
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote import deployable as dp
     from maglevctl.remote.stage import run_design_remote

@@ -30,7 +30,7 @@ def main() -> None:
         raise SystemExit(__doc__)
     from maglevctl.certify import exact
     from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
 
     spec_path, design_path = Path(sys.argv[1]), Path(sys.argv[2])

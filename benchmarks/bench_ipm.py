@@ -43,7 +43,7 @@ def case(n: int, theta: float, vec: bool) -> None:
     from typer.testing import CliRunner
 
     from maglevctl.cli.main import app
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import read_design
     from maglevctl.local.design import local_loop_of
     from maglevctl.remote import lmi, lmi_ipm

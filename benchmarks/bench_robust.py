@@ -31,7 +31,7 @@ def _designs(argv: list[str]):
 
     if argv:
         return [(Path(a).name, read_design(a)) for a in argv]
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote.stage import run_design_remote
 
@@ -43,7 +43,7 @@ def _designs(argv: list[str]):
 
 def main(argv: list[str]) -> None:
     from maglevctl.certify import deployed, robust_proof
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     spec_path = SPEC
     if argv[:1] == ["--spec"]:

@@ -54,7 +54,7 @@ def _level(module: str, layers: list[list[str]]) -> int | None:
 def trace(spec_path: Path, integral: bool) -> list[tuple[str, str, str, str]]:
     """(caller module, caller function, callee module, callee function) of every first-seen edge."""
     from maglevctl import api
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     loaded = load_spec_file(spec_path)
     seen: set[tuple[str, str, str, str]] = set()

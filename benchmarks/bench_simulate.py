@@ -24,7 +24,7 @@ import control
 import numpy as np
 
 from maglevctl.simulate.engine import Experiment, monte_carlo, rk4_substeps
-from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.specs import load_spec_file
 from maglevctl.local.stage import run_design_local
 from maglevctl.remote.stage import run_design_remote
 

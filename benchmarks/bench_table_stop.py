@@ -33,7 +33,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
 
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote import deployable as dp
     from maglevctl.remote import lmi_ipm

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from maglevctl.api.commands import simulate as simulate_command
 from maglevctl.io.design_h5 import write_design
-from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.specs import load_spec_file
 from maglevctl.local.stage import run_design_local
 from maglevctl.remote.stage import run_design_remote
 

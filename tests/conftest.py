@@ -53,21 +53,21 @@ def load_example(name: str):
 
 @pytest.fixture(scope="session")
 def triple_spec():
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
 
     return load_spec(PLANTS / "triple_maglev.yaml")
 
 
 @pytest.fixture(scope="session")
 def single_spec():
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
 
     return load_spec(PLANTS / "single_maglev.yaml")
 
 
 @pytest.fixture(scope="session")
 def printed_spec():
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
 
     return load_spec(PLANTS / "triple_maglev_paper_printed.yaml")
 
@@ -111,7 +111,7 @@ def _paper_design(tmp_path_factory, integral: bool, policy: str | None = None) -
 
     def build(folder: Path) -> None:
         from maglevctl.io.design_h5 import write_design
-        from maglevctl.domain.spec import load_spec_file
+        from maglevctl.io.specs import load_spec_file
         from maglevctl.local.stage import run_design_local
         from maglevctl.remote.stage import run_design_remote
 

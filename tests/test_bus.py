@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 from maglevctl.domain.errors import SpecError
-from maglevctl.domain.spec import PlantSpec, load_spec, validate_spec
+from maglevctl.domain.spec import PlantSpec
+from maglevctl.io.specs import load_spec, validate_spec
 from maglevctl.domain.spec.model import PROFIBUS_BAUD_RATES, Profibus, profibus_defaults
 from maglevctl.network.delays import delay_model, ticks_after
 from maglevctl.network.events import bus_simulator

@@ -19,7 +19,7 @@ import yaml
 from typer.testing import CliRunner
 
 from maglevctl.cli.main import app
-from maglevctl.domain.spec import load_spec
+from maglevctl.io.specs import load_spec
 from maglevctl.network.delays import delay_model
 from maglevctl.network.events import bus_simulator
 from maglevctl.plant.uncertainty import UNCERTAIN_ACTUATOR_PARAMETERS

@@ -36,7 +36,7 @@ N_RIG = 4
 @lru_cache(maxsize=None)
 def local_design():
     """The real local design of the paper's rig (about 3 s, cached per process)."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
 
     return run_design_local(load_spec_file(PLANTS / "triple_maglev.yaml")).design
@@ -247,7 +247,7 @@ def test_sos_and_ascending_tf_equal_the_state_space_controller(integral_local):
     from maglevctl.export.render import controller_sos, controller_tf_ascending
 
     if integral_local:
-        from maglevctl.domain.spec import load_spec_file
+        from maglevctl.io.specs import load_spec_file
         from maglevctl.local.stage import run_design_local
 
         controllers = run_design_local(load_spec_file(PLANTS / "single_maglev.yaml")).design.local
@@ -472,7 +472,7 @@ def test_float_safety_numbers_match_an_independent_rebuild_from_the_spec():
     from maglevctl.local.closed_loop import spectral_radius
     from maglevctl.certify.float_safety import analyse_float_safety, round_float32
     from maglevctl.lifted.lifting import lift_dual_rate
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.design import local_only_analysis
 
     d = full_design(False)

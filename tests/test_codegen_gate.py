@@ -130,7 +130,7 @@ def test_a_verify_run_stands_in_for_the_gate_rerun_only_when_provably_the_same(p
     """pipeline hands its verify run to codegen's gate (export.gate.reuse_verification): taken only for the same
     arrays, the same spec and the same gating checks; then the gate's re-run is not made again."""
     from maglevctl.api import commands
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.export import gate
     from maglevctl.io.design_h5 import design_array_digests, read_design
     from tests.conftest import PLANTS

@@ -24,7 +24,7 @@ STAYS_UP_SHARE = 0.995
 
 @pytest.fixture(scope="module")
 def rig(paper_design, paper_design_integral):
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import read_design
 
     loaded = load_spec_file(PLANTS / "triple_maglev.yaml")

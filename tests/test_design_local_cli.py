@@ -16,7 +16,7 @@ def test_design_local_writes_contract_and_round_trips(tmp_path):
     import h5py
 
     from maglevctl.io.design_h5 import read_design, write_design
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     out = tmp_path / "design.h5"
     result = CliRunner().invoke(app, ["design-local", str(PLANTS / "triple_maglev.yaml"), "-o", str(out), "--json"])

@@ -97,7 +97,7 @@ def plain_run(runs, paper_design):
 
 
 def test_target_matches_python_within_the_stated_bounds(run):
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
     from maglevctl.io.design_h5 import read_design
 
     _, design_path, build, proc = run

@@ -107,7 +107,7 @@ def test_controller_for_an_unknown_actuator(tmp_path):
 def test_printed_controllers_spec_closes_the_platform(tmp_path):
     """plants/triple_maglev_printed_controllers.yaml: the printed (31) on every maglev; the local-only loop
     equals an independent closing of the same controllers with the platform model."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import read_design
     from maglevctl.local.closed_loop import local_closed_loop
     from maglevctl.plant.model import discretise, platform_matrices

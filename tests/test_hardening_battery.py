@@ -262,7 +262,7 @@ def test_memory_estimate_bounds_what_the_arrays_take(work):
     import h5py
 
     from maglevctl.api.simulation import estimate_memory
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
     from maglevctl.io.design_h5 import read_design
     from maglevctl.simulate.scenarios import build_scenario
 

@@ -39,7 +39,7 @@ PER_DELAY_RTOL = 0.05
 
 @pytest.fixture(scope="module")
 def rig():
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.design import local_loop_of
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote.family import lift_design

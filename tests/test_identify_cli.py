@@ -18,7 +18,7 @@ import typer
 from typer.testing import CliRunner
 
 from maglevctl.cli.identify import identify
-from maglevctl.domain.spec import load_spec
+from maglevctl.io.specs import load_spec
 from tests.conftest import load_example
 
 ROOT = Path(__file__).resolve().parent.parent

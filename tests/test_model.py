@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maglevctl.plant.model import geometric_platform, platform_matrices, sensor_map, single_maglev
-from maglevctl.domain.spec import validate_spec
+from maglevctl.io.specs import validate_spec
 
 #: Eigenvalues of 9x9 models with entries up to ~1e3: relative agreement of
 #: two independent eigen-computations.

@@ -18,7 +18,7 @@ from maglevctl.cli.main import app
 from maglevctl.plant import generator
 from maglevctl.plant.generator import PolygonOptions, polygon_inertia, polygon_plant
 from maglevctl.domain.errors import SpecError
-from maglevctl.domain.spec import load_spec, load_spec_file
+from maglevctl.io.specs import load_spec, load_spec_file
 from tests.conftest import PLANTS
 
 #: Closed forms agree to rounding.

@@ -127,7 +127,7 @@ def test_printed_remote_gain_against_a_step_by_step_simulation(triple_spec):
 def test_delay_table_distance_against_scipy():
     from scipy.stats import chisquare
 
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     item = VALUES["delay_statistics"]
     spec = load_spec_file((ROOT / "plants" / "reference" / item["whatif_spec"]).resolve()).spec
@@ -146,7 +146,7 @@ def test_delay_table_distance_against_scipy():
 def test_table_I_cannot_be_reached_at_the_papers_rate():
     """At 187.5 kbit/s with the paper's two nodes the bus alone gives d = 3 every period: the total variation
     to Table I is then 1 - P(d = 3) by hand, and a calibration of the extra term finds nothing better."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.network.calibrate import calibrate_master
 
     item = VALUES["delay_statistics"]
@@ -168,7 +168,7 @@ def test_table_I_cannot_be_reached_at_the_papers_rate():
 
 def test_calibration_of_the_what_if_reaches_table_I():
     """The 1.5 Mbit/s what-if: a calibration on a 0.25 ms grid finds a master term within 2.5 points of Table I."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.network.calibrate import calibrate_master, total_variation
     from maglevctl.network.delays import delay_model
 

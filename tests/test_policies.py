@@ -235,7 +235,7 @@ def test_buffered_platform_stays_up_under_the_load_with_late_packets(triple_spec
 @pytest.fixture(scope="module")
 def single_designs(tmp_path_factory):
     """Mean-square and delay-dependent designs of the single maglev (8 lifted states: cheap LMIs)."""
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import write_design
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote.stage import run_design_remote
@@ -387,7 +387,7 @@ def test_verify_fails_a_gridded_design_against_a_spec_with_late_packets(paper_de
     """The rig's gridded design passes its own spec's gate; the same design against the spec with 2 % late
     packets fails the required late_packet check, which names the share (not modelled, not ignored)."""
     from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
 
     spec = load_spec_file(_with_late_packets(PLANTS / "triple_maglev.yaml", tmp_path / "late.yaml", 0.02))

@@ -12,7 +12,7 @@ from maglevctl.simulate.scenarios import PAPER_NAMES, build_scenario, run_scenar
 @pytest.fixture(scope="module")
 def single_design(single_spec):
     from maglevctl.local.stage import run_design_local
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from tests.conftest import PLANTS
 
     return run_design_local(load_spec_file(PLANTS / "single_maglev.yaml")).design

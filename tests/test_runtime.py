@@ -23,7 +23,7 @@ def single_integral(single_spec):
 
 @pytest.fixture(scope="module")
 def rig_integral(paper_design_integral):
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
     from maglevctl.io.design_h5 import read_design
 
     d = read_design(paper_design_integral)

@@ -42,7 +42,7 @@ def built(tmp_path_factory, single_spec):
         pytest.fail("gcc is required for the codegen C tests")
     from maglevctl.export.render import GateResult, render, write_output_files
     from maglevctl.local.stage import run_design_local
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     from tests.conftest import PLANTS
 

@@ -68,7 +68,7 @@ def triple(paper_design, paper_design_integral):
     """The paper's rig with its certified designs (session fixtures of conftest), without and with
     remote integral action."""
     from maglevctl.io.design_h5 import read_design
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
 
     loaded = load_spec_file(PLANTS / "triple_maglev.yaml")
     designs = {False: read_design(paper_design), True: read_design(paper_design_integral)}

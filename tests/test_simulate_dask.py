@@ -13,7 +13,7 @@ def test_same_seed_same_traces_locally_and_on_a_dask_cluster():
 
     from maglevctl.simulate.dask_cluster import monte_carlo_dask
     from maglevctl.simulate.engine import Experiment, monte_carlo, rk4_substeps
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.local.stage import run_design_local
     from maglevctl.remote.stage import run_design_remote
 

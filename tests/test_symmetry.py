@@ -13,7 +13,7 @@ import pytest
 
 from maglevctl.remote.lmi import certified_decay, design_common_gain
 from maglevctl.remote.symmetry import cyclic_blocks, lifted_rotation
-from maglevctl.domain.spec import validate_spec
+from maglevctl.io.specs import validate_spec
 from maglevctl.remote.family import lift_design, symmetry_blocks
 from maglevctl.local.design import local_loop_of
 from maglevctl.local.stage import run_design_local

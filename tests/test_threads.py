@@ -13,7 +13,7 @@ import yaml
 from threadpoolctl import threadpool_info, threadpool_limits
 
 from maglevctl.domain import threads
-from maglevctl.domain.spec import validate_spec
+from maglevctl.io.specs import validate_spec
 from maglevctl.remote import stage as remote_stage
 
 RIG = Path(__file__).resolve().parents[1] / "plants" / "triple_maglev.yaml"

@@ -28,7 +28,7 @@ def _data(**spreads: float) -> dict:
 
 
 def _spec(**spreads: float):
-    from maglevctl.domain.spec import parse_spec
+    from maglevctl.io.specs import parse_spec
 
     return parse_spec(yaml.safe_dump(_data(**spreads), sort_keys=False))
 
@@ -100,7 +100,7 @@ def _scaled(spec, xi):
 
 def test_a_position_scenario_moves_the_geometry_matrices_by_its_offsets():
     """perturbed_spec adds the drawn offsets: its platform_matrices are those of the spec edited by hand."""
-    from maglevctl.domain.spec import parse_spec
+    from maglevctl.io.specs import parse_spec
     from maglevctl.plant.model import platform_matrices
     from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
 
@@ -161,7 +161,7 @@ def test_the_schema_refuses_position_spreads_that_can_degenerate_the_geometry():
         assert "uncertainty.position" in str(exc.value) and what in str(exc.value)
     with pytest.raises(SpecError, match="uncertainty.T0"):
         _spec(T0=0.34)
-    from maglevctl.domain.spec import parse_spec
+    from maglevctl.io.specs import parse_spec
 
     single = yaml.safe_load((PLANTS / "single_maglev.yaml").read_text())
     single.setdefault("uncertainty", {})["position"] = 1e-3
@@ -191,7 +191,7 @@ def test_the_monte_carlo_refuses_spreads_it_cannot_draw(paper_design):
 
 def _only(**spreads: float):
     """The rig with only the given spreads (the proof's box then moves those parameters alone: fast)."""
-    from maglevctl.domain.spec import parse_spec
+    from maglevctl.io.specs import parse_spec
 
     data = yaml.safe_load((PLANTS / "triple_maglev.yaml").read_text())
     data["uncertainty"] = dict(spreads)

@@ -20,7 +20,7 @@ K3_SPREAD = 0.05
 
 
 def _spec(k3: float):
-    from maglevctl.domain.spec import parse_spec
+    from maglevctl.io.specs import parse_spec
 
     data = yaml.safe_load((PLANTS / "triple_maglev.yaml").read_text())
     data.setdefault("uncertainty", {})["K3"] = k3

@@ -168,7 +168,7 @@ def test_a_gate_alone_gives_the_full_verdict_without_the_informational_checks(pa
     """design-remote's check before writing (informational=False): the same verdict and failed list as
     verify, and the same entries but for the costly informational checks it skips."""
     from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-    from maglevctl.domain.spec import load_spec_file
+    from maglevctl.io.specs import load_spec_file
     from maglevctl.io.design_h5 import design_arrays_sha256, read_design
     from tests.conftest import PLANTS
 

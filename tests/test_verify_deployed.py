@@ -269,7 +269,7 @@ def decay_rate_design(tmp_path_factory):
 def test_design_made_without_robustness_is_refused_on_the_rig(decay_rate_design):
     """verify refuses the decay-rate design for robustness; its worst sample is unstable by numpy on the
     production lifting of that plant, and the CLI prints it with its factors."""
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
     from maglevctl.plant.uncertainty import perturbed_spec, sample_scenarios
 
     plant, path, out, cert = decay_rate_design
@@ -353,7 +353,7 @@ def test_attenuation_fails_below_the_hinf_norm_and_for_a_wrong_load_column(certi
 
 
 def test_design_without_certificate_fails_attenuation_and_amplitude_with_the_reason(decay_rate_design):
-    from maglevctl.domain.spec import load_spec
+    from maglevctl.io.specs import load_spec
 
     plant, path, out, cert = decay_rate_design
     spec, design = load_spec(plant), read_design(path)

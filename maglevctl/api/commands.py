@@ -44,7 +44,8 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.errors import DesignError, InputFileError, OutputError, SpecError, VerificationFailed
 from maglevctl.domain.parallel import default_workers, fork_map
 from maglevctl.domain.threads import small_dense_blas
-from maglevctl.domain.spec import LoadedSpec, PlantSpec, load_spec, load_spec_file, parse_spec
+from maglevctl.domain.spec import LoadedSpec, PlantSpec
+from maglevctl.io.specs import load_spec, load_spec_file, parse_spec
 from maglevctl.domain.text import shown
 from maglevctl.export.gate import design_problem, reuse_verification
 from maglevctl.export.render import TARGETS, generate

@@ -23,7 +23,7 @@ from typing import Any
 from maglevctl.api import commands
 from maglevctl.domain.documents import stamped
 from maglevctl.domain.errors import DesignError
-from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.specs import load_spec_file
 from maglevctl.io.atomic import atomic_write_text
 from maglevctl.io.output import guard_directory, guard_output
 from maglevctl.io.transaction import OutputTransaction

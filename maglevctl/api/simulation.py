@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from maglevctl.domain.design import Design
-from maglevctl.domain.embedded import spec_of_design
+from maglevctl.io.specs import spec_of_design
 from maglevctl.domain.errors import InputFileError
 from maglevctl.domain.limits import DURATION_S, RUNS, check_memory, check_value
 from maglevctl.domain.spec import LoadedSpec, PlantSpec

@@ -38,7 +38,8 @@ from maglevctl.certify.stage import DEFAULT_REQUIRED, Verification
 from maglevctl.domain.design import Design
 from maglevctl.domain.errors import DesignError, InputFileError, SpecError, VerificationFailed
 from maglevctl.domain.solvers import solver_names
-from maglevctl.domain.spec import Actuator, LoadedSpec, PlantSpec, load_spec_file
+from maglevctl.domain.spec import Actuator, LoadedSpec, PlantSpec
+from maglevctl.io.specs import load_spec_file
 from maglevctl.export.gate import check_verification
 from maglevctl.export.render import CodegenResult, render, write_output_files
 from maglevctl.identify.fit import QFit, fit_motional_emf

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from maglevctl.certify.stage import DEFAULT_REQUIRED, verify_design
-from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.specs import load_spec_file
 from maglevctl.io.design_h5 import design_array_digests, read_design
 from maglevctl.io.output import DESIGN, artefact_kind
 

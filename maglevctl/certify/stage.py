@@ -32,7 +32,8 @@ from maglevctl.network.grid import design_grid
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.errors import InputFileError
-from maglevctl.domain.spec import LoadedSpec, PlantSpec, sha256_text, validate_spec
+from maglevctl.domain.spec import LoadedSpec, PlantSpec, sha256_text
+from maglevctl.io.specs import validate_spec
 from maglevctl.certify.gates import (
     DEFAULT_REQUIRED,
     JSR_MAX_LENGTH,

@@ -37,7 +37,8 @@ from maglevctl.domain.design import Design
 from maglevctl.domain.errors import GateError
 from maglevctl.certify.policies import required_for
 from maglevctl.certify.stage import DEFAULT_REQUIRED, robustness_gate, verify_design
-from maglevctl.domain.spec import LoadedSpec, sha256_text, validate_spec
+from maglevctl.domain.spec import LoadedSpec, sha256_text
+from maglevctl.io.specs import validate_spec
 from maglevctl.io.certificate import read_certificate
 
 __all__ = [

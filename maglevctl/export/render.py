@@ -53,7 +53,7 @@ from maglevctl.domain.controllers import (
     most_probable_delay,
     reinitialisation_gain,
 )
-from maglevctl.domain.spec import validate_spec
+from maglevctl.io.specs import validate_spec
 from maglevctl.io import atomic
 from maglevctl.io.design_h5 import design_array_digests, read_design
 from maglevctl.io.output import guard_directory, guard_outputs

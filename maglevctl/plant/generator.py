@@ -217,7 +217,7 @@ def polygon_plant(options: PolygonOptions) -> dict[str, object]:
     Returns
     -------
     dict
-        A mapping for :func:`maglevctl.domain.spec.validate_spec` (plain Python
+        A mapping for :func:`maglevctl.io.specs.validate_spec` (plain Python
         floats, ints, strings and lists, in a fixed key order).  The local
         design's ``model_mass`` is the per-maglev share ``mass / n`` [kg].
 

@@ -25,7 +25,7 @@ from maglevctl.report.blocks import block, fig, kv, para, sub, table
 from maglevctl.report.fmt import NOT_APPLICABLE, flag, num, poles, text, value
 from maglevctl.report.reproduction import reproduction_section
 from maglevctl.domain.parallel import default_workers, fork_map
-from maglevctl.domain.spec import validate_spec
+from maglevctl.io.specs import validate_spec
 from maglevctl.export.render import template_dir
 from maglevctl.local.design import actuator_discrete_model
 

@@ -23,7 +23,7 @@ from scipy.stats import chi2 as chi2_dist
 import yaml
 
 from maglevctl.domain.errors import InputFileError
-from maglevctl.domain.spec import load_spec_file
+from maglevctl.io.specs import load_spec_file
 from maglevctl.domain.spec.model import PlantSpec
 from maglevctl.io.design_h5 import read_design
 from maglevctl.local.design import actuator_discrete_model

@@ -70,7 +70,7 @@ def _design(path: str):
 def record(design) -> dict[str, np.ndarray]:
     """A closed-loop run: local errors e (float32 values), remote y and d_prev per period."""
     from maglevctl.domain.controllers import most_probable_delay
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
     from maglevctl.simulate.engine import Experiment, run_batch
 
     spec = spec_of_design(design)
@@ -104,7 +104,7 @@ LINK_PERIODS = 80
 
 def runtime_sequences(design, e: np.ndarray) -> dict[str, np.ndarray]:
     """Errors that saturate every amplifier for about 100 T0, switch requests, and a link sequence."""
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
 
     spec = spec_of_design(design)
     lim = min(a.voltage_limit for a in spec.actuators)
@@ -130,7 +130,7 @@ def runtime_sequences(design, e: np.ndarray) -> dict[str, np.ndarray]:
 def runtime_references(design, seq: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The float runtime functions of the generated header, in numpy float32 scalars in the C code's order."""
     from maglevctl.domain.controllers import anti_windup_gain, bumpless_gains
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
 
     f32 = np.float32
     spec = spec_of_design(design)
@@ -446,7 +446,7 @@ def compare(design_path: str, gen: str, build: str) -> int:
 
 
 def _spec(design):
-    from maglevctl.domain.embedded import spec_of_design
+    from maglevctl.io.specs import spec_of_design
 
     return spec_of_design(design)
 

@@ -1,6 +1,6 @@
-"""Plant spec models and the only YAML loading."""
+"""Plant spec models, their YAML reading and their schema (files: :mod:`maglevctl.io.specs`)."""
 
-from maglevctl.domain.spec.load import LoadedSpec, load_spec, load_spec_file, parse_spec, sha256_text, validate_spec
+from maglevctl.domain.spec.load import LoadedSpec, read_spec_mapping, sha256_text, validate_schema
 from maglevctl.domain.spec.model import Actuator, DiscreteTF, PlantSpec
 
 __all__ = [
@@ -8,9 +8,7 @@ __all__ = [
     "DiscreteTF",
     "LoadedSpec",
     "PlantSpec",
-    "load_spec",
-    "load_spec_file",
-    "parse_spec",
+    "read_spec_mapping",
     "sha256_text",
-    "validate_spec",
+    "validate_schema",
 ]
