@@ -83,15 +83,13 @@ def _cycles(nodes: list[str], succ) -> list[list[str]]:
 
 
 def test_no_import_circle_between_modules_or_packages():
-    """No module imports itself through others; no package either, the layers contract's named
-    exceptions (imports made inside spec loading's checks) aside."""
+    """No module imports itself through others; no package either, with no exception: no contract
+    ignores an import (the spec loading's checks that imported upward from domain now live in io)."""
     graph = grimp.build_graph("maglevctl", cache_dir=None)
     modules = sorted(graph.modules)
     assert _cycles(modules, lambda m: sorted(graph.find_modules_directly_imported_by(m))) == []
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
-    ignored = {tuple(s.strip() for s in e.split("->")) for c in config for e in c.get("ignore_imports", [])}
-    for importer, imported in ignored:
-        graph.remove_import(importer=importer, imported=imported)
+    assert [c["name"] for c in config if c.get("ignore_imports")] == []
 
     def package(m: str) -> str:
         return ".".join(m.split(".")[:2])
