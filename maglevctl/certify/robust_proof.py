@@ -152,6 +152,12 @@ JOINT_RATES = (0.65, 0.7, 0.75, 0.8)
 #: Candidates (best nominal contraction first) whose contraction is evaluated on the probe plants.
 CANDIDATES_PROBED = 64
 
+#: Conjugate-gradient stop (relative residual) and iteration cap of the affine function's least squares (floating
+#: point: the terms are a candidate, so their accuracy is a choice; the normal equations are well conditioned,
+#: ``1 - |lambda_i lambda_j|`` bounded away from 0 by the loops' spectral radii, and converge in tens of steps).
+AFFINE_CG_TOLERANCE = 1e-10
+AFFINE_CG_ITERATIONS = 500
+
 #: Working precision of the ball arithmetic [bits].
 ARB_PREC = 64
 
@@ -1069,17 +1075,35 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
     entry; the slopes from :func:`_lifting_slopes`).  Then
     ``K'K = K(c)'K(c) + sum_i t_i (K(c)' G_i + G_i' K(c)) + dK' dK``, ``dK = sum_i t_i G_i``, each product
     formed before the scaling by the ball ``t_i`` so that the balls keep the products' cancellations."""
+    centre, G = _K_slopes(loop, cert, lo, hi, box)
+    out = {}
+    for d in loop.delays:
+        Kc = centre.K[d]
+        S = cert.D0[d] - Kc.transpose() * Kc
+        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        for i, Gi in G[d].items():
+            t = arb(0, float(0.5 * (hi[i] - lo[i])))
+            cross = Kc.transpose() * Gi
+            S = S - (cross + cross.transpose()) * t
+            dK = dK + Gi * t
+        out[d] = S - dK.transpose() * dK
+    return out
+
+
+def _K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+              ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
+    """The centre's parts and, per delay and moving parameter ``i``, a ball matrix enclosing ``dK(d)/du_i`` at
+    every point of the box (``K = W M(d) Z(d)``; the lifting's slopes from :func:`_lifting_slopes`, the
+    measured parts' when the sensor gains or the geometry move)."""
     box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
     slopes = _lifting_slopes(loop, dual_inputs(box.f, loop.box.sigma, moving), moving, box.fast, box.pw,
                              box.terms)
     c = 0.5 * (lo + hi)
     centre = _BoxParts.of(loop, cert, c, c)
-    out = {}
+    out: dict[int, dict[int, arb_mat]] = {}
     for d in loop.delays:
-        Kc = centre.K[d]
-        S = cert.D0[d] - Kc.transpose() * Kc
-        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        out[d] = {}
         for i in moving:
             sl = slopes[i]
             G = box.parts[d][0] * (sl.AN * cert.Ga[d] + sl.S_prev[d] * cert.Gb[d] + sl.S_new[d] * cert.Gc[d])
@@ -1087,12 +1111,202 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
                 # Lw and C0 are affine in C*: their slopes are the parts without the constants
                 dLw, dC0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], sl.C_star, constant=False)
                 G = G + dLw * box.X[d] + dC0
-            t = arb(0, float(0.5 * (hi[i] - lo[i])))
-            cross = Kc.transpose() * G
-            S = S - (cross + cross.transpose()) * t
-            dK = dK + G * t
-        out[d] = S - dK.transpose() * dK
+            out[d][i] = G
+    return centre, out
+
+
+# --------------------------------------------------------------------------
+# k_proven by a parameter-dependent (affine) Lyapunov function
+
+
+@dataclasses.dataclass
+class _AffineCertificate:
+    """``P(u) = W' Q(u) W`` with ``Q(u) = I + sum_i u_i Q_i`` (``Q_i`` symmetric floats, one per moving
+    parameter ``i``; ``W`` and the congruences ``Z(d)`` the common certificate's), and its fixed parts in
+    balls: ``Q_i`` and ``Y(d)' Q_i Y(d)``, ``Y(d) = W Z(d)``."""
+
+    base: _Certificate
+    Q: dict[int, Array]
+    Qa: dict[int, arb_mat]
+    YQY: dict[tuple[int, int], arb_mat]
+    residual: float
+    how: str
+
+    def Q_at(self, u: Array) -> Array:
+        """``Q(u)`` in floating point (for the screen and the tests)."""
+        out = np.eye(self.base.W.shape[0])
+        for i, q in self.Q.items():
+            out = out + float(u[i]) * q
+        return 0.5 * (out + out.T)
+
+
+def _stein_least_squares(Mt: Sequence[Array], R: Sequence[Array]) -> Array:
+    """The symmetric ``X`` minimising ``sum_d ||X - Mt_d' X Mt_d - R_d||_F^2`` (conjugate gradients on the
+    normal equations ``sum_d L_d*(L_d(X) - R_d) = 0``, ``L_d(X) = X - Mt_d' X Mt_d``, ``L_d*(Y) = Y - Mt_d Y
+    Mt_d'``; positive definite on the symmetric matrices when every ``Mt_d`` is Schur stable).  Floating
+    point: a candidate only, its accuracy is never relied on."""
+
+    def L(X: Array, A: Array) -> Array:
+        return X - A.T @ X @ A
+
+    def Lt(Y: Array, A: Array) -> Array:
+        return Y - A @ Y @ A.T
+
+    def normal(X: Array) -> Array:
+        return sum(Lt(L(X, A), A) for A in Mt)
+
+    b = sum(Lt(Rd, A) for A, Rd in zip(Mt, R))
+    X = np.zeros_like(b)
+    r = b.copy()
+    p = r.copy()
+    rr = float(np.sum(r * r))
+    stop = (AFFINE_CG_TOLERANCE ** 2) * rr
+    for _ in range(AFFINE_CG_ITERATIONS):
+        if rr <= stop:
+            break
+        Ap = normal(p)
+        a = rr / float(np.sum(p * Ap))
+        X = X + a * p
+        r = r - a * Ap
+        rr_new = float(np.sum(r * r))
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return 0.5 * (X + X.T)
+
+
+def _affine_certificate(loop: _Loop, cert: _Certificate, M: dict[int, Array],
+                        slopes: Sequence[dict[int, Array]]) -> _AffineCertificate:
+    """The affine function's terms: in ``P0 = W'W = I`` coordinates (``Mt = W M W^-1``, ``Gt = W dM/du_i W^-1``,
+    the slopes by central differences), ``Q_i`` cancels the first-order term of
+    ``S(d; u) = Q(u) - Mt(u)' Q(u) Mt(u)`` at nominal, ``Q_i - Mt' Q_i Mt - (Gt' Mt + Mt' Gt)``, in the
+    least-squares sense over the delays (one ``Q_i`` for every delay: the residual is reported).  Only the
+    choice is floating point; the proof (:func:`_affine_margin`) holds for whatever ``Q_i`` it gets."""
+    W = cert.W
+    Wi = np.linalg.inv(W)
+    Mt = [W @ M[d] @ Wi for d in loop.delays]
+    moving = [int(i) for i in np.flatnonzero(loop.box.sigma > 0)]
+    Q, Qa, YQY = {}, {}, {}
+    residual = 0.0
+    Ya = {d: cert.Wa * cert.Za[d] for d in loop.delays}
+    for i, sl in zip(moving, slopes):
+        Gt = [W @ sl[d] @ Wi for d in loop.delays]
+        R = [g.T @ m + m.T @ g for g, m in zip(Gt, Mt)]
+        X = _stein_least_squares(Mt, R)
+        residual += max(float(np.linalg.norm(X - m.T @ X @ m - r, 2)) for m, r in zip(Mt, R))
+        Q[i], Qa[i] = X, _arb_mat(X)
+        for d in loop.delays:
+            YQY[(i, d)] = Ya[d].transpose() * Qa[i] * Ya[d]
+    how = (f"parameter-dependent affine P(u) = W'(I + sum_i u_i Q_i)W (Q_i: first-order cancellation by least "
+           f"squares over the delays), W: {cert.how}")
+    return _AffineCertificate(cert, Q, Qa, YQY, residual, how)
+
+
+def _affine_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
+    """``Q(u) > 0`` on the box, proved in balls: Gershgorin on ``Q(c) + sum_i t_i Q_i`` (``t_i`` the balls
+    ``[-h_i, h_i]``), or Weyl's inequality ``lambda_min(Q(c) + E) >= lambda_min(Q(c)) - ||E||_2`` with
+    ``lambda_min(Q(c))`` bounded below by Gershgorin on ``Q(c)`` and ``||E||_2 <= sum_i h_i ||Q_i||_F``."""
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    n = aff.base.W.shape[0]
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * arb(float(c[i]))
+    E = arb_mat(n, n)
+    spread = arb(0)
+    for i, q in aff.Qa.items():
+        if h[i] > 0:
+            E = E + q * arb(0, float(h[i]))
+            fro = arb(0)
+            for a in range(n):
+                for b in range(n):
+                    fro += q[a, b] * q[a, b]
+            spread += arb(float(h[i])) * fro.sqrt()
+    if _gershgorin_margin(Qc + E)[0]:
+        return True
+    # every Gershgorin disc of Q(c) lies to the right of the spread: lambda_min(Q(c)) > sum_i h_i ||Q_i||_F
+    for a in range(n):
+        off = arb(0)
+        for b in range(n):
+            if b != a:
+                off += Qc[a, b].abs_upper()
+        if not bool(Qc[a, a] - off - spread > 0):
+            return False
+    return True
+
+
+def _affine_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dict[int, arb_mat]:
+    """Ball enclosures, for every delay, of ``Z' S(d; u) Z`` with ``S = P(u) - M(d; u)' P(u) M(d; u)`` over the
+    box: ``Y' Q(u) Y - K(u)' Q(u) K(u)`` (``Y = W Z``, ``K = W M Z``).  With ``c`` the box's centre,
+    ``t_i = u_i - c_i`` in ``[-h_i, h_i]``, ``Q(u) = Q(c) + dQ``, ``dQ = sum_i t_i Q_i`` (exactly: ``Q`` is affine)
+    and ``K(u) = K(c) + dK``, ``dK = sum_i t_i G_i`` with every entry of ``G_i`` in the enclosure of ``dK/du_i``
+    over the box (the mean-value theorem, entrywise: :func:`_K_slopes`),
+
+        Y'QY - K'QK = [Y'Q(c)Y - K(c)'Q(c)K(c)]
+                      + sum_i t_i [Y'Q_iY - K(c)'Q_i K(c) - K(c)'Q(c) G_i - G_i'Q(c) K(c)]
+                      - [K(c)' dQ dK + dK' dQ K(c) + dK' Q(u) dK],
+
+    an identity for every ``u`` of the box.  Each first-order coefficient is formed as a ball matrix before
+    it is scaled by the ball ``t_i``: where ``Q_i`` cancels the first-order term it is small, and what is
+    left is the slopes' spread over the box and the second-order terms."""
+    cert = aff.base
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    centre, G = _K_slopes(loop, cert, lo, hi)
+    n = cert.W.shape[0]
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * arb(float(c[i]))
+    out = {}
+    for d in loop.delays:
+        Kc = centre.K[d]
+        KcT = Kc.transpose()
+        YQcY = cert.D0[d]
+        for i in aff.Qa:
+            if c[i] != 0:
+                YQcY = YQcY + aff.YQY[(i, d)] * arb(float(c[i]))
+        KQc = KcT * Qc
+        S = YQcY - KQc * Kc
+        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        dQ = arb_mat(n, n)
+        for i, Gi in G[d].items():
+            t = arb(0, float(h[i]))
+            cross = KQc * Gi
+            first = aff.YQY[(i, d)] - KcT * aff.Qa[i] * Kc - (cross + cross.transpose())
+            S = S + first * t
+            dK = dK + Gi * t
+            dQ = dQ + aff.Qa[i] * t
+        second = KcT * dQ * dK
+        out[d] = S - (second + second.transpose() + dK.transpose() * (Qc + dQ) * dK)
     return out
+
+
+def _affine_margin(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> tuple[bool, float]:
+    """The affine function on one sub-box: (proved, smallest Gershgorin lower bound).  Proved when ``Q(u) > 0``
+    on the box (:func:`_affine_positive`) and Gershgorin shows every ``Z' S(d; u) Z`` of
+    :func:`_affine_S` positive definite: then ``V_u(z) = z' P(u) z`` is positive and decreases on every
+    ``M(d; u)``, for every ``u`` of the box."""
+    ok, v = _margin_of(loop, _affine_S(loop, aff, lo, hi))
+    if not ok:
+        return False, v
+    return _affine_positive(aff, lo, hi), v
+
+
+def _affine_screen(loop: _Loop, aff: _AffineCertificate, points: Sequence[Array]) -> bool:
+    """Floating point: some point where ``Q(u)`` is not positive definite or ``V_u`` does not decrease on some
+    delay (no proof on a box containing it can succeed)."""
+    W = aff.base.W
+    Wi = np.linalg.inv(W)
+    for u in points:
+        Qu = aff.Q_at(u)
+        try:
+            L = np.linalg.cholesky(Qu).T
+        except np.linalg.LinAlgError:
+            return True
+        Li = np.linalg.inv(L)
+        Mu = deployed_loops(loop, _factors(loop, u))
+        if any(float(np.linalg.norm(L @ W @ A @ Wi @ Li, 2)) >= 1.0 for A in Mu.values()):
+            return True
+    return False
 
 
 def mean_value_work(loop: _Loop) -> float:
