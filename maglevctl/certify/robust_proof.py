@@ -65,7 +65,7 @@ import dataclasses
 import hashlib
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -74,7 +74,7 @@ from scipy.linalg import expm
 
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
-from maglevctl.certify.dual_balls import DualBall, dual_inputs
+from maglevctl.certify.dual_balls import Dual2Ball, DualBall, dual2_inputs, dual_inputs
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.plant.model import platform_matrices
@@ -93,7 +93,7 @@ from maglevctl.domain.spec import PlantSpec
 from maglevctl.domain.spec.model import position_move_limit
 
 __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "fast_loop", "build_loop",
-           "measurement_maps", "vacuous_reason", "fixed_at_nominal", "ROBUST_REQUIRED_K"]
+           "measurement_maps", "vacuous_reason", "fixed_at_nominal", "ROBUST_REQUIRED_K", "affine_work"]
 
 #: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
 ROBUST_REQUIRED_K = 1.0
@@ -151,6 +151,23 @@ JOINT_RATES = (0.65, 0.7, 0.75, 0.8)
 
 #: Candidates (best nominal contraction first) whose contraction is evaluated on the probe plants.
 CANDIDATES_PROBED = 64
+
+#: The affine parameter-dependent certificate (tried when the common function falls short of the gate): float
+#: screen points per ``k`` (seeded random vertices, besides the search's direction of either sign), the
+#: geometric bisections once a box is proved and the ratio at which they stop, the sub-boxes per bisection
+#: step, the largest step of the descent's quadratic model (below 1: each failure lowers ``k``) and the cap on
+#: steps.  Each whole-box attempt costs about 2 s on the rig (136 parameter pairs).
+AFFINE_SCREEN_VERTICES = 8
+AFFINE_SCREEN_SEED = 0x0AFF14
+AFFINE_BISECTIONS = 3
+AFFINE_RATIO_TARGET = 1.1
+AFFINE_BOX_BUDGET = 2
+AFFINE_MODEL_CAP = 0.9
+AFFINE_STEPS = 24
+
+#: Above this affine_work (pairs of moving parameters x dimension^3: the rig is 1.2e7, about 2 s per box on the
+#: 2-core machine; a jittered hexagon 2.4e8) the affine certificate is not tried and the check says so.
+AFFINE_WORK_LIMIT = 3e7
 
 #: Conjugate-gradient stop (relative residual) and iteration cap of the affine function's least squares (floating
 #: point: the terms are a candidate, so their accuracy is a choice; the normal equations are well conditioned,
@@ -948,6 +965,12 @@ class _Slope:
     S_prev: dict[int, arb_mat]
     S_new: dict[int, arb_mat]
     C_star: arb_mat | None  # d C*/d u_i (exact rows) when u_i is a sensor gain, else None
+    #: what they are made of (for the second derivatives): dA0, dB0, d(A0^k) (index k = 1..N; index 0 unused)
+    #: and d(A0^j B0) (j = 0..N-1)
+    dA0: arb_mat | None = None
+    dB0: arb_mat | None = None
+    dpw: list[arb_mat] | None = None
+    dterms: list[arb_mat] | None = None
 
 
 def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], fast: _Fast,
@@ -990,8 +1013,10 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
         dA0, dB0 = _fast_blocks(loop, dAd - dBd * Dc * fast.Cm - fast.Bd * Dc * dCm, dBd * _arb_mat(loop.Cc),
                                 _arb_mat(-loop.Bc) * dCm, dBd * Dc, False)
         dAN = dA0  # d(A0^k) = dA0 A0^(k-1) + A0 d(A0^(k-1))
+        dpw = [dA0, dA0]
         for k in range(2, N + 1):
             dAN = dA0 * pw[k - 1] + fast.A0 * dAN
+            dpw.append(dAN)
         dterms = [dB0]  # d(A0^j B0) = dA0 A0^(j-1) B0 + A0 d(A0^(j-1) B0)
         for j in range(1, N):
             dterms.append(dA0 * terms[j - 1] + fast.A0 * dterms[j - 1])
@@ -1001,7 +1026,7 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
             dC = _ball_star(loop, dCm) if moves_C else None
         else:
             dC = _scaled_rows(loop.C_star, dk3) if k3_moves and any(bool(x != 0) for x in dk3) else None
-        out[i] = _Slope(dAN, dS_prev, dS_new, dC)
+        out[i] = _Slope(dAN, dS_prev, dS_new, dC, dA0, dB0, dpw, dterms)
     return out
 
 
@@ -1112,6 +1137,95 @@ def _K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxPa
                 dLw, dC0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], sl.C_star, constant=False)
                 G = G + dLw * box.X[d] + dC0
             out[d][i] = G
+    return centre, out
+
+
+def _curvature_supported(spec: PlantSpec) -> bool:
+    """Whether :func:`_second_order_K_slopes` covers the spec: the parameters move only the continuous ``A``
+    and ``B`` (no spread on the sensor gains, the geometry or the period, which move ``C`` or the ZOH's
+    step and are left to the direct slopes)."""
+    return ("K3" not in optional_parameters(spec) and not _geometry_moves(spec) and period_index(spec) is None)
+
+
+def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+                           ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
+    """As :func:`_K_slopes`, with the slopes enclosed by their own mean-value form: ``dK/du_i`` at a point of
+    the box lies in ``dK/du_i(c) + sum_j t_j d2K/du_i du_j (box)`` (the mean-value theorem for each entry
+    of the slope, ``t_j = u_j - c_j`` in ``[-h_j, h_j]``), with ``dK/du_i(c)`` the slope at the centre (point
+    balls) and the second derivatives enclosed over the box: the continuous entries' by second-order forward
+    mode in balls (:class:`~maglevctl.certify.dual_balls.Dual2Ball`), the ZOH's as the upper right block of
+    the exponential of ``[[X, X_i, X_j, X_ij], [0, X, 0, X_j], [0, 0, X, X_i], [0, 0, 0, X]]`` (``X = T0 [A B;
+    0 0]``: the exponential in the algebra of two nilpotent directions), the lifting's by the product rule.
+    The direct slopes carry the box's overestimation at first order in the box's width; these carry it at
+    second order.  Only for :func:`_curvature_supported` specs (``C`` and ``T0`` fixed)."""
+    box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    centre = _BoxParts.of(loop, cert, c, c)
+    sigma = loop.box.sigma
+    at_c = _lifting_slopes(loop, dual_inputs(centre.f, sigma, moving), moving, centre.fast, centre.pw,
+                           centre.terms)
+    over = _lifting_slopes(loop, dual_inputs(box.f, sigma, moving), moving, box.fast, box.pw, box.terms)
+    n_x, n, N = loop.n_x, loop.n, loop.N
+    s = n_x + n
+    A2, B2 = _platform_entries(loop.spec, dual2_inputs(box.f, sigma, moving), Dual2Ball(arb(1)))
+    T0 = arb(loop.T0)
+
+    def entry(a: int, b: int) -> Dual2Ball | None:
+        return A2[a][b] if b < n_x else B2[a][b - n_x]
+
+    first = {q: [[arb(0)] * s for _ in range(s)] for q in range(len(moving))}
+    for a in range(n_x):
+        for b in range(s):
+            e = entry(a, b)
+            if isinstance(e, Dual2Ball):
+                for q, x in e.g.items():
+                    first[q][a][b] = x * T0
+    Dc, Cc = _arb_mat(loop.Dc), _arb_mat(loop.Cc)
+    zero_bl = arb_mat(loop.Ac.shape[0], n_x)
+    zero_b = arb_mat(box.fast.A0.nrows(), n)
+    out: dict[int, dict[int, arb_mat]] = {d: {} for d in loop.delays}
+    for d in loop.delays:
+        for q, i in enumerate(moving):
+            sl = at_c[i]
+            out[d][i] = cert.Lw[d] * (sl.AN * cert.Ga[d] + sl.S_prev[d] * cert.Gb[d] + sl.S_new[d] * cert.Gc[d])
+    for q, i in enumerate(moving):
+        for r in range(q, len(moving)):
+            j = moving[r]
+            big = [[arb(0)] * (4 * s) for _ in range(4 * s)]
+            for a in range(s):
+                for b in range(s):
+                    x = box.fast.big[a][b]
+                    for blk in range(4):
+                        big[blk * s + a][blk * s + b] = x
+                    big[a][s + b] = big[2 * s + a][3 * s + b] = first[q][a][b]
+                    big[a][2 * s + b] = big[s + a][3 * s + b] = first[r][a][b]
+            for a in range(n_x):
+                for b in range(s):
+                    e = entry(a, b)
+                    if isinstance(e, Dual2Ball):
+                        big[a][3 * s + b] = e.hess(q, r) * T0
+            E = arb_mat(big).exp()
+            d2Ad, d2Bd = _block(E, 0, n_x, 3 * s, 3 * s + n_x), _block(E, 0, n_x, 3 * s + n_x, 4 * s)
+            Cm = box.fast.Cm
+            d2A0, d2B0 = _fast_blocks(loop, d2Ad - d2Bd * Dc * Cm, d2Bd * Cc, zero_bl, d2Bd * Dc, False)
+            si, sj = over[i], over[j]
+            assert si.dA0 is not None and sj.dA0 is not None and si.dpw and sj.dpw and si.dterms and sj.dterms
+            # d2(A0^k) = d2A0 A0^(k-1) + dA0_i d_j(A0^(k-1)) + dA0_j d_i(A0^(k-1)) + A0 d2(A0^(k-1))
+            d2P = d2A0
+            for k in range(2, N + 1):
+                d2P = (d2A0 * box.pw[k - 1] + si.dA0 * sj.dpw[k - 1] + sj.dA0 * si.dpw[k - 1]
+                       + box.fast.A0 * d2P)
+            d2T = [d2B0]
+            for m in range(1, N):
+                d2T.append(d2A0 * box.terms[m - 1] + si.dA0 * sj.dterms[m - 1] + sj.dA0 * si.dterms[m - 1]
+                           + box.fast.A0 * d2T[m - 1])
+            d2S_prev, d2S_new = _delay_sums(loop, d2T, zero_b)
+            for d in loop.delays:
+                H = cert.Lw[d] * (d2P * cert.Ga[d] + d2S_prev[d] * cert.Gb[d] + d2S_new[d] * cert.Gc[d])
+                out[d][i] = out[d][i] + H * arb(0, float(h[j]))
+                if j != i:
+                    out[d][j] = out[d][j] + H * arb(0, float(h[i]))
     return centre, out
 
 
@@ -1250,7 +1364,7 @@ def _affine_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dic
     left is the slopes' spread over the box and the second-order terms."""
     cert = aff.base
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    centre, G = _K_slopes(loop, cert, lo, hi)
+    centre, G = (_second_order_K_slopes if _curvature_supported(loop.spec) else _K_slopes)(loop, cert, lo, hi)
     n = cert.W.shape[0]
     Qc = _arb_mat(np.eye(n))
     for i, q in aff.Qa.items():
@@ -1309,6 +1423,70 @@ def _affine_screen(loop: _Loop, aff: _AffineCertificate, points: Sequence[Array]
     return False
 
 
+def affine_work(loop: _Loop) -> float:
+    """The affine certificate's work measure: pairs of moving parameters x joint dimension^3 (the second
+    derivatives of the slopes, :func:`_second_order_K_slopes`, are the bulk)."""
+    m = float(np.count_nonzero(loop.box.sigma > 0))
+    return 0.5 * m * (m + 1) * float(loop.dim) ** 3
+
+
+def _affine_search(loop: _Loop, aff: _AffineCertificate, order: Array, k_start: float, k_floor: float,
+                   direction: Array | None) -> tuple[float, list[dict[str, Any]], int]:
+    """The largest ``k`` (above ``k_floor``, below ``k_start``) at which :func:`_affine_margin` proves the box
+    ``|u| <= k``: (k, attempts, sub-boxes examined).  ``k`` descends from ``k_start``, a ``k`` whose box holds a
+    float point where the affine function does not decrease (:func:`_affine_screen` at the destabilising
+    direction of either sign and seeded random vertices) skipped without a proof; a failed whole-box proof
+    with Gershgorin value ``v`` steps to the root of the quadratic model ``m0 (1 - (k / k_root)^2)`` through
+    ``v`` (``m0`` the centre's value; within ``[1 / K_DESCENT, AFFINE_MODEL_CAP]`` of ``k``); once a box is
+    proved, geometric bisection with up to :data:`AFFINE_BOX_BUDGET` sub-boxes.  Stops at ``k_floor`` (the
+    common function's proved ``k``: nothing to gain below it)."""
+    m = len(loop.box.sigma)
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(np.random.SeedSequence([AFFINE_SCREEN_SEED, m]))
+    dirs = [np.where(moving, np.sign(rng.standard_normal(m)), 0.0) for _ in range(AFFINE_SCREEN_VERTICES)]
+    if direction is not None and np.any(direction):
+        dirs = [direction, -direction] + dirs
+    zero = np.zeros(m)
+    m0 = _affine_margin(loop, aff, zero, zero)[1]
+    attempts: list[dict[str, Any]] = []
+    boxes, lo_k, hi_k, k = 0, 0.0, None, k_start
+    floor = max(k_floor, K_FLOOR)
+    bisections = 0
+
+    def margin(lo: Array, hi: Array) -> tuple[bool, float]:
+        return _affine_margin(loop, aff, lo, hi)
+
+    for _ in range(AFFINE_STEPS):
+        if k <= floor and lo_k == 0.0:
+            break
+        skip = _affine_screen(loop, aff, [k * s for s in dirs])
+        v = None
+        if skip:
+            ok, used = False, 0
+        elif lo_k == 0.0:
+            ok, v = margin(np.where(moving, -k, 0.0), np.where(moving, k, 0.0))
+            used = 1
+        else:
+            ok, used = _prove_box(loop, aff.base, k, order, AFFINE_BOX_BUDGET, margin=margin)
+        boxes += used
+        attempts.append({"k": k, "proved": ok, "sub_boxes": used, "screened": skip, "certificate": "affine"})
+        if ok:
+            lo_k = k
+        else:
+            hi_k = k if hi_k is None else min(hi_k, k)
+        if lo_k > 0.0:
+            bisections += 0 if skip else 1
+            if hi_k is None or bisections > AFFINE_BISECTIONS or hi_k / lo_k < AFFINE_RATIO_TARGET:
+                break
+            k = float(np.sqrt(lo_k * hi_k))
+            continue
+        step = 1.0 / K_DESCENT
+        if v is not None and m0 > 0 and v < 0:
+            step = float(np.clip(np.sqrt(m0 / (m0 - v)), 1.0 / K_DESCENT, AFFINE_MODEL_CAP))
+        k *= step
+    return lo_k, attempts, boxes
+
+
 def mean_value_work(loop: _Loop) -> float:
     """The mean-value form's work measure: moving parameters x joint dimension^3."""
     return float(np.count_nonzero(loop.box.sigma > 0)) * float(loop.dim) ** 3
@@ -1325,9 +1503,13 @@ def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
     return proved, out
 
 
-def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int, mean_value: bool = True
-               ) -> tuple[bool, int]:
-    """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined)."""
+def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int, mean_value: bool = True,
+               margin: Callable[[Array, Array], tuple[bool, float]] | None = None) -> tuple[bool, int]:
+    """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined).  ``margin``
+    proves one sub-box (default: the common function's :func:`_box_margin`)."""
+    if margin is None:
+        def margin(lo: Array, hi: Array) -> tuple[bool, float]:
+            return _box_margin(loop, cert, lo, hi, mean_value)
     moving = loop.box.sigma > 0
     lo0 = np.where(moving, -k, 0.0)
     hi0 = np.where(moving, k, 0.0)
@@ -1338,7 +1520,7 @@ def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: 
         examined += 1
         if examined > budget:
             return False, examined - 1
-        if _box_margin(loop, cert, lo, hi, mean_value)[0]:
+        if margin(lo, hi)[0]:
             continue
         w = (hi - lo) * order
         i = int(np.argmax(w))
@@ -1389,6 +1571,12 @@ class RobustMargin:
     stage_seconds: dict[str, float]
     search_evaluations: int
     mean_value: bool = True
+    #: which certificate proves k_proven: "common" (one quadratic function for the whole box) or "affine" (a
+    #: Lyapunov matrix affine in the parameters); the k each proved, and what became of the affine attempt
+    certificate: str = "common"
+    k_proven_common: float = 0.0
+    k_proven_affine: float | None = None
+    affine: str = "not tried"
 
     @property
     def ratio(self) -> float | None:
@@ -1432,7 +1620,7 @@ def _cache_key(spec: PlantSpec, design: Design, delays: Sequence[int], k_max: fl
     for c in design.local:
         for a in (c.A, c.B, c.C, c.D):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS)).encode())
+    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS, AFFINE_BISECTIONS, AFFINE_BOX_BUDGET)).encode())
     return h.hexdigest()
 
 
@@ -1488,6 +1676,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         attempts: list[dict[str, Any]] = []
         boxes = 0
         k_proven = 0.0
+        k_common, k_affine, kind, how, affine_note, t_affine = 0.0, None, "common", cert.how, "not tried", 0.0
         mean_value = mean_value_work(loop) <= MEAN_VALUE_WORK_LIMIT
         if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
@@ -1533,13 +1722,33 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 if nxt < K_FLOOR:
                     break
                 k_try = nxt
+            k_common = k_proven
+            # The parameters are constant in time (only the delay switches), so the Lyapunov matrix may
+            # depend on them: the affine P(u), tried when the common function falls short of the gate.
+            if k_proven >= ROBUST_REQUIRED_K:
+                affine_note = "not tried: the common function reaches the gate"
+            elif not mean_value or affine_work(loop) > AFFINE_WORK_LIMIT:
+                affine_note = f"not tried: work {affine_work(loop):.3g} above {AFFINE_WORK_LIMIT:.3g}"
+            elif not slopes:
+                affine_note = "not tried: no slopes"
+            else:
+                t_aff = time.perf_counter()
+                aff = _affine_certificate(loop, cert, M, slopes)
+                k_affine, att, used = _affine_search(
+                    loop, aff, order, k_gate, k_common, None if found is None else found["direction"])
+                attempts += att
+                boxes += used
+                affine_note = (f"proved k {k_affine:.4g}" if k_affine > 0 else "nothing above the common k proved")
+                if k_affine > k_proven:
+                    k_proven, kind, how = k_affine, "affine", aff.how
+                t_affine = time.perf_counter() - t_aff
         elif vacuous is not None:
             # Nothing moves: the nominal decrease alone (a point box).
             m = len(box.sigma)
             boxes = 1
             attempts.append({"k": 0.0, "proved": _box_margin(loop, cert, np.zeros(m), np.zeros(m))[0],
                              "sub_boxes": 1})
-        t_proof = time.perf_counter() - t_proof
+        t_proof = time.perf_counter() - t_proof - t_affine
     finally:
         ctx.prec = old
     fac = None
@@ -1550,10 +1759,12 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         unstable_factors=fac, unstable_sequence=None if found is None else found["sequence"],
         unstable_growth=None if found is None else float(found["growth"]),
         moving=moving, fixed=fixed, vacuous=vacuous, sub_boxes=boxes, attempts=attempts,
-        nominal_contraction=cert.contraction, candidate=cert.how, seconds=time.perf_counter() - t0,
+        nominal_contraction=cert.contraction, candidate=how, seconds=time.perf_counter() - t0,
         dimension=loop.dim, state_fields=loop.fields,
-        stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof},
-        search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value))
+        stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof, "affine": t_affine},
+        search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value),
+        certificate=kind, k_proven_common=float(k_common), k_proven_affine=None if k_affine is None
+        else float(k_affine), affine=affine_note)
     _CACHE[key] = out
     return out
 
@@ -1577,7 +1788,12 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                 "decrease is proved on an adaptive subdivision of the box in outward-rounded ball arithmetic "
                 "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
                 "Gershgorin on a congruence; the direct enclosure, and a mean-value one from ball slopes when "
-                "mean_value_form is true); k_unstable from a search for a destabilising parameter vector and "
+                "mean_value_form is true); when that falls short of required_k, also a parameter-dependent "
+                "quadratic function V_u(z) = z'P(u)z with P(u) affine in u (certificate_kind 'affine': P(u) > 0 "
+                "and P(u) - M(d; u)'P(u)M(d; u) > 0 proved for every delay and every u of the box, the slopes' "
+                "spread enclosed by ball second derivatives): for parameters constant in time this is still a "
+                "proof of stability under arbitrary delay switching for every plant of the box; k_proven is the "
+                "larger of the two proved k (k_proven_common, k_proven_affine); k_unstable from a search for a destabilising parameter vector and "
                 "periodic delay sequence (a counterexample, in floating point)"),
         tolerances={"required_k": required_k, "box_budget": BOX_BUDGET, "arb_prec_bits": ARB_PREC},
         numbers={"k_proven": m.k_proven, "k_unstable": m.k_unstable, "bracket_ratio": m.ratio,
@@ -1588,6 +1804,9 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "attempt_sub_boxes": [a["sub_boxes"] for a in m.attempts],
                  "nominal_contraction": m.nominal_contraction,
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
-                 "mean_value_form": m.mean_value,
+                 "mean_value_form": m.mean_value, "certificate_kind": m.certificate,
+                 "k_proven_common": m.k_proven_common, "k_proven_affine": m.k_proven_affine,
+                 "affine_certificate": m.affine,
+                 "attempt_certificate": [a.get("certificate", "common") for a in m.attempts],
                  "problems": problems},
     )
