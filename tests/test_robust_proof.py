@@ -306,9 +306,9 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     loop = rp.build_loop(spec, design, design.remote.delays)
     M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
     W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
-    assert how == m.candidate
+    assert m.candidate.endswith(how)
     cert = rp._certificate(loop, W, how)
-    k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1)
+    k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1 and a["certificate"] == "common")
     lo, hi = _box(loop, -k, k)
     old = ctx.prec
     ctx.prec = rp.ARB_PREC
@@ -322,3 +322,128 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     for _ in range(8):
         u = np.where(rng.random(lo.size) < 0.5, lo, hi)
         assert rp._max_norm(W, list(rp.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0
+
+
+def _affine_parts(spec, design):
+    """The loop, the common certificate and the affine one, made as robust_margin makes them."""
+    from maglevctl.certify import robust_proof as rp
+
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    M = rp.deployed_loops(loop, loop.box.base)
+    slopes = rp._slopes_float(loop)
+    W, how, _ = rp._lyapunov_candidate(loop, design, M, slopes)
+    cert = rp._certificate(loop, W, how)
+    return loop, cert, rp._affine_certificate(loop, cert, M, slopes)
+
+
+def _float_decrease(loop, aff, u) -> tuple[float, float]:
+    """numpy, at one parameter vector: (smallest eigenvalue of P(u), smallest over the delays of the smallest
+    eigenvalue of P(u) - M(d; u)' P(u) M(d; u)), P(u) = W'Q(u)W, both in W-coordinates (Q(u) and
+    Q(u) - Mt'Q(u)Mt, Mt = W M W^-1: congruent, so the signs are those of P and S)."""
+    from maglevctl.certify import robust_proof as rp
+
+    W = aff.base.W
+    Wi = np.linalg.inv(W)
+    Q = aff.Q_at(u)
+    worst = np.inf
+    for A in rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u).values():
+        Mt = W @ A @ Wi
+        S = Q - Mt.T @ Q @ Mt
+        worst = min(worst, float(np.linalg.eigvalsh(0.5 * (S + S.T))[0]))
+    return float(np.linalg.eigvalsh(Q)[0]), worst
+
+
+def _search_direction(loop, m) -> np.ndarray:
+    """The sign pattern of the reported destabilising vector (its u = (factor - base) / sigma)."""
+    f = np.array([m.unstable_factors[lab] for lab in loop.box.labels])
+    u = np.where(loop.box.sigma > 0, (f - loop.box.base) / np.where(loop.box.sigma > 0, loop.box.sigma, 1.0), 0.0)
+    return np.sign(u)
+
+
+def test_the_affine_certificate_raises_k_proven_and_holds_at_the_vertices_of_its_box(rig):
+    """On the rig the common function falls short and the affine P(u) proves more; at random vertices of the
+    proven box and along the search's destabilising direction (both signs) P(u) > 0 and
+    P(u) - M(d; u)'P(u)M(d; u) > 0 for every delay (numpy's eigenvalues), and the loop is stable under every
+    delay sequence of length <= 3 (spectral radii of the products)."""
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    m = rp.robust_margin(spec, design)
+    assert m.certificate == "affine" and m.candidate.startswith("parameter-dependent affine")
+    assert m.k_proven == m.k_proven_affine and m.k_proven > m.k_proven_common > 0.0
+    loop, _, aff = _affine_parts(spec, design)
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(41)
+    s = _search_direction(loop, m)
+    points = [m.k_proven * s, -m.k_proven * s] + [m.k_proven * np.where(moving, np.sign(rng.standard_normal(16)), 0.0)
+                                                 for _ in range(6)]
+    seqs = rp._sequences(loop.delays, 3)
+    for u in points:
+        p_min, s_min = _float_decrease(loop, aff, u)
+        assert p_min > 0.0 and s_min > 0.0
+        assert rp._worst_growth(rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u), seqs)[0] < 1.0
+
+
+def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
+    """Soundness of the affine form: Z'(P(u) - M(d; u)'P(u)M(d; u))Z computed by numpy at plants drawn inside an
+    off-centre sub-box (vertices and interior points) lies inside the ball matrix the proof uses for that
+    sub-box, and so do central differences of K = W M Z inside the second-order slopes."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    loop, cert, aff = _affine_parts(spec, design)
+    lo, hi = _box(loop, -0.01, 0.04)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        S = rp._affine_S(loop, aff, lo, hi)
+        _, G = rp._second_order_K_slopes(loop, cert, lo, hi)
+    finally:
+        ctx.prec = old
+    rng = np.random.default_rng(43)
+    points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
+    W, h = cert.W, 1e-6
+    for u in points:
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Q = aff.Q_at(u)
+        for d in loop.delays:
+            Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
+            Sf = Y.T @ Q @ Y - K.T @ Q @ K
+            assert _within(S[d], Sf, 1e-9 * float(np.max(np.abs(Sf))))
+        for i in rng.choice(16, size=3, replace=False):
+            if not (lo[i] + h < u[i] < hi[i] - h):
+                continue
+            e = np.zeros(16)
+            e[i] = h
+            Mu, Ml = (rp.deployed_loops(loop, loop.box.base + loop.box.sigma * (u + sg * e)) for sg in (1, -1))
+            for d in loop.delays:
+                g = W @ ((Mu[d] - Ml[d]) / (2 * h)) @ cert.Z[d]
+                assert _within(G[d][i], g, 1e-6 * max(1.0, float(np.max(np.abs(g)))))
+
+
+def test_the_affine_certificate_fails_where_its_function_does_not_decrease(rig):
+    """The proof must fail on a box holding a plant where the float decrease of the same P(u) fails: at four
+    times the proven k some vertex (random, or the search's direction) has an eigenvalue of
+    P(u) - M'P(u)M (or of P(u)) <= 0 by numpy, and the ball proof of that box is refused."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    m = rp.robust_margin(spec, design)
+    loop, _, aff = _affine_parts(spec, design)
+    k = 4.0 * m.k_proven
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(47)
+    s = _search_direction(loop, m)
+    points = [k * s, -k * s] + [k * np.where(moving, np.sign(rng.standard_normal(16)), 0.0) for _ in range(16)]
+    assert any(min(_float_decrease(loop, aff, u)) <= 0.0 for u in points)
+    lo, hi = _box(loop, -k, k)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        assert not rp._affine_margin(loop, aff, lo, hi)[0]
+    finally:
+        ctx.prec = old

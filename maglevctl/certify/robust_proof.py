@@ -1705,7 +1705,8 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 ok, used = (False, 0) if skip else _prove_box(loop, cert, k_try, order,
                                                               BOX_BUDGET if lo_k > 0 else 1, mean_value)
                 boxes += used
-                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip})
+                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip,
+                                 "certificate": "common"})
                 if ok:
                     lo_k = k_proven = k_try
                 else:
