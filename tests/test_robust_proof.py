@@ -306,7 +306,7 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     loop = rp.build_loop(spec, design, design.remote.delays)
     M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
     W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
-    assert m.candidate.endswith(how)
+    assert how == m.common_candidate
     cert = rp._certificate(loop, W, how)
     k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1 and a["certificate"] == "common")
     lo, hi = _box(loop, -k, k)
@@ -324,14 +324,18 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
         assert rp._max_norm(W, list(rp.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0
 
 
-def _affine_parts(spec, design):
-    """The loop, the common certificate and the affine one, made as robust_margin makes them."""
+def _affine_parts(spec, design, candidate: str | None = None):
+    """The loop, a certificate and the affine one on it, made as robust_margin makes them: on the W that
+    ``candidate`` (a RobustMargin's affine candidate text) names, or on the common function's W."""
     from maglevctl.certify import robust_proof as rp
 
     loop = rp.build_loop(spec, design, design.remote.delays)
     M = rp.deployed_loops(loop, loop.box.base)
     slopes = rp._slopes_float(loop)
     W, how, _ = rp._lyapunov_candidate(loop, design, M, slopes)
+    if candidate is not None:
+        named = candidate.split("W: ", 1)[1]
+        W, how = next((W, how) for W, how in [(W, how)] + rp._candidate_list(loop, design, M) if how == named)
     cert = rp._certificate(loop, W, how)
     return loop, cert, rp._affine_certificate(loop, cert, M, slopes)
 
@@ -371,7 +375,7 @@ def test_the_affine_certificate_raises_k_proven_and_holds_at_the_vertices_of_its
     m = rp.robust_margin(spec, design)
     assert m.certificate == "affine" and m.candidate.startswith("parameter-dependent affine")
     assert m.k_proven == m.k_proven_affine and m.k_proven > m.k_proven_common > 0.0
-    loop, _, aff = _affine_parts(spec, design)
+    loop, _, aff = _affine_parts(spec, design, m.candidate)
     moving = loop.box.sigma > 0
     rng = np.random.default_rng(41)
     s = _search_direction(loop, m)
@@ -433,7 +437,7 @@ def test_the_affine_certificate_fails_where_its_function_does_not_decrease(rig):
 
     spec, design = rig
     m = rp.robust_margin(spec, design)
-    loop, _, aff = _affine_parts(spec, design)
+    loop, _, aff = _affine_parts(spec, design, m.candidate)
     k = 4.0 * m.k_proven
     moving = loop.box.sigma > 0
     rng = np.random.default_rng(47)

@@ -169,6 +169,11 @@ AFFINE_STEPS = 24
 #: 2-core machine; a jittered hexagon 2.4e8) the affine certificate is not tried and the check says so.
 AFFINE_WORK_LIMIT = 3e7
 
+#: Candidates (besides the common one's W) on which an affine certificate is built and probed, by largest
+#: first-order forecast, and the probe's k as a multiple of the common function's proved k (the k to beat).
+AFFINE_CANDIDATES = 3
+AFFINE_PROBE = 2.0
+
 #: Conjugate-gradient stop (relative residual) and iteration cap of the affine function's least squares (floating
 #: point: the terms are a candidate, so their accuracy is a choice; the normal equations are well conditioned,
 #: ``1 - |lambda_i lambda_j|`` bounded away from 0 by the loops' spectral radii, and converge in tens of steps).
@@ -760,12 +765,8 @@ def _first_order_k(W: Array, M: dict[int, Array], slopes: Sequence[dict[int, Arr
     return c, (1.0 - c) / sens if sens > 0 else np.inf
 
 
-def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]]
-                        ) -> tuple[Array, str, float]:
-    """A float W (V = |W z|^2) and its forecast ``k1``: among a few families of candidates, the one whose
-    first-order forecast :func:`_first_order_k` is largest (the nominal contraction alone when nothing
-    moves)."""
-
+def _candidate_list(loop: _Loop, design: Design, M: dict[int, Array]) -> list[tuple[Array, str]]:
+    """Every float candidate ``W`` of the families (composed, joint-loop and plain Lyapunov equations)."""
     mats = list(M.values())
     dim = mats[0].shape[0]
     cands = _composed_candidates(loop, design, M)
@@ -775,6 +776,18 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes
             cands.append((np.linalg.cholesky(0.5 * (P + P.T)).T, f"sum of discrete Lyapunov equations at {rho}"))
         except (np.linalg.LinAlgError, ValueError):
             continue
+    return cands
+
+
+def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]]
+                        ) -> tuple[Array, str, float]:
+    """A float W (V = |W z|^2) and its forecast ``k1``: among a few families of candidates, the one whose
+    first-order forecast :func:`_first_order_k` is largest (the nominal contraction alone when nothing
+    moves)."""
+
+    mats = list(M.values())
+    dim = mats[0].shape[0]
+    cands = _candidate_list(loop, design, M)
     if not cands:
         # no candidate exists when some delay's loop is not Schur stable on its own (a mean-square or
         # delay-dependent design may have one): the identity, whose contraction then proves nothing
@@ -1430,26 +1443,64 @@ def affine_work(loop: _Loop) -> float:
     return 0.5 * m * (m + 1) * float(loop.dim) ** 3
 
 
-def _affine_search(loop: _Loop, aff: _AffineCertificate, order: Array, k_start: float, k_floor: float,
-                   direction: Array | None) -> tuple[float, list[dict[str, Any]], int]:
-    """The largest ``k`` (above ``k_floor``, below ``k_start``) at which :func:`_affine_margin` proves the box
-    ``|u| <= k``: (k, attempts, sub-boxes examined).  ``k`` descends from ``k_start``, a ``k`` whose box holds a
-    float point where the affine function does not decrease (:func:`_affine_screen` at the destabilising
-    direction of either sign and seeded random vertices) skipped without a proof; a failed whole-box proof
-    with Gershgorin value ``v`` steps to the root of the quadratic model ``m0 (1 - (k / k_root)^2)`` through
-    ``v`` (``m0`` the centre's value; within ``[1 / K_DESCENT, AFFINE_MODEL_CAP]`` of ``k``); once a box is
-    proved, geometric bisection with up to :data:`AFFINE_BOX_BUDGET` sub-boxes.  Stops at ``k_floor`` (the
-    common function's proved ``k``: nothing to gain below it)."""
+def _affine_choice(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]],
+                   common: _Certificate, k_probe: float
+                   ) -> tuple[_AffineCertificate, float, float, bool, list[dict[str, Any]]]:
+    """The affine certificate to search with: built on the common candidate's ``W`` and on the
+    :data:`AFFINE_CANDIDATES` candidates with the largest first-order forecast among all that contract at
+    nominal (not only the best-contracting ones the common function chooses among: the affine function
+    cancels most of the first-order term, so a slower nominal contraction with a smaller sensitivity can
+    reach further), each proved once on the whole box ``|u| <= k_probe``.  The one whose quadratic model
+    ``k_root = k_probe sqrt(m0 / (m0 - v))`` (``m0`` the centre's Gershgorin value, ``v`` the box's) is largest
+    is chosen: (certificate, m0, k_root, whether it proved ``k_probe``, the probes as attempts)."""
+    moving = loop.box.sigma > 0
+    zero = np.zeros(len(loop.box.sigma))
+    lo, hi = np.where(moving, -k_probe, 0.0), np.where(moving, k_probe, 0.0)
+    scored = []
+    for W, how in _candidate_list(loop, design, M):
+        c, k1 = _first_order_k(W, M, slopes)
+        if c < 1.0 and not np.array_equal(W, common.W):
+            scored.append((k1, W, how))
+    scored.sort(key=lambda x: -x[0])
+    picks: list[tuple[Array, str, _Certificate | None]] = [(common.W, common.how, common)]
+    picks += [(W, how, None) for _, W, how in scored[:AFFINE_CANDIDATES]]
+    best: tuple[_AffineCertificate, float, float, bool] | None = None
+    attempts = []
+    for W, how, cert in picks:
+        aff = _affine_certificate(loop, cert if cert is not None else _certificate(loop, W, how), M, slopes)
+        m0 = _affine_margin(loop, aff, zero, zero)[1]
+        ok, v = _affine_margin(loop, aff, lo, hi)
+        root = k_probe * float(np.sqrt(m0 / (m0 - v))) if m0 > 0 and v < m0 else (np.inf if m0 > 0 else 0.0)
+        attempts.append({"k": k_probe, "proved": ok, "sub_boxes": 1, "screened": False, "certificate": "affine",
+                         "probe": how})
+        if best is None or root > best[2]:
+            best = (aff, m0, root, ok)
+    assert best is not None
+    return (*best, attempts)
+
+
+def _affine_search(loop: _Loop, aff: _AffineCertificate, order: Array, k_start: float, k_gate: float,
+                   k_floor: float, m0: float, proved: float, direction: Array | None
+                   ) -> tuple[float, list[dict[str, Any]], int]:
+    """The largest ``k`` (above ``k_floor``, at most ``k_gate``) at which :func:`_affine_margin` proves the box
+    ``|u| <= k``: (k, attempts, sub-boxes examined).  ``proved``: a ``k`` already proved (0: none).  From
+    ``k_start``, a ``k`` whose box holds a float point where the affine function does not decrease
+    (:func:`_affine_screen` at the destabilising direction of either sign and seeded random vertices) is
+    skipped without a proof; after a whole-box proof with Gershgorin value ``v`` the next ``k`` is the root of
+    the quadratic model ``m0 (1 - (k / k_root)^2)`` through ``v`` (``m0`` the centre's value), within
+    ``[1 / K_DESCENT, AFFINE_MODEL_CAP]`` of ``k`` going down and ``[1 / AFFINE_MODEL_CAP, K_DESCENT]`` going
+    up; once a proved and a failed ``k`` bracket the reach, geometric bisection with up to
+    :data:`AFFINE_BOX_BUDGET` sub-boxes.  Stops at ``k_floor`` (the common function's ``k``: nothing to gain
+    below it)."""
     m = len(loop.box.sigma)
     moving = loop.box.sigma > 0
     rng = np.random.default_rng(np.random.SeedSequence([AFFINE_SCREEN_SEED, m]))
     dirs = [np.where(moving, np.sign(rng.standard_normal(m)), 0.0) for _ in range(AFFINE_SCREEN_VERTICES)]
     if direction is not None and np.any(direction):
         dirs = [direction, -direction] + dirs
-    zero = np.zeros(m)
-    m0 = _affine_margin(loop, aff, zero, zero)[1]
     attempts: list[dict[str, Any]] = []
-    boxes, lo_k, hi_k, k = 0, 0.0, None, k_start
+    boxes, lo_k, hi_k = 0, proved, None
+    k = min(k_start, k_gate)
     floor = max(k_floor, K_FLOOR)
     bisections = 0
 
@@ -1457,35 +1508,39 @@ def _affine_search(loop: _Loop, aff: _AffineCertificate, order: Array, k_start: 
         return _affine_margin(loop, aff, lo, hi)
 
     for _ in range(AFFINE_STEPS):
-        if k <= floor and lo_k == 0.0:
+        bracketed = lo_k > 0.0 and hi_k is not None
+        if bracketed and (bisections >= AFFINE_BISECTIONS or hi_k / lo_k < AFFINE_RATIO_TARGET):
+            break
+        if lo_k == 0.0 and k <= floor:
             break
         skip = _affine_screen(loop, aff, [k * s for s in dirs])
         v = None
         if skip:
             ok, used = False, 0
-        elif lo_k == 0.0:
+        elif not bracketed:
             ok, v = margin(np.where(moving, -k, 0.0), np.where(moving, k, 0.0))
             used = 1
         else:
             ok, used = _prove_box(loop, aff.base, k, order, AFFINE_BOX_BUDGET, margin=margin)
+        bisections += 1 if bracketed and not skip else 0
         boxes += used
         attempts.append({"k": k, "proved": ok, "sub_boxes": used, "screened": skip, "certificate": "affine"})
         if ok:
-            lo_k = k
+            lo_k = max(lo_k, k)
         else:
             hi_k = k if hi_k is None else min(hi_k, k)
-        if lo_k > 0.0:
-            bisections += 0 if skip else 1
-            if hi_k is None or bisections > AFFINE_BISECTIONS or hi_k / lo_k < AFFINE_RATIO_TARGET:
-                break
+        if lo_k > 0.0 and hi_k is not None:
             k = float(np.sqrt(lo_k * hi_k))
             continue
-        step = 1.0 / K_DESCENT
-        if v is not None and m0 > 0 and v < 0:
-            step = float(np.clip(np.sqrt(m0 / (m0 - v)), 1.0 / K_DESCENT, AFFINE_MODEL_CAP))
-        k *= step
+        root = k * float(np.sqrt(m0 / (m0 - v))) if v is not None and m0 > 0 and v < m0 else None
+        if ok:
+            if k >= k_gate:
+                break
+            k = min(k_gate, k * (float(np.clip(root / k, 1.0 / AFFINE_MODEL_CAP, K_DESCENT)) if root
+                                 else K_DESCENT))
+        else:
+            k *= float(np.clip(root / k, 1.0 / K_DESCENT, AFFINE_MODEL_CAP)) if root else 1.0 / K_DESCENT
     return lo_k, attempts, boxes
-
 
 def mean_value_work(loop: _Loop) -> float:
     """The mean-value form's work measure: moving parameters x joint dimension^3."""
@@ -1577,6 +1632,8 @@ class RobustMargin:
     k_proven_common: float = 0.0
     k_proven_affine: float | None = None
     affine: str = "not tried"
+    #: the common function's candidate (``candidate`` names the certificate that proves k_proven)
+    common_candidate: str = ""
 
     @property
     def ratio(self) -> float | None:
@@ -1620,7 +1677,8 @@ def _cache_key(spec: PlantSpec, design: Design, delays: Sequence[int], k_max: fl
     for c in design.local:
         for a in (c.A, c.B, c.C, c.D):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS, AFFINE_BISECTIONS, AFFINE_BOX_BUDGET)).encode())
+    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS, AFFINE_BISECTIONS, AFFINE_BOX_BUDGET,
+                   AFFINE_CANDIDATES, AFFINE_PROBE)).encode())
     return h.hexdigest()
 
 
@@ -1734,9 +1792,15 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 affine_note = "not tried: no slopes"
             else:
                 t_aff = time.perf_counter()
-                aff = _affine_certificate(loop, cert, M, slopes)
+                # the candidates are probed at a k above the common one (it is the k to beat) and scored by
+                # their quadratic models; the search starts at the chosen one's model root
+                k_probe = AFFINE_PROBE * max(k_common, k_forecast, K_FLOOR)
+                aff, m0, root, probe_ok, att = _affine_choice(loop, design, M, slopes, cert, min(k_probe, k_gate))
+                attempts += att
+                boxes += len(att)
                 k_affine, att, used = _affine_search(
-                    loop, aff, order, k_gate, k_common, None if found is None else found["direction"])
+                    loop, aff, order, root if np.isfinite(root) else k_gate, k_gate, k_common, m0,
+                    min(k_probe, k_gate) if probe_ok else 0.0, None if found is None else found["direction"])
                 attempts += att
                 boxes += used
                 affine_note = (f"proved k {k_affine:.4g}" if k_affine > 0 else "nothing above the common k proved")
@@ -1765,7 +1829,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof, "affine": t_affine},
         search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value),
         certificate=kind, k_proven_common=float(k_common), k_proven_affine=None if k_affine is None
-        else float(k_affine), affine=affine_note)
+        else float(k_affine), affine=affine_note, common_candidate=cert.how)
     _CACHE[key] = out
     return out
 
@@ -1807,7 +1871,7 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
                  "mean_value_form": m.mean_value, "certificate_kind": m.certificate,
                  "k_proven_common": m.k_proven_common, "k_proven_affine": m.k_proven_affine,
-                 "affine_certificate": m.affine,
+                 "affine_certificate": m.affine, "common_candidate": m.common_candidate,
                  "attempt_certificate": [a.get("certificate", "common") for a in m.attempts],
                  "problems": problems},
     )
