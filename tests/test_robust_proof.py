@@ -451,3 +451,36 @@ def test_the_affine_certificate_fails_where_its_function_does_not_decrease(rig):
         assert not rp._affine_margin(loop, aff, lo, hi)[0]
     finally:
         ctx.prec = old
+
+
+def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_indefinite_matrix():
+    """The positive-definiteness test of the proofs, against numpy's eigenvalues: a positive definite matrix
+    with one heavy row (not diagonally dominant) is proved by the scaled test though plain Gershgorin fails; a
+    ball around it is proved for every member only while the ball stays small; matrices with a negative
+    eigenvalue (numpy) are refused by both tests."""
+    from flint import arb, arb_mat
+
+    from maglevctl.certify import robust_proof as rp
+
+    n = 6
+    A = np.eye(n)
+    A[0, 1:] = A[1:, 0] = 0.7
+    A[0, 0] = 3.0  # row 0: 3 < 5 * 0.7, not dominant; positive definite (Schur complement 3 - 5 * 0.49 > 0)
+    assert np.linalg.eigvalsh(A)[0] > 0.0
+    S = arb_mat(A.tolist())
+    assert not rp._gershgorin_margin(S)[0]
+    assert rp._scaled_dominance(S)[0] and rp._positive_margin(S)[0]
+    wide = arb_mat([[arb(float(x), 0.01) for x in row] for row in A])
+    assert rp._positive_margin(wide)[0]
+    rng = np.random.default_rng(53)
+    for _ in range(20):
+        X = rng.standard_normal((n, n))
+        B = X + X.T + 2.0 * np.eye(n)
+        if np.linalg.eigvalsh(B)[0] >= 0.0:
+            continue
+        Sb = arb_mat(B.tolist())
+        assert not rp._scaled_dominance(Sb)[0] and not rp._positive_margin(Sb)[0]
+    C = A.copy()
+    C[0, 0] = 0.7 ** 2 * (n - 1) - 0.1  # the Schur complement -0.1: indefinite
+    assert np.linalg.eigvalsh(C)[0] < 0.0
+    assert not rp._positive_margin(arb_mat(C.tolist()))[0]

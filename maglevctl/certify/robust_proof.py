@@ -1348,7 +1348,7 @@ def _affine_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
                 for b in range(n):
                     fro += q[a, b] * q[a, b]
             spread += arb(float(h[i])) * fro.sqrt()
-    if _gershgorin_margin(Qc + E)[0]:
+    if _positive_margin(Qc + E)[0]:
         return True
     # every Gershgorin disc of Q(c) lies to the right of the spread: lambda_min(Q(c)) > sum_i h_i ||Q_i||_F
     for a in range(n):
@@ -1547,11 +1547,52 @@ def mean_value_work(loop: _Loop) -> float:
     return float(np.count_nonzero(loop.box.sigma > 0)) * float(loop.dim) ** 3
 
 
+def _scaled_dominance(S: arb_mat) -> tuple[bool, float]:
+    """Whether ``D S D`` is strictly diagonally dominant with a positive diagonal for the positive diagonal
+    ``D = diag(x)``, ``x`` the float solution of ``B x = 1`` with ``B`` the comparison matrix (``B_ii`` the
+    lower end of ``S_ii``, ``B_ij = -|S_ij|`` upper ends): checked in balls row by row,
+    ``S_ii x_i - sum_j!=i |S_ij| x_j > 0`` (then every symmetric member of ``S`` is positive definite: Gershgorin
+    on ``D S D``, a congruence); and the smallest ``(row) / x_i`` (for reading).  ``x`` is only a choice
+    (exists with ``x > 0`` exactly when ``B`` is a nonsingular M-matrix); plain Gershgorin is ``x = 1``."""
+    n = S.nrows()
+    B = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = float(S[i, i].lower()) if i == j else -float(S[i, j].abs_upper())
+    try:
+        x = np.linalg.solve(B, np.ones(n))
+    except np.linalg.LinAlgError:
+        return False, -np.inf
+    if not np.all(np.isfinite(x)) or np.any(x <= 0):
+        return False, -np.inf
+    proved, worst = True, np.inf
+    for i in range(n):
+        v = S[i, i] * arb(float(x[i]))
+        for j in range(n):
+            if j != i:
+                v -= S[i, j].abs_upper() * arb(float(x[j]))
+        proved = proved and bool(v > 0)
+        worst = min(worst, float(v.lower()) / float(x[i]))
+    return proved, worst
+
+
+def _positive_margin(S: arb_mat) -> tuple[bool, float]:
+    """Every symmetric member of ``S`` positive definite: Gershgorin, or when it fails the scaled diagonal
+    dominance of :func:`_scaled_dominance`; (proved, value for reading: the test that proved it, else
+    Gershgorin's)."""
+    ok, v = _gershgorin_margin(S)
+    if ok:
+        return ok, v
+    ok2, v2 = _scaled_dominance(S)
+    return (True, v2) if ok2 else (False, v)
+
+
 def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
-    """Gershgorin on the enclosures ``S(d)`` for every delay (stops at the first delay not proved)."""
+    """:func:`_positive_margin` on the enclosures ``S(d)`` for every delay (stops at the first delay not
+    proved)."""
     proved, out = True, np.inf
     for d in loop.delays:
-        ok, v = _gershgorin_margin(S[d])
+        ok, v = _positive_margin(S[d])
         proved, out = proved and ok, min(out, v)
         if not proved:
             break
