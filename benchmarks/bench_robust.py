@@ -8,7 +8,8 @@ SPEC (default plants/triple_maglev.yaml) is the spec the designs were made from.
 Without designs the rig's plain and integral designs are built first (design-local and
 design-remote of plants/triple_maglev.yaml, about a minute each).  Per design, measured in this
 process: the proven bracket ([k_proven, k_unstable], sub-boxes, the time of each stage: the
-instability search, the Lyapunov candidate, the ball-arithmetic proof), and its time as a ratio to
+instability search, the Lyapunov candidate, the ball-arithmetic proof, the affine certificate), which certificate
+proved k_proven (with the common function's k beside it), and its time as a ratio to
 the sampled test (96 state-feedback plants) run on the same design.  The bracket is computed with
 an empty cache, so the time is that of a first ``verify``.
 """
@@ -61,17 +62,19 @@ def main(argv: list[str]) -> None:
         m = robust_proof.robust_margin(spec, design)
         t_proof = time.perf_counter() - t0
         rows.append((name, m, t_proof, t_sampled))
-    print("| design | k_proven [sigma] | k_unstable [sigma] | ratio | sub-boxes | search / candidate / proof [s] "
-          "| bracket [s] | robust_sampled [s] | bracket / sampled |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| design | k_proven [sigma] | certificate (common k) | k_unstable [sigma] | ratio | sub-boxes "
+          "| search / candidate / proof / affine [s] | bracket [s] | robust_sampled [s] | bracket / sampled |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, m, t_proof, t_sampled in rows:
         st = m.stage_seconds
         ratio = "-" if m.ratio is None else f"{m.ratio:.3g}"
-        print(f"| {name} | {m.k_proven:.3g} | {m.k_unstable if m.k_unstable is None else f'{m.k_unstable:.3g}'} "
+        print(f"| {name} | {m.k_proven:.3g} | {m.certificate} ({m.k_proven_common:.3g}) "
+              f"| {m.k_unstable if m.k_unstable is None else f'{m.k_unstable:.3g}'} "
               f"| {ratio} | {m.sub_boxes} | {st['search']:.2f} / {st['candidate']:.2f} / {st['proof']:.2f} "
+              f"/ {st.get('affine', 0.0):.2f} "
               f"| {t_proof:.2f} | {t_sampled:.2f} | {t_proof / t_sampled:.2f} |")
         print(f"|  unstable at | sequence {m.unstable_sequence}, growth {m.unstable_growth} | "
-              + ", ".join(f"{k}={v:.3f}" for k, v in (m.unstable_factors or {}).items()) + " |||||||")
+              + ", ".join(f"{k}={v:.3f}" for k, v in (m.unstable_factors or {}).items()) + " ||||||||")
 
 
 if __name__ == "__main__":
