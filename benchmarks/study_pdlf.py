@@ -3,7 +3,7 @@ on the deployed loop of verify's ``robust`` check, against the constant ``P0``.
 
 Run from the repository root::
 
-    MAGLEVCTL_BLAS_THREADS=1 .venv/bin/python benchmarks/study_pdlf.py [design.h5 ...]
+    MAGLEVCTL_BLAS_THREADS=1 .venv/bin/python benchmarks/study_pdlf.py [--quadratic] [design.h5 ...]
 
 (default: /tmp/s14/rig/design.h5 and design_integral.h5 of plants/triple_maglev.yaml).
 
@@ -14,7 +14,9 @@ solved by least squares over the delays in ``P0``-scaled coordinates (``Q_i = W^
 weighted by ``S_d(0)^-1/2`` on both sides.  Reported per ``k``: the worst contraction
 ``max_d ||P(u)^1/2 M_d(u) P(u)^-1/2||_2`` over random vertices of ``|u| <= k`` and the search's destabilising
 direction (both signs), the smallest eigenvalue of ``W^-T P(u) W^-1``, and the same contraction with the
-constant ``P0``.  Everything floating point: a forecast of what a proof could reach, never a proof.
+constant ``P0``.  ``--quadratic`` adds ``Q(u) = I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij`` with ``Q_ij``
+cancelling the second-order term the same way (second derivatives by central differences).  Everything
+floating point: a forecast of what a proof could reach, never a proof.
 """
 
 from __future__ import annotations
@@ -64,6 +66,56 @@ def affine_terms(Mt: list[np.ndarray], Gt: list[list[np.ndarray]], weights: list
     return out
 
 
+def stein_ls(Mt: list[np.ndarray], R: list[np.ndarray]) -> np.ndarray:
+    """The symmetric least-squares solution of ``X - Mt_d' X Mt_d = R_d`` over the delays (the check's own
+    conjugate gradients)."""
+    from maglevctl.certify.robust_proof import _stein_least_squares
+
+    return _stein_least_squares(Mt, R)
+
+
+def quadratic_terms(loop, W: np.ndarray, Q1: list[np.ndarray], step: float = 1e-3) -> dict[tuple[int, int], np.ndarray]:
+    """``Q_ij`` (``i <= j``) of ``Q(u) = I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij`` cancelling the second-order
+    term of ``S_d(u)`` at nominal in the least-squares sense over the delays, from the second derivatives
+    of ``M_d`` by central differences (step ``step`` in u)."""
+    from maglevctl.certify import robust_proof as rp
+
+    Wi = np.linalg.inv(W)
+    moving = list(np.flatnonzero(loop.box.sigma > 0))
+    m = len(loop.box.sigma)
+    delays = loop.delays
+
+    def Mt_at(u):
+        Mu = rp.deployed_loops(loop, rp._factors(loop, u))
+        return [W @ Mu[d] @ Wi for d in delays]
+
+    M0 = Mt_at(np.zeros(m))
+    G = {}
+    for i in moving:
+        e = np.zeros(m)
+        e[i] = step
+        p, q = Mt_at(e), Mt_at(-e)
+        G[i] = [(a - b) / (2 * step) for a, b in zip(p, q)]
+    Qi = dict(zip(moving, Q1))
+    out = {}
+    for a, i in enumerate(moving):
+        for j in moving[a:]:
+            ei, ej = np.zeros(m), np.zeros(m)
+            ei[i], ej[j] = step, step
+            if i == j:
+                p, q = Mt_at(ei), Mt_at(-ei)
+                H = [(x - 2 * y + z) / step ** 2 for x, y, z in zip(p, M0, q)]
+                R = [g.T @ g + 0.5 * (mt.T @ h + h.T @ mt) + g.T @ Qi[i] @ mt + mt.T @ Qi[i] @ g
+                     for mt, g, h in zip(M0, G[i], H)]
+            else:
+                pp, pm, mp, mm = Mt_at(ei + ej), Mt_at(ei - ej), Mt_at(-ei + ej), Mt_at(-ei - ej)
+                H = [(w - x - y + z) / (4 * step ** 2) for w, x, y, z in zip(pp, pm, mp, mm)]
+                R = [gi.T @ gj + gj.T @ gi + mt.T @ h + h.T @ mt + gi.T @ Qi[j] @ mt + mt.T @ Qi[j] @ gi
+                     + gj.T @ Qi[i] @ mt + mt.T @ Qi[i] @ gj for mt, gi, gj, h in zip(M0, G[i], G[j], H)]
+            out[(i, j)] = stein_ls(M0, R)
+    return out
+
+
 def contraction(L: np.ndarray, mats: list[np.ndarray]) -> float:
     Li = np.linalg.inv(L)
     return max(float(np.linalg.norm(L @ A @ Li, 2)) for A in mats)
@@ -95,6 +147,10 @@ def study(spec, design, name: str) -> None:
     t1 = time.perf_counter()
     variants = {"ls": affine_terms(Mt, Gt), "ls-S-weighted": affine_terms(Mt, Gt, Vs)}
     print(f"affine terms by least squares: {time.perf_counter() - t1:.1f} s")
+    t1 = time.perf_counter()
+    quad = quadratic_terms(loop, W, variants["ls"]) if QUADRATIC else None
+    if quad is not None:
+        print(f"quadratic terms (136 pairs, central differences, least squares): {time.perf_counter() - t1:.1f} s")
     for key, Q in variants.items():
         res = []
         for Qi, gi in zip(Q, Gt):
@@ -110,21 +166,25 @@ def study(spec, design, name: str) -> None:
     moving = np.flatnonzero(box.sigma > 0)
     rng = np.random.default_rng(SEED)
     signs = [np.sign(rng.standard_normal(len(moving))) for _ in range(VERTICES)]
-    print("| k | constant P0: worst contraction | " + " | ".join(f"{k}: contraction / min eig P" for k in variants)
+    names = list(variants) + (["quadratic"] if quad is not None else [])
+    print("| k | constant P0: worst contraction | " + " | ".join(f"{k}: contraction / min eig P" for k in names)
           + " |")
-    print("|---|---|" + "---|" * len(variants))
+    print("|---|---|" + "---|" * len(names))
     for k in KS:
         dirs = [found["direction"][moving], -found["direction"][moving]] + signs
         worst0 = 0.0
-        worst = {key: (0.0, np.inf) for key in variants}
+        worst = {key: (0.0, np.inf) for key in names}
         for s in dirs:
             u = np.zeros(len(box.sigma))
             u[moving] = k * s
             Mu = rp.deployed_loops(loop, rp._factors(loop, u))
             mats = [W @ Mu[d] @ Wi for d in delays]
             worst0 = max(worst0, contraction(np.eye(loop.dim), mats))
-            for key, Q in variants.items():
+            for key in names:
+                Q = variants["ls" if key == "quadratic" else key]
                 Pu = np.eye(loop.dim) + sum(ui * q for ui, q in zip(u[moving], Q))
+                if key == "quadratic":
+                    Pu = Pu + sum(u[i] * u[j] * q for (i, j), q in quad.items())
                 Pu = 0.5 * (Pu + Pu.T)
                 lam = float(np.linalg.eigvalsh(Pu)[0])
                 c = np.inf if lam <= 0 else contraction(np.linalg.cholesky(Pu).T, mats)
@@ -133,9 +193,16 @@ def study(spec, design, name: str) -> None:
     print(f"(total {time.perf_counter() - t0:.1f} s)")
 
 
+QUADRATIC = False
+
+
 def main(argv: list[str]) -> None:
     from maglevctl.domain.spec import load_spec_file
     from maglevctl.io.design_h5 import read_design
+
+    global QUADRATIC
+    if argv[:1] == ["--quadratic"]:
+        QUADRATIC, argv = True, argv[1:]
 
     spec = load_spec_file(SPEC).spec
     for path in argv or DEFAULT:
