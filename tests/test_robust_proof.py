@@ -337,7 +337,10 @@ def _affine_parts(spec, design, candidate: str | None = None):
         named = candidate.split("W: ", 1)[1]
         W, how = next((W, how) for W, how in [(W, how)] + rp._candidate_list(loop, design, M) if how == named)
     cert = rp._certificate(loop, W, how)
-    return loop, cert, rp._affine_certificate(loop, cert, M, slopes)
+    aff = rp._affine_certificate(loop, cert, M, slopes)
+    if candidate is not None and candidate.startswith("parameter-dependent quadratic"):
+        aff = rp._quadratic_certificate(loop, aff)
+    return loop, cert, aff
 
 
 def _float_decrease(loop, aff, u) -> tuple[float, float]:
@@ -364,16 +367,17 @@ def _search_direction(loop, m) -> np.ndarray:
     return np.sign(u)
 
 
-def test_the_affine_certificate_raises_k_proven_and_holds_at_the_vertices_of_its_box(rig):
-    """On the rig the common function falls short and the affine P(u) proves more; at random vertices of the
-    proven box and along the search's destabilising direction (both signs) P(u) > 0 and
-    P(u) - M(d; u)'P(u)M(d; u) > 0 for every delay (numpy's eigenvalues), and the loop is stable under every
-    delay sequence of length <= 3 (spectral radii of the products)."""
+def test_the_parameter_dependent_certificate_raises_k_proven_and_holds_at_the_vertices_of_its_box(rig):
+    """On the rig the common function falls short and the parameter-dependent P(u) (quadratic in u: the rig's
+    spreads move only A and B) proves more; at random vertices of the proven box and along the search's
+    destabilising direction (both signs) P(u) > 0 and P(u) - M(d; u)'P(u)M(d; u) > 0 for every delay
+    (numpy's eigenvalues), and the loop is stable under every delay sequence of length <= 3 (spectral radii
+    of the products)."""
     from maglevctl.certify import robust_proof as rp
 
     spec, design = rig
     m = rp.robust_margin(spec, design)
-    assert m.certificate == "affine" and m.candidate.startswith("parameter-dependent affine")
+    assert m.certificate == "quadratic" and m.candidate.startswith("parameter-dependent quadratic")
     assert m.k_proven == m.k_proven_affine and m.k_proven > m.k_proven_common > 0.0
     loop, _, aff = _affine_parts(spec, design, m.candidate)
     moving = loop.box.sigma > 0
@@ -427,10 +431,45 @@ def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
                 assert _within(G[d][i], g, 1e-6 * max(1.0, float(np.max(np.abs(g)))))
 
 
-def test_the_affine_certificate_fails_where_its_function_does_not_decrease(rig):
-    """The proof must fail on a box holding a plant where the float decrease of the same P(u) fails: at four
-    times the proven k some vertex (random, or the search's direction) has an eigenvalue of
-    P(u) - M'P(u)M (or of P(u)) <= 0 by numpy, and the ball proof of that box is refused."""
+def test_the_quadratic_enclosure_contains_the_decrease_at_points_of_its_box(rig):
+    """Soundness of the quadratic form (second-order Taylor form of K, the Q_ij terms, the third-order rest):
+    Z'(P(u) - M(d; u)'P(u)M(d; u))Z by numpy at plants drawn inside an off-centre, uneven sub-box (vertices,
+    interior points and the centre) lies inside the ball matrix the proof uses, on a second call too (the
+    centre's cached parts)."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    loop, cert, aff = _affine_parts(spec, design)
+    quad = rp._quadratic_certificate(loop, aff)
+    rng = np.random.default_rng(59)
+    lo, hi = _box(loop, -0.02, 0.08)
+    lo[rng.random(lo.size) < 0.3] = -0.08
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        first = rp._quadratic_S(loop, quad, lo, hi)
+        again = rp._quadratic_S(loop, quad, lo, hi)
+    finally:
+        ctx.prec = old
+    points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
+    W = cert.W
+    for u in points + [0.5 * (lo + hi)]:
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Q = quad.Q_at(u)
+        for d in loop.delays:
+            Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
+            Sf = Y.T @ Q @ Y - K.T @ Q @ K
+            for S in (first, again):
+                assert _within(S[d], Sf, 1e-9 * float(np.max(np.abs(Sf))))
+
+
+def test_the_parameter_dependent_certificate_fails_where_its_function_does_not_decrease(rig):
+    """The proof must fail on a box holding a plant where the float decrease of the same P(u) (the certificate
+    robust_margin chose: quadratic on the rig) fails: at the first of 4, 8, 12 times the proven k where some
+    vertex (random, or the search's direction) has an eigenvalue of P(u) - M'P(u)M (or of P(u)) <= 0 by
+    numpy (one must exist), the ball proof of that box is refused."""
     from flint import ctx
 
     from maglevctl.certify import robust_proof as rp
@@ -438,12 +477,12 @@ def test_the_affine_certificate_fails_where_its_function_does_not_decrease(rig):
     spec, design = rig
     m = rp.robust_margin(spec, design)
     loop, _, aff = _affine_parts(spec, design, m.candidate)
-    k = 4.0 * m.k_proven
     moving = loop.box.sigma > 0
     rng = np.random.default_rng(47)
     s = _search_direction(loop, m)
-    points = [k * s, -k * s] + [k * np.where(moving, np.sign(rng.standard_normal(16)), 0.0) for _ in range(16)]
-    assert any(min(_float_decrease(loop, aff, u)) <= 0.0 for u in points)
+    signs = [s, -s] + [np.where(moving, np.sign(rng.standard_normal(16)), 0.0) for _ in range(16)]
+    k = next(k for k in m.k_proven * np.array([4.0, 8.0, 12.0])
+             if any(min(_float_decrease(loop, aff, k * v)) <= 0.0 for v in signs))
     lo, hi = _box(loop, -k, k)
     old = ctx.prec
     ctx.prec = rp.ARB_PREC

@@ -159,7 +159,7 @@ CANDIDATES_PROBED = 64
 #: steps.  Each whole-box attempt costs about 2 s on the rig (136 parameter pairs).
 AFFINE_SCREEN_VERTICES = 8
 AFFINE_SCREEN_SEED = 0x0AFF14
-AFFINE_BISECTIONS = 3
+AFFINE_BISECTIONS = 2
 AFFINE_RATIO_TARGET = 1.1
 AFFINE_BOX_BUDGET = 2
 AFFINE_MODEL_CAP = 0.9
@@ -178,6 +178,14 @@ AFFINE_PROBE = 2.0
 #: point: the terms are a candidate, so their accuracy is a choice; the normal equations are well conditioned,
 #: ``1 - |lambda_i lambda_j|`` bounded away from 0 by the loops' spectral radii, and converge in tens of steps).
 AFFINE_CG_TOLERANCE = 1e-10
+
+#: Step in u of the central differences that give the quadratic certificate's second derivatives of M
+#: (floating point: only the candidate Q_ij depend on it).
+QUADRATIC_STEP = 1e-3
+
+#: The quadratic function's search starts at this multiple of the affine probe's model root (the second-order
+#: terms cancel what limits the affine function: on the rig it proves 2.3 and 6 times the affine root).
+QUADRATIC_START = 2.0
 AFFINE_CG_ITERATIONS = 500
 
 #: Working precision of the ball arithmetic [bits].
@@ -1160,17 +1168,15 @@ def _curvature_supported(spec: PlantSpec) -> bool:
     return ("K3" not in optional_parameters(spec) and not _geometry_moves(spec) and period_index(spec) is None)
 
 
-def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
-                           ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
-    """As :func:`_K_slopes`, with the slopes enclosed by their own mean-value form: ``dK/du_i`` at a point of
-    the box lies in ``dK/du_i(c) + sum_j t_j d2K/du_i du_j (box)`` (the mean-value theorem for each entry
-    of the slope, ``t_j = u_j - c_j`` in ``[-h_j, h_j]``), with ``dK/du_i(c)`` the slope at the centre (point
-    balls) and the second derivatives enclosed over the box: the continuous entries' by second-order forward
-    mode in balls (:class:`~maglevctl.certify.dual_balls.Dual2Ball`), the ZOH's as the upper right block of
-    the exponential of ``[[X, X_i, X_j, X_ij], [0, X, 0, X_j], [0, 0, X, X_i], [0, 0, 0, X]]`` (``X = T0 [A B;
-    0 0]``: the exponential in the algebra of two nilpotent directions), the lifting's by the product rule.
-    The direct slopes carry the box's overestimation at first order in the box's width; these carry it at
-    second order.  Only for :func:`_curvature_supported` specs (``C`` and ``T0`` fixed)."""
+def _K_taylor(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+              ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]], dict[int, dict[tuple[int, int], arb_mat]]]:
+    """The second-order Taylor form of ``K = W M Z`` over the box: the centre's parts, the slopes at the centre
+    ``dK(d)/du_i (c)`` (point balls) and, for every pair ``i <= j`` of moving parameters, a ball matrix enclosing
+    ``d2K(d)/du_i du_j`` at every point of the box.  The continuous entries' second derivatives by second-order
+    forward mode in balls (:class:`~maglevctl.certify.dual_balls.Dual2Ball`), the ZOH's as the upper right
+    block of the exponential of ``[[X, X_i, X_j, X_ij], [0, X, 0, X_j], [0, 0, X, X_i], [0, 0, 0, X]]``
+    (``X = T0 [A B; 0 0]``: the exponential in the algebra of two nilpotent directions), the lifting's by the
+    product rule.  Only for :func:`_curvature_supported` specs (``C`` and ``T0`` fixed)."""
     box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -1198,6 +1204,7 @@ def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array
     zero_bl = arb_mat(loop.Ac.shape[0], n_x)
     zero_b = arb_mat(box.fast.A0.nrows(), n)
     out: dict[int, dict[int, arb_mat]] = {d: {} for d in loop.delays}
+    hess: dict[int, dict[tuple[int, int], arb_mat]] = {d: {} for d in loop.delays}
     for d in loop.delays:
         for q, i in enumerate(moving):
             sl = at_c[i]
@@ -1235,10 +1242,25 @@ def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array
                            + box.fast.A0 * d2T[m - 1])
             d2S_prev, d2S_new = _delay_sums(loop, d2T, zero_b)
             for d in loop.delays:
-                H = cert.Lw[d] * (d2P * cert.Ga[d] + d2S_prev[d] * cert.Gb[d] + d2S_new[d] * cert.Gc[d])
-                out[d][i] = out[d][i] + H * arb(0, float(h[j]))
-                if j != i:
-                    out[d][j] = out[d][j] + H * arb(0, float(h[i]))
+                hess[d][(i, j)] = cert.Lw[d] * (d2P * cert.Ga[d] + d2S_prev[d] * cert.Gb[d]
+                                                + d2S_new[d] * cert.Gc[d])
+    return centre, out, hess
+
+
+def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+                           ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
+    """As :func:`_K_slopes`, with the slopes enclosed by their own mean-value form: ``dK/du_i`` at a point of
+    the box lies in ``dK/du_i(c) + sum_j t_j d2K/du_i du_j (box)`` (the mean-value theorem for each entry
+    of the slope, ``t_j = u_j - c_j`` in ``[-h_j, h_j]``), from :func:`_K_taylor`.  The direct slopes carry
+    the box's overestimation at first order in the box's width; these carry it at second order."""
+    h = 0.5 * (hi - lo)
+    centre, G, hess = _K_taylor(loop, cert, lo, hi, box)
+    out = {d: dict(G[d]) for d in loop.delays}
+    for d in loop.delays:
+        for (i, j), H in hess[d].items():
+            out[d][i] = out[d][i] + H * arb(0, float(h[j]))
+            if j != i:
+                out[d][j] = out[d][j] + H * arb(0, float(h[i]))
     return centre, out
 
 
@@ -1258,12 +1280,26 @@ class _AffineCertificate:
     YQY: dict[tuple[int, int], arb_mat]
     residual: float
     how: str
+    #: the second-order terms ``Q_ij`` (``i <= j``) of a quadratic ``Q(u)`` (empty: affine), in balls, and
+    #: ``Y(d)' Q_ij Y(d)`` keyed ``(i, j, d)``
+    Q2: dict[tuple[int, int], Array] = dataclasses.field(default_factory=dict)
+    Q2a: dict[tuple[int, int], arb_mat] = dataclasses.field(default_factory=dict)
+    YQ2Y: dict[tuple[int, int, int], arb_mat] = dataclasses.field(default_factory=dict)
+    #: the quadratic form's parts that depend on a box's centre alone, for the last centre (a cache: the same
+    #: balls whether or not it is used)
+    centres: dict[Any, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def kind(self) -> str:
+        return "quadratic" if self.Q2 else "affine"
 
     def Q_at(self, u: Array) -> Array:
         """``Q(u)`` in floating point (for the screen and the tests)."""
         out = np.eye(self.base.W.shape[0])
         for i, q in self.Q.items():
             out = out + float(u[i]) * q
+        for (i, j), q in self.Q2.items():
+            out = out + float(u[i]) * float(u[j]) * q
         return 0.5 * (out + out.T)
 
 
@@ -1407,11 +1443,228 @@ def _affine_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dic
     return out
 
 
+def _quadratic_certificate(loop: _Loop, aff: _AffineCertificate) -> _AffineCertificate:
+    """The affine certificate with second-order terms: ``Q(u) = I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij``,
+    each ``Q_ij`` cancelling the second-order term of ``S(d; u) = Q(u) - Mt(u)' Q(u) Mt(u)`` at nominal in the
+    least-squares sense over the delays: ``Q_ij - Mt' Q_ij Mt = R_ij`` with, for ``i < j``,
+    ``R_ij = Gt_i'Gt_j + Gt_j'Gt_i + Mt'Ht_ij + Ht_ij'Mt + Gt_i'Q_j Mt + Mt'Q_j Gt_i + Gt_j'Q_i Mt + Mt'Q_i Gt_j``
+    and for ``i = j`` ``R_ii = Gt_i'Gt_i + (Mt'Ht_ii + Ht_ii'Mt) / 2 + Gt_i'Q_i Mt + Mt'Q_i Gt_i`` (``Gt``, ``Ht``
+    the first and second derivatives of ``Mt = W M W^-1`` by central differences with step
+    :data:`QUADRATIC_STEP`).  Floating point: a candidate; the proof (:func:`_quadratic_S`) holds for any
+    ``Q_ij``."""
+    cert = aff.base
+    W = cert.W
+    Wi = np.linalg.inv(W)
+    moving = sorted(aff.Q)
+    m = len(loop.box.sigma)
+    step = QUADRATIC_STEP
+
+    def Mt_at(u: Array) -> list[Array]:
+        Mu = deployed_loops(loop, _factors(loop, u))
+        return [W @ Mu[d] @ Wi for d in loop.delays]
+
+    def unit(i: int) -> Array:
+        e = np.zeros(m)
+        e[i] = step
+        return e
+
+    M0 = Mt_at(np.zeros(m))
+    G = {}
+    for i in moving:
+        p, q = Mt_at(unit(i)), Mt_at(-unit(i))
+        G[i] = [(a - b) / (2 * step) for a, b in zip(p, q)]
+    Q2, Q2a, YQ2Y = {}, {}, {}
+    Ya = {d: cert.Wa * cert.Za[d] for d in loop.delays}
+    for a, i in enumerate(moving):
+        Qi = aff.Q[i]
+        for j in moving[a:]:
+            Qj = aff.Q[j]
+            if i == j:
+                p, q = Mt_at(unit(i)), Mt_at(-unit(i))
+                H = [(x - 2 * y + z) / step ** 2 for x, y, z in zip(p, M0, q)]
+                R = [g.T @ g + 0.5 * (mt.T @ hh + hh.T @ mt) + g.T @ Qi @ mt + mt.T @ Qi @ g
+                     for mt, g, hh in zip(M0, G[i], H)]
+            else:
+                e = [Mt_at(si * unit(i) + sj * unit(j)) for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+                H = [(w - x - y + z) / (4 * step ** 2) for w, x, y, z in zip(*e)]
+                R = [gi.T @ gj + gj.T @ gi + mt.T @ hh + hh.T @ mt + gi.T @ Qj @ mt + mt.T @ Qj @ gi
+                     + gj.T @ Qi @ mt + mt.T @ Qi @ gj for mt, gi, gj, hh in zip(M0, G[i], G[j], H)]
+            X = _stein_least_squares(M0, R)
+            Q2[(i, j)], Q2a[(i, j)] = X, _arb_mat(X)
+            for d in loop.delays:
+                YQ2Y[(i, j, d)] = Ya[d].transpose() * Q2a[(i, j)] * Ya[d]
+    how = aff.how.replace("parameter-dependent affine P(u) = W'(I + sum_i u_i Q_i)W (Q_i: first-order "
+                          "cancellation by least squares over the delays)",
+                          "parameter-dependent quadratic P(u) = W'(I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij)W "
+                          "(Q_i, Q_ij: first- and second-order cancellation by least squares over the delays)")
+    return dataclasses.replace(aff, Q2=Q2, Q2a=Q2a, YQ2Y=YQ2Y, how=how, centres={})
+
+
+def _recentred(aff: _AffineCertificate, c: Array, moving: Sequence[int], YY: dict[int, arb_mat] | None = None
+               ) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat], dict[int, dict[int, arb_mat]]]:
+    """``Q(c + t) = Q(c) + sum_i t_i Q'_i + sum_{i<=j} t_i t_j Q_ij``: ``Q(c)`` and the ``Q'_i`` (moving ``i``) in
+    balls, and the same for ``Y(d)' Q Y(d)`` (``YY[d] = Y'Y = D0``): ``Y'Q(c)Y`` and ``Y'Q'_iY`` per delay."""
+    n = aff.base.W.shape[0]
+    ball = {i: arb(float(c[i])) for i in aff.Q}
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * ball[i]
+    Qp = {i: aff.Qa[i] for i in moving}
+    for (i, j), q in aff.Q2a.items():
+        if c[i] != 0 and c[j] != 0:
+            Qc = Qc + q * (ball[i] * ball[j])
+        if i == j and i in Qp and c[i] != 0:
+            Qp[i] = Qp[i] + q * (2 * ball[i])
+        elif i != j:
+            if i in Qp and c[j] != 0:
+                Qp[i] = Qp[i] + q * ball[j]
+            if j in Qp and c[i] != 0:
+                Qp[j] = Qp[j] + q * ball[i]
+    YQc: dict[int, arb_mat] = {}
+    YQp: dict[int, dict[int, arb_mat]] = {}
+    for d in (YY or {}):
+        acc = YY[d]
+        for i in aff.Q:
+            if c[i] != 0:
+                acc = acc + aff.YQY[(i, d)] * ball[i]
+        per = {i: aff.YQY[(i, d)] for i in moving}
+        for (i, j) in aff.Q2a:
+            y = aff.YQ2Y[(i, j, d)]
+            if c[i] != 0 and c[j] != 0:
+                acc = acc + y * (ball[i] * ball[j])
+            if i == j and i in per and c[i] != 0:
+                per[i] = per[i] + y * (2 * ball[i])
+            elif i != j:
+                if i in per and c[j] != 0:
+                    per[i] = per[i] + y * ball[j]
+                if j in per and c[i] != 0:
+                    per[j] = per[j] + y * ball[i]
+        YQc[d], YQp[d] = acc, per
+    return Qc, Qp, YQc, YQp
+
+
+def _pair_ball(h: Array, i: int, j: int) -> arb:
+    """The ball of ``t_i t_j`` over ``|t| <= h``: ``[-h_i h_j, h_i h_j]``, and ``[0, h_i^2]`` for ``i = j``."""
+    if i == j:
+        half = 0.5 * float(h[i]) ** 2
+        return arb(half, half)
+    return arb(0, float(h[i]) * float(h[j]))
+
+
+def _quadratic_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dict[int, arb_mat]:
+    """Ball enclosures, for every delay, of ``Z' S(d; u) Z = Y'Q(u)Y - K(u)'Q(u)K(u)`` over the box for the
+    quadratic ``Q(u)``, from the second-order Taylor form of ``K`` (:func:`_K_taylor`):
+    ``K(c + t) = K(c) + L + R``, ``L = sum_i t_i G_i(c)`` exactly, ``R = 1/2 sum_ij t_i t_j H_ij`` with every
+    entry of ``H_ij`` in the enclosure of ``d2K/du_i du_j`` over the box (Taylor's theorem with the Lagrange
+    remainder, entrywise), and ``Q(c + t) = Q(c) + dQ1 + dQ2`` (:func:`_recentred`).  Then, an identity for
+    every ``u`` of the box,
+
+        Y'QY - K'QK = [Y'Q(c)Y - K(c)'Q(c)K(c)] + sum_i t_i F_i + sum_{i<=j} t_i t_j (Y'Q_ijY - C_ij) - T3,
+
+    ``F_i = Y'Q'_iY - K(c)'Q'_iK(c) - K(c)'Q(c)G_i - G_i'Q(c)K(c)``, ``C_ij`` the second-order coefficient of
+    ``K'QK`` (``K(c)'Q_ijK(c)``, ``K(c)'Q'_iG_j + G_j'Q'_iK(c)`` and the same with ``i, j`` swapped,
+    ``G_i'Q(c)G_j + G_j'Q(c)G_i`` and ``K(c)'Q(c)H_ij + H_ij'Q(c)K(c)``; for ``i = j`` each once and the
+    ``H`` term halved) and ``T3`` the rest (third order and up:
+    ``K(c)'dQ2 L + L'dQ2 K(c) + L'(dQ1 + dQ2)L + K(c)'(dQ1 + dQ2)R + R'(dQ1 + dQ2)K(c) + L'QR + R'QL + R'QR``).
+    Every coefficient is formed as a ball matrix before it is scaled by its ball ``t_i`` or ``t_i t_j``."""
+    cert = aff.base
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    centre, Gc, H = _K_taylor(loop, cert, lo, hi)
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    Qc, Qp, YQc, YQp = _recentred(aff, c, moving, cert.D0)
+    n = cert.W.shape[0]
+    t = {i: arb(0, float(h[i])) for i in moving}
+    pairs = [(i, j) for a, i in enumerate(moving) for j in moving[a:]]
+    tt = {(i, j): _pair_ball(h, i, j) for i, j in pairs}
+    dQ1, dQ2 = arb_mat(n, n), arb_mat(n, n)
+    for i in moving:
+        dQ1 = dQ1 + Qp[i] * t[i]
+    for (i, j) in pairs:
+        if (i, j) in aff.Q2a:
+            dQ2 = dQ2 + aff.Q2a[(i, j)] * tt[(i, j)]
+    dQ = dQ1 + dQ2
+    Qu = Qc + dQ
+    key = (c.tobytes(), tuple(moving))
+    fixed = aff.centres.get(key)
+    if fixed is None:
+        # what depends on the centre alone (not on the box's width): the centre's value and the coefficients
+        # without the second derivatives, kept for the next box with this centre (the search's whole boxes)
+        fixed = {}
+        for d in loop.delays:
+            Kc = centre.K[d]
+            KcT = Kc.transpose()
+            KQc = KcT * Qc
+            A = {i: KcT * Qp[i] for i in moving}
+            QcG = {i: Qc * Gc[d][i] for i in moving}
+            F = {}
+            for i in moving:
+                cross = KQc * Gc[d][i]
+                F[i] = YQp[d][i] - A[i] * Kc - (cross + cross.transpose())
+            C0 = {}
+            for (i, j) in pairs:
+                Gi, Gj = Gc[d][i], Gc[d][j]
+                X = A[i] * Gi if i == j else A[i] * Gj + A[j] * Gi + Gi.transpose() * QcG[j]
+                C = X + X.transpose() + (Gi.transpose() * QcG[i] if i == j else arb_mat(n, n))
+                if (i, j) in aff.Q2a:
+                    C0[(i, j)] = aff.YQ2Y[(i, j, d)] - KcT * aff.Q2a[(i, j)] * Kc - C
+                else:
+                    C0[(i, j)] = -C
+            fixed[d] = (YQc[d] - KQc * Kc, KQc, F, C0)
+        aff.centres.clear()
+        aff.centres[key] = fixed
+    out = {}
+    for d in loop.delays:
+        S, KQc, F, C0 = fixed[d]
+        Kc = centre.K[d]
+        KcT = Kc.transpose()
+        L = arb_mat(n, n)
+        for i in moving:
+            S = S + F[i] * t[i]
+            L = L + Gc[d][i] * t[i]
+        R = arb_mat(n, n)
+        for (i, j) in pairs:
+            Hij = H[d][(i, j)]
+            KQH = KQc * Hij
+            if i == j:
+                S = S + (C0[(i, j)] - (KQH + KQH.transpose()) * arb(0.5)) * tt[(i, j)]
+                R = R + Hij * (tt[(i, j)] * arb(0.5))
+            else:
+                S = S + (C0[(i, j)] - (KQH + KQH.transpose())) * tt[(i, j)]
+                R = R + Hij * tt[(i, j)]
+        LT, RT = L.transpose(), R.transpose()
+        T3 = KcT * dQ2 * L
+        T3 = T3 + T3.transpose() + LT * dQ * L
+        KdR = KcT * dQ * R
+        LQR = LT * Qu * R
+        T3 = T3 + KdR + KdR.transpose() + LQR + LQR.transpose() + RT * Qu * R
+        out[d] = S - T3
+    return out
+
+
+def _quadratic_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
+    """``Q(u) > 0`` on the box for the quadratic ``Q``: :func:`_positive_margin` on ``Q(c) + dQ1 + dQ2`` in balls
+    (the ``t_i t_j`` balls of :func:`_pair_ball`)."""
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    Qc, Qp, _, _ = _recentred(aff, c, moving)
+    E = arb_mat(Qc.nrows(), Qc.ncols())
+    for i in moving:
+        E = E + Qp[i] * arb(0, float(h[i]))
+    for (i, j), q in aff.Q2a.items():
+        if h[i] > 0 and h[j] > 0:
+            E = E + q * _pair_ball(h, i, j)
+    return _positive_margin(Qc + E)[0]
+
+
 def _affine_margin(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> tuple[bool, float]:
     """The affine function on one sub-box: (proved, smallest Gershgorin lower bound).  Proved when ``Q(u) > 0``
     on the box (:func:`_affine_positive`) and Gershgorin shows every ``Z' S(d; u) Z`` of
     :func:`_affine_S` positive definite: then ``V_u(z) = z' P(u) z`` is positive and decreases on every
     ``M(d; u)``, for every ``u`` of the box."""
+    if aff.Q2:
+        ok, v = _margin_of(loop, _quadratic_S(loop, aff, lo, hi))
+        return (ok and _quadratic_positive(aff, lo, hi)), v
     ok, v = _margin_of(loop, _affine_S(loop, aff, lo, hi))
     if not ok:
         return False, v
@@ -1839,14 +2092,29 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 aff, m0, root, probe_ok, att = _affine_choice(loop, design, M, slopes, cert, min(k_probe, k_gate))
                 attempts += att
                 boxes += len(att)
-                k_affine, att, used = _affine_search(
-                    loop, aff, order, root if np.isfinite(root) else k_gate, k_gate, k_common, m0,
-                    min(k_probe, k_gate) if probe_ok else 0.0, None if found is None else found["direction"])
+                probed = min(k_probe, k_gate) if probe_ok else 0.0
+                start = root if np.isfinite(root) else k_gate
+                if _curvature_supported(spec):
+                    # the second-order terms on the chosen W: the search is the quadratic function's (its
+                    # proved k is a proved k of the same kind of certificate, a parameter-dependent P(u))
+                    aff = _quadratic_certificate(loop, aff)
+                    k_affine, att, used = _affine_search(
+                        loop, aff, order, QUADRATIC_START * start, k_gate, max(k_common, probed), m0, 0.0,
+                        None if found is None else found["direction"])
+                    for a in att:
+                        a["certificate"] = "quadratic"
+                    if probed > k_affine:
+                        k_affine, aff = probed, dataclasses.replace(aff, Q2={}, Q2a={}, YQ2Y={}, centres={})
+                else:
+                    k_affine, att, used = _affine_search(
+                        loop, aff, order, start, k_gate, k_common, m0, probed,
+                        None if found is None else found["direction"])
                 attempts += att
                 boxes += used
-                affine_note = (f"proved k {k_affine:.4g}" if k_affine > 0 else "nothing above the common k proved")
+                affine_note = (f"{aff.kind}: proved k {k_affine:.4g}" if k_affine > 0
+                               else "nothing above the common k proved")
                 if k_affine > k_proven:
-                    k_proven, kind, how = k_affine, "affine", aff.how
+                    k_proven, kind, how = k_affine, aff.kind, aff.how
                 t_affine = time.perf_counter() - t_aff
         elif vacuous is not None:
             # Nothing moves: the nominal decrease alone (a point box).
