@@ -28,7 +28,8 @@ matrix exponential (``arb_mat.exp``), lifted over the period and closed with
 the observer, all in ball arithmetic; the congruence ``Z'(.)Z`` with a float
 ``Z`` (which makes the matrix nearly diagonal; positive definiteness of ``Z'SZ``
 for any ``Z`` implies that of ``S``) is then shown positive definite by
-Gershgorin's theorem on the enclosure.  When that *direct* enclosure fails,
+Gershgorin's theorem on the enclosure (or, when Gershgorin fails, by the scaled diagonal dominance of
+``D S D`` for a positive diagonal ``D``: :func:`_scaled_dominance`).  When that *direct* enclosure fails,
 the *mean-value* one is tried: ``K(p) = K(c) + sum_i (u_i - c_i) G_i`` with
 every entry of ``G_i`` in a ball enclosure of ``dK/du_i`` over the sub-box
 (forward-mode derivatives in balls, :mod:`maglevctl.certify.dual_balls`, and
@@ -43,6 +44,17 @@ the search's destabilising vertex (either sign) is skipped without a proof
 attempt (no proof could succeed there).  The candidate is the one with the
 largest forecast ``(1 - c) / max_d sum_i ||W dM/du_i W^-1||`` (``c`` the
 nominal contraction; central differences: a choice, never a proof).
+
+**k_proven by a parameter-dependent function.**  The parameters are constant in time, so the Lyapunov matrix
+may depend on them: ``P(u) > 0`` and ``P(u) - M(d; u)' P(u) M(d; u) > 0`` for every delay and every ``u`` of
+the box prove stability under arbitrary delay switching for every plant of the box.  When the common
+function falls short of the gate, ``P(u) = W'Q(u)W`` is tried, ``Q(u) = I + sum_i u_i Q_i`` (affine) or with
+``sum_{i<=j} u_i u_j Q_ij`` added (quadratic; when the spreads move only ``A`` and ``B``), the float ``Q_i``,
+``Q_ij`` cancelling the first- and second-order terms at nominal by least squares over the delays; the
+proof expands ``Y'Q(u)Y - K(u)'Q(u)K(u)`` about a box's centre with the slopes (affine: their own
+mean-value form) or the second-order Taylor form of ``K`` (quadratic), ball second derivatives
+(:class:`~maglevctl.certify.dual_balls.Dual2Ball`, the ZOH's by a four-block exponential), each coefficient
+formed before its ball ``t_i`` or ``t_i t_j`` scales it (see :func:`_affine_S`, :func:`_quadratic_S`).
 
 **k_unstable.**  The smallest ``k`` at which a search (directions of steepest
 increase of the worst spectral radius over constant and periodic delay
@@ -1920,8 +1932,9 @@ class RobustMargin:
     stage_seconds: dict[str, float]
     search_evaluations: int
     mean_value: bool = True
-    #: which certificate proves k_proven: "common" (one quadratic function for the whole box) or "affine" (a
-    #: Lyapunov matrix affine in the parameters); the k each proved, and what became of the affine attempt
+    #: which certificate proves k_proven: "common" (one quadratic function for the whole box), "affine" or
+    #: "quadratic" (a Lyapunov matrix affine or quadratic in the parameters); the k the common and the
+    #: parameter-dependent one proved (k_proven_affine, whichever its degree), and what became of the latter
     certificate: str = "common"
     k_proven_common: float = 0.0
     k_proven_affine: float | None = None
@@ -2163,11 +2176,14 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                 "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
                 "Gershgorin on a congruence; the direct enclosure, and a mean-value one from ball slopes when "
                 "mean_value_form is true); when that falls short of required_k, also a parameter-dependent "
-                "quadratic function V_u(z) = z'P(u)z with P(u) affine in u (certificate_kind 'affine': P(u) > 0 "
-                "and P(u) - M(d; u)'P(u)M(d; u) > 0 proved for every delay and every u of the box, the slopes' "
-                "spread enclosed by ball second derivatives): for parameters constant in time this is still a "
-                "proof of stability under arbitrary delay switching for every plant of the box; k_proven is the "
-                "larger of the two proved k (k_proven_common, k_proven_affine); k_unstable from a search for a destabilising parameter vector and "
+                "quadratic function V_u(z) = z'P(u)z with P(u) quadratic in u (certificate_kind 'quadratic', "
+                "when the spreads move only the continuous A and B: a second-order Taylor form of the loop in "
+                "balls) or affine in u ('affine': the slopes' mean-value form), P(u) > 0 and "
+                "P(u) - M(d; u)'P(u)M(d; u) > 0 proved in balls for every delay and every u of the box (Gershgorin "
+                "or scaled diagonal dominance): for parameters constant in time this is still a proof of "
+                "stability under arbitrary delay switching for every plant of the box (not for parameters that "
+                "vary in time); k_proven is the larger of the proved k (k_proven_common, k_proven_affine); "
+                "k_unstable from a search for a destabilising parameter vector and "
                 "periodic delay sequence (a counterexample, in floating point)"),
         tolerances={"required_k": required_k, "box_budget": BOX_BUDGET, "arb_prec_bits": ARB_PREC},
         numbers={"k_proven": m.k_proven, "k_unstable": m.k_unstable, "bracket_ratio": m.ratio,
