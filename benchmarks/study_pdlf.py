@@ -197,8 +197,12 @@ QUADRATIC = False
 
 
 def main(argv: list[str]) -> None:
-    from maglevctl.domain.spec import load_spec_file
     from maglevctl.io.design_h5 import read_design
+
+    try:  # spec files are read in io on main since f74e061; this branch began before it
+        from maglevctl.io.specs import load_spec_file
+    except ImportError:
+        from maglevctl.domain.spec import load_spec_file
 
     global QUADRATIC
     if argv[:1] == ["--quadratic"]:
