@@ -159,9 +159,10 @@ def study(spec, design, name: str) -> None:
                 dS = Qi - m.T @ Qi @ m - (g.T @ m + m.T @ g)
                 worst = max(worst, float(np.linalg.norm(v @ dS @ v, 2)))
             res.append(worst)
+        constant = sum(max(float(np.linalg.norm(v @ (g.T @ m + m.T @ g) @ v, 2)) for m, g, v in zip(Mt, gi, Vs))
+                       for gi in Gt)
         print(f"  {key}: per-parameter first-order residual ||S^-1/2 dS/du_i S^-1/2|| max {max(res):.3g}, "
-              f"sum {sum(res):.3g} (constant P0: sum "
-              f"{sum(max(float(np.linalg.norm(v @ (g.T @ m + m.T @ g) @ v, 2)) for m, g, v in zip(Mt, gi, Vs)) for gi in Gt):.3g}); "
+              f"sum {sum(res):.3g} (constant P0: sum {constant:.3g}); "
               f"sum_i ||Q_i|| {sum(float(np.linalg.norm(q, 2)) for q in Q):.3g}")
     moving = np.flatnonzero(box.sigma > 0)
     rng = np.random.default_rng(SEED)

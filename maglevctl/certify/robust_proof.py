@@ -1191,7 +1191,7 @@ def _K_taylor(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxPa
     product rule.  Only for :func:`_curvature_supported` specs (``C`` and ``T0`` fixed)."""
     box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
-    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    c = 0.5 * (lo + hi)
     centre = _BoxParts.of(loop, cert, c, c)
     sigma = loop.box.sigma
     at_c = _lifting_slopes(loop, dual_inputs(centre.f, sigma, moving), moving, centre.fast, centre.pw,
