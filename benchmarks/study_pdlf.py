@@ -136,7 +136,7 @@ def study(spec, design, name: str) -> None:
     Mt = [W @ M[d] @ Wi for d in delays]
     Gt = [[W @ s[d] @ Wi for d in delays] for s in slopes]
     c0 = max(float(np.linalg.norm(A, 2)) for A in Mt)
-    print(f"## {name}: dim {loop.dim}, delays {delays}, {len(slopes)} moving parameters; candidate {how}; "
+    print(f"**{name}**: dim {loop.dim}, delays {delays}, {len(slopes)} moving parameters; candidate {how}; "
           f"nominal contraction {c0:.4f}, first-order forecast {k1:.4g}; k_unstable {found['k']:.3g} "
           f"(setup {time.perf_counter() - t0:.1f} s)")
     S0 = [np.eye(loop.dim) - A.T @ A for A in Mt]
