@@ -306,9 +306,9 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     loop = rp.build_loop(spec, design, design.remote.delays)
     M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
     W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
-    assert how == m.candidate
+    assert how == m.common_candidate
     cert = rp._certificate(loop, W, how)
-    k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1)
+    k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1 and a["certificate"] == "common")
     lo, hi = _box(loop, -k, k)
     old = ctx.prec
     ctx.prec = rp.ARB_PREC
@@ -322,3 +322,204 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     for _ in range(8):
         u = np.where(rng.random(lo.size) < 0.5, lo, hi)
         assert rp._max_norm(W, list(rp.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0
+
+
+def _affine_parts(spec, design, candidate: str | None = None):
+    """The loop, a certificate and the affine one on it, made as robust_margin makes them: on the W that
+    ``candidate`` (a RobustMargin's affine candidate text) names, or on the common function's W."""
+    from maglevctl.certify import robust_proof as rp
+
+    loop = rp.build_loop(spec, design, design.remote.delays)
+    M = rp.deployed_loops(loop, loop.box.base)
+    slopes = rp._slopes_float(loop)
+    W, how, _ = rp._lyapunov_candidate(loop, design, M, slopes)
+    if candidate is not None:
+        named = candidate.split("W: ", 1)[1]
+        W, how = next((W, how) for W, how in [(W, how)] + rp._candidate_list(loop, design, M) if how == named)
+    cert = rp._certificate(loop, W, how)
+    aff = rp._affine_certificate(loop, cert, M, slopes)
+    if candidate is not None and candidate.startswith("parameter-dependent quadratic"):
+        aff = rp._quadratic_certificate(loop, aff)
+    return loop, cert, aff
+
+
+def _float_decrease(loop, aff, u) -> tuple[float, float]:
+    """numpy, at one parameter vector: (smallest eigenvalue of P(u), smallest over the delays of the smallest
+    eigenvalue of P(u) - M(d; u)' P(u) M(d; u)), P(u) = W'Q(u)W, both in W-coordinates (Q(u) and
+    Q(u) - Mt'Q(u)Mt, Mt = W M W^-1: congruent, so the signs are those of P and S)."""
+    from maglevctl.certify import robust_proof as rp
+
+    W = aff.base.W
+    Wi = np.linalg.inv(W)
+    Q = aff.Q_at(u)
+    worst = np.inf
+    for A in rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u).values():
+        Mt = W @ A @ Wi
+        S = Q - Mt.T @ Q @ Mt
+        worst = min(worst, float(np.linalg.eigvalsh(0.5 * (S + S.T))[0]))
+    return float(np.linalg.eigvalsh(Q)[0]), worst
+
+
+def _search_direction(loop, m) -> np.ndarray:
+    """The sign pattern of the reported destabilising vector (its u = (factor - base) / sigma)."""
+    f = np.array([m.unstable_factors[lab] for lab in loop.box.labels])
+    u = np.where(loop.box.sigma > 0, (f - loop.box.base) / np.where(loop.box.sigma > 0, loop.box.sigma, 1.0), 0.0)
+    return np.sign(u)
+
+
+def test_the_parameter_dependent_certificate_raises_k_proven_and_holds_at_the_vertices_of_its_box(rig):
+    """On the rig the common function falls short and the parameter-dependent P(u) (quadratic in u: the rig's
+    spreads move only A and B) proves more; at random vertices of the proven box and along the search's
+    destabilising direction (both signs) P(u) > 0 and P(u) - M(d; u)'P(u)M(d; u) > 0 for every delay
+    (numpy's eigenvalues), and the loop is stable under every delay sequence of length <= 3 (spectral radii
+    of the products)."""
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    m = rp.robust_margin(spec, design)
+    assert m.certificate == "quadratic" and m.candidate.startswith("parameter-dependent quadratic")
+    assert m.k_proven == m.k_proven_affine and m.k_proven > m.k_proven_common > 0.0
+    loop, _, aff = _affine_parts(spec, design, m.candidate)
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(41)
+    s = _search_direction(loop, m)
+    points = [m.k_proven * s, -m.k_proven * s] + [m.k_proven * np.where(moving, np.sign(rng.standard_normal(16)), 0.0)
+                                                 for _ in range(6)]
+    seqs = rp._sequences(loop.delays, 3)
+    for u in points:
+        p_min, s_min = _float_decrease(loop, aff, u)
+        assert p_min > 0.0 and s_min > 0.0
+        assert rp._worst_growth(rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u), seqs)[0] < 1.0
+
+
+def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
+    """Soundness of the affine form: Z'(P(u) - M(d; u)'P(u)M(d; u))Z computed by numpy at plants drawn inside an
+    off-centre sub-box (vertices and interior points) lies inside the ball matrix the proof uses for that
+    sub-box, and so do central differences of K = W M Z inside the second-order slopes."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    loop, cert, aff = _affine_parts(spec, design)
+    lo, hi = _box(loop, -0.01, 0.04)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        S = rp._affine_S(loop, aff, lo, hi)
+        _, G = rp._second_order_K_slopes(loop, cert, lo, hi)
+    finally:
+        ctx.prec = old
+    rng = np.random.default_rng(43)
+    points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
+    W, h = cert.W, 1e-6
+    for u in points:
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Q = aff.Q_at(u)
+        for d in loop.delays:
+            Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
+            Sf = Y.T @ Q @ Y - K.T @ Q @ K
+            assert _within(S[d], Sf, 1e-9 * float(np.max(np.abs(Sf))))
+        for i in rng.choice(16, size=3, replace=False):
+            if not (lo[i] + h < u[i] < hi[i] - h):
+                continue
+            e = np.zeros(16)
+            e[i] = h
+            Mu, Ml = (rp.deployed_loops(loop, loop.box.base + loop.box.sigma * (u + sg * e)) for sg in (1, -1))
+            for d in loop.delays:
+                g = W @ ((Mu[d] - Ml[d]) / (2 * h)) @ cert.Z[d]
+                assert _within(G[d][i], g, 1e-6 * max(1.0, float(np.max(np.abs(g)))))
+
+
+def test_the_quadratic_enclosure_contains_the_decrease_at_points_of_its_box(rig):
+    """Soundness of the quadratic form (second-order Taylor form of K, the Q_ij terms, the third-order rest):
+    Z'(P(u) - M(d; u)'P(u)M(d; u))Z by numpy at plants drawn inside an off-centre, uneven sub-box (vertices,
+    interior points and the centre) lies inside the ball matrix the proof uses, on a second call too (the
+    centre's cached parts)."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    loop, cert, aff = _affine_parts(spec, design)
+    quad = rp._quadratic_certificate(loop, aff)
+    rng = np.random.default_rng(59)
+    lo, hi = _box(loop, -0.02, 0.08)
+    lo[rng.random(lo.size) < 0.3] = -0.08
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        first = rp._quadratic_S(loop, quad, lo, hi)
+        again = rp._quadratic_S(loop, quad, lo, hi)
+    finally:
+        ctx.prec = old
+    points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
+    W = cert.W
+    for u in points + [0.5 * (lo + hi)]:
+        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Q = quad.Q_at(u)
+        for d in loop.delays:
+            Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
+            Sf = Y.T @ Q @ Y - K.T @ Q @ K
+            for S in (first, again):
+                assert _within(S[d], Sf, 1e-9 * float(np.max(np.abs(Sf))))
+
+
+def test_the_parameter_dependent_certificate_fails_where_its_function_does_not_decrease(rig):
+    """The proof must fail on a box holding a plant where the float decrease of the same P(u) (the certificate
+    robust_margin chose: quadratic on the rig) fails: at the first of 4, 8, 12 times the proven k where some
+    vertex (random, or the search's direction) has an eigenvalue of P(u) - M'P(u)M (or of P(u)) <= 0 by
+    numpy (one must exist), the ball proof of that box is refused."""
+    from flint import ctx
+
+    from maglevctl.certify import robust_proof as rp
+
+    spec, design = rig
+    m = rp.robust_margin(spec, design)
+    loop, _, aff = _affine_parts(spec, design, m.candidate)
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(47)
+    s = _search_direction(loop, m)
+    signs = [s, -s] + [np.where(moving, np.sign(rng.standard_normal(16)), 0.0) for _ in range(16)]
+    k = next(k for k in m.k_proven * np.array([4.0, 8.0, 12.0])
+             if any(min(_float_decrease(loop, aff, k * v)) <= 0.0 for v in signs))
+    lo, hi = _box(loop, -k, k)
+    old = ctx.prec
+    ctx.prec = rp.ARB_PREC
+    try:
+        assert not rp._affine_margin(loop, aff, lo, hi)[0]
+    finally:
+        ctx.prec = old
+
+
+def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_indefinite_matrix():
+    """The positive-definiteness test of the proofs, against numpy's eigenvalues: a positive definite matrix
+    with one heavy row (not diagonally dominant) is proved by the scaled test though plain Gershgorin fails; a
+    ball around it is proved for every member only while the ball stays small; matrices with a negative
+    eigenvalue (numpy) are refused by both tests."""
+    from flint import arb, arb_mat
+
+    from maglevctl.certify import robust_proof as rp
+
+    n = 6
+    A = np.eye(n)
+    A[0, 1:] = A[1:, 0] = 0.7
+    A[0, 0] = 3.0  # row 0: 3 < 5 * 0.7, not dominant; positive definite (Schur complement 3 - 5 * 0.49 > 0)
+    assert np.linalg.eigvalsh(A)[0] > 0.0
+    S = arb_mat(A.tolist())
+    assert not rp._gershgorin_margin(S)[0]
+    assert rp._scaled_dominance(S)[0] and rp._positive_margin(S)[0]
+    wide = arb_mat([[arb(float(x), 0.01) for x in row] for row in A])
+    assert rp._positive_margin(wide)[0]
+    rng = np.random.default_rng(53)
+    for _ in range(20):
+        X = rng.standard_normal((n, n))
+        B = X + X.T + 2.0 * np.eye(n)
+        if np.linalg.eigvalsh(B)[0] >= 0.0:
+            continue
+        Sb = arb_mat(B.tolist())
+        assert not rp._scaled_dominance(Sb)[0] and not rp._positive_margin(Sb)[0]
+    C = A.copy()
+    C[0, 0] = 0.7 ** 2 * (n - 1) - 0.1  # the Schur complement -0.1: indefinite
+    assert np.linalg.eigvalsh(C)[0] < 0.0
+    assert not rp._positive_margin(arb_mat(C.tolist()))[0]

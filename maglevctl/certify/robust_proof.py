@@ -28,7 +28,8 @@ matrix exponential (``arb_mat.exp``), lifted over the period and closed with
 the observer, all in ball arithmetic; the congruence ``Z'(.)Z`` with a float
 ``Z`` (which makes the matrix nearly diagonal; positive definiteness of ``Z'SZ``
 for any ``Z`` implies that of ``S``) is then shown positive definite by
-Gershgorin's theorem on the enclosure.  When that *direct* enclosure fails,
+Gershgorin's theorem on the enclosure (or, when Gershgorin fails, by the scaled diagonal dominance of
+``D S D`` for a positive diagonal ``D``: :func:`_scaled_dominance`).  When that *direct* enclosure fails,
 the *mean-value* one is tried: ``K(p) = K(c) + sum_i (u_i - c_i) G_i`` with
 every entry of ``G_i`` in a ball enclosure of ``dK/du_i`` over the sub-box
 (forward-mode derivatives in balls, :mod:`maglevctl.certify.dual_balls`, and
@@ -43,6 +44,17 @@ the search's destabilising vertex (either sign) is skipped without a proof
 attempt (no proof could succeed there).  The candidate is the one with the
 largest forecast ``(1 - c) / max_d sum_i ||W dM/du_i W^-1||`` (``c`` the
 nominal contraction; central differences: a choice, never a proof).
+
+**k_proven by a parameter-dependent function.**  The parameters are constant in time, so the Lyapunov matrix
+may depend on them: ``P(u) > 0`` and ``P(u) - M(d; u)' P(u) M(d; u) > 0`` for every delay and every ``u`` of
+the box prove stability under arbitrary delay switching for every plant of the box.  When the common
+function falls short of the gate, ``P(u) = W'Q(u)W`` is tried, ``Q(u) = I + sum_i u_i Q_i`` (affine) or with
+``sum_{i<=j} u_i u_j Q_ij`` added (quadratic; when the spreads move only ``A`` and ``B``), the float ``Q_i``,
+``Q_ij`` cancelling the first- and second-order terms at nominal by least squares over the delays; the
+proof expands ``Y'Q(u)Y - K(u)'Q(u)K(u)`` about a box's centre with the slopes (affine: their own
+mean-value form) or the second-order Taylor form of ``K`` (quadratic), ball second derivatives
+(:class:`~maglevctl.certify.dual_balls.Dual2Ball`, the ZOH's by a four-block exponential), each coefficient
+formed before its ball ``t_i`` or ``t_i t_j`` scales it (see :func:`_affine_S`, :func:`_quadratic_S`).
 
 **k_unstable.**  The smallest ``k`` at which a search (directions of steepest
 increase of the worst spectral radius over constant and periodic delay
@@ -65,7 +77,7 @@ import dataclasses
 import hashlib
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -74,7 +86,7 @@ from scipy.linalg import expm
 
 from scipy.linalg import block_diag, solve_discrete_lyapunov
 
-from maglevctl.certify.dual_balls import DualBall, dual_inputs
+from maglevctl.certify.dual_balls import Dual2Ball, DualBall, dual2_inputs, dual_inputs
 from maglevctl.certify.estimator import estimator_coordinates
 from maglevctl.domain.controllers import RemoteControllerState
 from maglevctl.plant.model import platform_matrices
@@ -93,7 +105,7 @@ from maglevctl.domain.spec import PlantSpec
 from maglevctl.domain.spec.model import position_move_limit
 
 __all__ = ["RobustMargin", "robust_margin", "robust_proof_check", "deployed_loops", "fast_loop", "build_loop",
-           "measurement_maps", "vacuous_reason", "fixed_at_nominal", "ROBUST_REQUIRED_K"]
+           "measurement_maps", "vacuous_reason", "fixed_at_nominal", "ROBUST_REQUIRED_K", "affine_work"]
 
 #: The default gate's requirement on ``k_proven`` (standard deviations of the spec's spreads).
 ROBUST_REQUIRED_K = 1.0
@@ -151,6 +163,42 @@ JOINT_RATES = (0.65, 0.7, 0.75, 0.8)
 
 #: Candidates (best nominal contraction first) whose contraction is evaluated on the probe plants.
 CANDIDATES_PROBED = 64
+
+#: The affine parameter-dependent certificate (tried when the common function falls short of the gate): float
+#: screen points per ``k`` (seeded random vertices, besides the search's direction of either sign), the
+#: geometric bisections once a box is proved and the ratio at which they stop, the sub-boxes per bisection
+#: step, the largest step of the descent's quadratic model (below 1: each failure lowers ``k``) and the cap on
+#: steps.  Each whole-box attempt costs about 2 s on the rig (136 parameter pairs).
+AFFINE_SCREEN_VERTICES = 8
+AFFINE_SCREEN_SEED = 0x0AFF14
+AFFINE_BISECTIONS = 2
+AFFINE_RATIO_TARGET = 1.1
+AFFINE_BOX_BUDGET = 2
+AFFINE_MODEL_CAP = 0.9
+AFFINE_STEPS = 24
+
+#: Above this affine_work (pairs of moving parameters x dimension^3: the rig is 1.2e7, about 2 s per box on the
+#: 2-core machine; a jittered hexagon 2.4e8) the affine certificate is not tried and the check says so.
+AFFINE_WORK_LIMIT = 3e7
+
+#: Candidates (besides the common one's W) on which an affine certificate is built and probed, by largest
+#: first-order forecast, and the probe's k as a multiple of the common function's proved k (the k to beat).
+AFFINE_CANDIDATES = 3
+AFFINE_PROBE = 2.0
+
+#: Conjugate-gradient stop (relative residual) and iteration cap of the affine function's least squares (floating
+#: point: the terms are a candidate, so their accuracy is a choice; the normal equations are well conditioned,
+#: ``1 - |lambda_i lambda_j|`` bounded away from 0 by the loops' spectral radii, and converge in tens of steps).
+AFFINE_CG_TOLERANCE = 1e-10
+
+#: Step in u of the central differences that give the quadratic certificate's second derivatives of M
+#: (floating point: only the candidate Q_ij depend on it).
+QUADRATIC_STEP = 1e-3
+
+#: The quadratic function's search starts at this multiple of the affine probe's model root (the second-order
+#: terms cancel what limits the affine function: on the rig it proves 2.3 and 6 times the affine root).
+QUADRATIC_START = 2.0
+AFFINE_CG_ITERATIONS = 500
 
 #: Working precision of the ball arithmetic [bits].
 ARB_PREC = 64
@@ -737,12 +785,8 @@ def _first_order_k(W: Array, M: dict[int, Array], slopes: Sequence[dict[int, Arr
     return c, (1.0 - c) / sens if sens > 0 else np.inf
 
 
-def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]]
-                        ) -> tuple[Array, str, float]:
-    """A float W (V = |W z|^2) and its forecast ``k1``: among a few families of candidates, the one whose
-    first-order forecast :func:`_first_order_k` is largest (the nominal contraction alone when nothing
-    moves)."""
-
+def _candidate_list(loop: _Loop, design: Design, M: dict[int, Array]) -> list[tuple[Array, str]]:
+    """Every float candidate ``W`` of the families (composed, joint-loop and plain Lyapunov equations)."""
     mats = list(M.values())
     dim = mats[0].shape[0]
     cands = _composed_candidates(loop, design, M)
@@ -752,6 +796,18 @@ def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes
             cands.append((np.linalg.cholesky(0.5 * (P + P.T)).T, f"sum of discrete Lyapunov equations at {rho}"))
         except (np.linalg.LinAlgError, ValueError):
             continue
+    return cands
+
+
+def _lyapunov_candidate(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]]
+                        ) -> tuple[Array, str, float]:
+    """A float W (V = |W z|^2) and its forecast ``k1``: among a few families of candidates, the one whose
+    first-order forecast :func:`_first_order_k` is largest (the nominal contraction alone when nothing
+    moves)."""
+
+    mats = list(M.values())
+    dim = mats[0].shape[0]
+    cands = _candidate_list(loop, design, M)
     if not cands:
         # no candidate exists when some delay's loop is not Schur stable on its own (a mean-square or
         # delay-dependent design may have one): the identity, whose contraction then proves nothing
@@ -942,6 +998,12 @@ class _Slope:
     S_prev: dict[int, arb_mat]
     S_new: dict[int, arb_mat]
     C_star: arb_mat | None  # d C*/d u_i (exact rows) when u_i is a sensor gain, else None
+    #: what they are made of (for the second derivatives): dA0, dB0, d(A0^k) (index k = 1..N; index 0 unused)
+    #: and d(A0^j B0) (j = 0..N-1)
+    dA0: arb_mat | None = None
+    dB0: arb_mat | None = None
+    dpw: list[arb_mat] | None = None
+    dterms: list[arb_mat] | None = None
 
 
 def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], fast: _Fast,
@@ -984,8 +1046,10 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
         dA0, dB0 = _fast_blocks(loop, dAd - dBd * Dc * fast.Cm - fast.Bd * Dc * dCm, dBd * _arb_mat(loop.Cc),
                                 _arb_mat(-loop.Bc) * dCm, dBd * Dc, False)
         dAN = dA0  # d(A0^k) = dA0 A0^(k-1) + A0 d(A0^(k-1))
+        dpw = [dA0, dA0]
         for k in range(2, N + 1):
             dAN = dA0 * pw[k - 1] + fast.A0 * dAN
+            dpw.append(dAN)
         dterms = [dB0]  # d(A0^j B0) = dA0 A0^(j-1) B0 + A0 d(A0^(j-1) B0)
         for j in range(1, N):
             dterms.append(dA0 * terms[j - 1] + fast.A0 * dterms[j - 1])
@@ -995,7 +1059,7 @@ def _lifting_slopes(loop: _Loop, f: Sequence[DualBall], moving: Sequence[int], f
             dC = _ball_star(loop, dCm) if moves_C else None
         else:
             dC = _scaled_rows(loop.C_star, dk3) if k3_moves and any(bool(x != 0) for x in dk3) else None
-        out[i] = _Slope(dAN, dS_prev, dS_new, dC)
+        out[i] = _Slope(dAN, dS_prev, dS_new, dC, dA0, dB0, dpw, dterms)
     return out
 
 
@@ -1069,17 +1133,35 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
     entry; the slopes from :func:`_lifting_slopes`).  Then
     ``K'K = K(c)'K(c) + sum_i t_i (K(c)' G_i + G_i' K(c)) + dK' dK``, ``dK = sum_i t_i G_i``, each product
     formed before the scaling by the ball ``t_i`` so that the balls keep the products' cancellations."""
+    centre, G = _K_slopes(loop, cert, lo, hi, box)
+    out = {}
+    for d in loop.delays:
+        Kc = centre.K[d]
+        S = cert.D0[d] - Kc.transpose() * Kc
+        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        for i, Gi in G[d].items():
+            t = arb(0, float(0.5 * (hi[i] - lo[i])))
+            cross = Kc.transpose() * Gi
+            S = S - (cross + cross.transpose()) * t
+            dK = dK + Gi * t
+        out[d] = S - dK.transpose() * dK
+    return out
+
+
+def _K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+              ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
+    """The centre's parts and, per delay and moving parameter ``i``, a ball matrix enclosing ``dK(d)/du_i`` at
+    every point of the box (``K = W M(d) Z(d)``; the lifting's slopes from :func:`_lifting_slopes`, the
+    measured parts' when the sensor gains or the geometry move)."""
     box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
     slopes = _lifting_slopes(loop, dual_inputs(box.f, loop.box.sigma, moving), moving, box.fast, box.pw,
                              box.terms)
     c = 0.5 * (lo + hi)
     centre = _BoxParts.of(loop, cert, c, c)
-    out = {}
+    out: dict[int, dict[int, arb_mat]] = {}
     for d in loop.delays:
-        Kc = centre.K[d]
-        S = cert.D0[d] - Kc.transpose() * Kc
-        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        out[d] = {}
         for i in moving:
             sl = slopes[i]
             G = box.parts[d][0] * (sl.AN * cert.Ga[d] + sl.S_prev[d] * cert.Gb[d] + sl.S_new[d] * cert.Gc[d])
@@ -1087,33 +1169,708 @@ def _mean_value_S(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _B
                 # Lw and C0 are affine in C*: their slopes are the parts without the constants
                 dLw, dC0 = _measured_parts(loop, d, cert.Wa, cert.Za[d], sl.C_star, constant=False)
                 G = G + dLw * box.X[d] + dC0
-            t = arb(0, float(0.5 * (hi[i] - lo[i])))
-            cross = Kc.transpose() * G
-            S = S - (cross + cross.transpose()) * t
-            dK = dK + G * t
-        out[d] = S - dK.transpose() * dK
+            out[d][i] = G
+    return centre, out
+
+
+def _curvature_supported(spec: PlantSpec) -> bool:
+    """Whether :func:`_second_order_K_slopes` covers the spec: the parameters move only the continuous ``A``
+    and ``B`` (no spread on the sensor gains, the geometry or the period, which move ``C`` or the ZOH's
+    step and are left to the direct slopes)."""
+    return ("K3" not in optional_parameters(spec) and not _geometry_moves(spec) and period_index(spec) is None)
+
+
+def _K_taylor(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+              ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]], dict[int, dict[tuple[int, int], arb_mat]]]:
+    """The second-order Taylor form of ``K = W M Z`` over the box: the centre's parts, the slopes at the centre
+    ``dK(d)/du_i (c)`` (point balls) and, for every pair ``i <= j`` of moving parameters, a ball matrix enclosing
+    ``d2K(d)/du_i du_j`` at every point of the box.  The continuous entries' second derivatives by second-order
+    forward mode in balls (:class:`~maglevctl.certify.dual_balls.Dual2Ball`), the ZOH's as the upper right
+    block of the exponential of ``[[X, X_i, X_j, X_ij], [0, X, 0, X_j], [0, 0, X, X_i], [0, 0, 0, X]]``
+    (``X = T0 [A B; 0 0]``: the exponential in the algebra of two nilpotent directions), the lifting's by the
+    product rule.  Only for :func:`_curvature_supported` specs (``C`` and ``T0`` fixed)."""
+    box = _BoxParts.of(loop, cert, lo, hi) if box is None else box
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    c = 0.5 * (lo + hi)
+    centre = _BoxParts.of(loop, cert, c, c)
+    sigma = loop.box.sigma
+    at_c = _lifting_slopes(loop, dual_inputs(centre.f, sigma, moving), moving, centre.fast, centre.pw,
+                           centre.terms)
+    over = _lifting_slopes(loop, dual_inputs(box.f, sigma, moving), moving, box.fast, box.pw, box.terms)
+    n_x, n, N = loop.n_x, loop.n, loop.N
+    s = n_x + n
+    A2, B2 = _platform_entries(loop.spec, dual2_inputs(box.f, sigma, moving), Dual2Ball(arb(1)))
+    T0 = arb(loop.T0)
+
+    def entry(a: int, b: int) -> Dual2Ball | None:
+        return A2[a][b] if b < n_x else B2[a][b - n_x]
+
+    first = {q: [[arb(0)] * s for _ in range(s)] for q in range(len(moving))}
+    for a in range(n_x):
+        for b in range(s):
+            e = entry(a, b)
+            if isinstance(e, Dual2Ball):
+                for q, x in e.g.items():
+                    first[q][a][b] = x * T0
+    Dc, Cc = _arb_mat(loop.Dc), _arb_mat(loop.Cc)
+    zero_bl = arb_mat(loop.Ac.shape[0], n_x)
+    zero_b = arb_mat(box.fast.A0.nrows(), n)
+    out: dict[int, dict[int, arb_mat]] = {d: {} for d in loop.delays}
+    hess: dict[int, dict[tuple[int, int], arb_mat]] = {d: {} for d in loop.delays}
+    for d in loop.delays:
+        for q, i in enumerate(moving):
+            sl = at_c[i]
+            out[d][i] = cert.Lw[d] * (sl.AN * cert.Ga[d] + sl.S_prev[d] * cert.Gb[d] + sl.S_new[d] * cert.Gc[d])
+    for q, i in enumerate(moving):
+        for r in range(q, len(moving)):
+            j = moving[r]
+            big = [[arb(0)] * (4 * s) for _ in range(4 * s)]
+            for a in range(s):
+                for b in range(s):
+                    x = box.fast.big[a][b]
+                    for blk in range(4):
+                        big[blk * s + a][blk * s + b] = x
+                    big[a][s + b] = big[2 * s + a][3 * s + b] = first[q][a][b]
+                    big[a][2 * s + b] = big[s + a][3 * s + b] = first[r][a][b]
+            for a in range(n_x):
+                for b in range(s):
+                    e = entry(a, b)
+                    if isinstance(e, Dual2Ball):
+                        big[a][3 * s + b] = e.hess(q, r) * T0
+            E = arb_mat(big).exp()
+            d2Ad, d2Bd = _block(E, 0, n_x, 3 * s, 3 * s + n_x), _block(E, 0, n_x, 3 * s + n_x, 4 * s)
+            Cm = box.fast.Cm
+            d2A0, d2B0 = _fast_blocks(loop, d2Ad - d2Bd * Dc * Cm, d2Bd * Cc, zero_bl, d2Bd * Dc, False)
+            si, sj = over[i], over[j]
+            assert si.dA0 is not None and sj.dA0 is not None and si.dpw and sj.dpw and si.dterms and sj.dterms
+            # d2(A0^k) = d2A0 A0^(k-1) + dA0_i d_j(A0^(k-1)) + dA0_j d_i(A0^(k-1)) + A0 d2(A0^(k-1))
+            d2P = d2A0
+            for k in range(2, N + 1):
+                d2P = (d2A0 * box.pw[k - 1] + si.dA0 * sj.dpw[k - 1] + sj.dA0 * si.dpw[k - 1]
+                       + box.fast.A0 * d2P)
+            d2T = [d2B0]
+            for m in range(1, N):
+                d2T.append(d2A0 * box.terms[m - 1] + si.dA0 * sj.dterms[m - 1] + sj.dA0 * si.dterms[m - 1]
+                           + box.fast.A0 * d2T[m - 1])
+            d2S_prev, d2S_new = _delay_sums(loop, d2T, zero_b)
+            for d in loop.delays:
+                hess[d][(i, j)] = cert.Lw[d] * (d2P * cert.Ga[d] + d2S_prev[d] * cert.Gb[d]
+                                                + d2S_new[d] * cert.Gc[d])
+    return centre, out, hess
+
+
+def _second_order_K_slopes(loop: _Loop, cert: _Certificate, lo: Array, hi: Array, box: _BoxParts | None = None
+                           ) -> tuple[_BoxParts, dict[int, dict[int, arb_mat]]]:
+    """As :func:`_K_slopes`, with the slopes enclosed by their own mean-value form: ``dK/du_i`` at a point of
+    the box lies in ``dK/du_i(c) + sum_j t_j d2K/du_i du_j (box)`` (the mean-value theorem for each entry
+    of the slope, ``t_j = u_j - c_j`` in ``[-h_j, h_j]``), from :func:`_K_taylor`.  The direct slopes carry
+    the box's overestimation at first order in the box's width; these carry it at second order."""
+    h = 0.5 * (hi - lo)
+    centre, G, hess = _K_taylor(loop, cert, lo, hi, box)
+    out = {d: dict(G[d]) for d in loop.delays}
+    for d in loop.delays:
+        for (i, j), H in hess[d].items():
+            out[d][i] = out[d][i] + H * arb(0, float(h[j]))
+            if j != i:
+                out[d][j] = out[d][j] + H * arb(0, float(h[i]))
+    return centre, out
+
+
+# --------------------------------------------------------------------------
+# k_proven by a parameter-dependent (affine) Lyapunov function
+
+
+@dataclasses.dataclass
+class _AffineCertificate:
+    """``P(u) = W' Q(u) W`` with ``Q(u) = I + sum_i u_i Q_i`` (``Q_i`` symmetric floats, one per moving
+    parameter ``i``; ``W`` and the congruences ``Z(d)`` the common certificate's), and its fixed parts in
+    balls: ``Q_i`` and ``Y(d)' Q_i Y(d)``, ``Y(d) = W Z(d)``."""
+
+    base: _Certificate
+    Q: dict[int, Array]
+    Qa: dict[int, arb_mat]
+    YQY: dict[tuple[int, int], arb_mat]
+    residual: float
+    how: str
+    #: the second-order terms ``Q_ij`` (``i <= j``) of a quadratic ``Q(u)`` (empty: affine), in balls, and
+    #: ``Y(d)' Q_ij Y(d)`` keyed ``(i, j, d)``
+    Q2: dict[tuple[int, int], Array] = dataclasses.field(default_factory=dict)
+    Q2a: dict[tuple[int, int], arb_mat] = dataclasses.field(default_factory=dict)
+    YQ2Y: dict[tuple[int, int, int], arb_mat] = dataclasses.field(default_factory=dict)
+    #: the quadratic form's parts that depend on a box's centre alone, for the last centre (a cache: the same
+    #: balls whether or not it is used)
+    centres: dict[Any, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def kind(self) -> str:
+        return "quadratic" if self.Q2 else "affine"
+
+    def Q_at(self, u: Array) -> Array:
+        """``Q(u)`` in floating point (for the screen and the tests)."""
+        out = np.eye(self.base.W.shape[0])
+        for i, q in self.Q.items():
+            out = out + float(u[i]) * q
+        for (i, j), q in self.Q2.items():
+            out = out + float(u[i]) * float(u[j]) * q
+        return 0.5 * (out + out.T)
+
+
+def _stein_least_squares(Mt: Sequence[Array], R: Sequence[Array]) -> Array:
+    """The symmetric ``X`` minimising ``sum_d ||X - Mt_d' X Mt_d - R_d||_F^2`` (conjugate gradients on the
+    normal equations ``sum_d L_d*(L_d(X) - R_d) = 0``, ``L_d(X) = X - Mt_d' X Mt_d``, ``L_d*(Y) = Y - Mt_d Y
+    Mt_d'``; positive definite on the symmetric matrices when every ``Mt_d`` is Schur stable).  Floating
+    point: a candidate only, its accuracy is never relied on."""
+
+    def L(X: Array, A: Array) -> Array:
+        return X - A.T @ X @ A
+
+    def Lt(Y: Array, A: Array) -> Array:
+        return Y - A @ Y @ A.T
+
+    def normal(X: Array) -> Array:
+        return sum(Lt(L(X, A), A) for A in Mt)
+
+    b = sum(Lt(Rd, A) for A, Rd in zip(Mt, R))
+    X = np.zeros_like(b)
+    r = b.copy()
+    p = r.copy()
+    rr = float(np.sum(r * r))
+    stop = (AFFINE_CG_TOLERANCE ** 2) * rr
+    for _ in range(AFFINE_CG_ITERATIONS):
+        if rr <= stop:
+            break
+        Ap = normal(p)
+        a = rr / float(np.sum(p * Ap))
+        X = X + a * p
+        r = r - a * Ap
+        rr_new = float(np.sum(r * r))
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return 0.5 * (X + X.T)
+
+
+def _affine_certificate(loop: _Loop, cert: _Certificate, M: dict[int, Array],
+                        slopes: Sequence[dict[int, Array]]) -> _AffineCertificate:
+    """The affine function's terms: in ``P0 = W'W = I`` coordinates (``Mt = W M W^-1``, ``Gt = W dM/du_i W^-1``,
+    the slopes by central differences), ``Q_i`` cancels the first-order term of
+    ``S(d; u) = Q(u) - Mt(u)' Q(u) Mt(u)`` at nominal, ``Q_i - Mt' Q_i Mt - (Gt' Mt + Mt' Gt)``, in the
+    least-squares sense over the delays (one ``Q_i`` for every delay: the residual is reported).  Only the
+    choice is floating point; the proof (:func:`_affine_margin`) holds for whatever ``Q_i`` it gets."""
+    W = cert.W
+    Wi = np.linalg.inv(W)
+    Mt = [W @ M[d] @ Wi for d in loop.delays]
+    moving = [int(i) for i in np.flatnonzero(loop.box.sigma > 0)]
+    Q, Qa, YQY = {}, {}, {}
+    residual = 0.0
+    Ya = {d: cert.Wa * cert.Za[d] for d in loop.delays}
+    for i, sl in zip(moving, slopes):
+        Gt = [W @ sl[d] @ Wi for d in loop.delays]
+        R = [g.T @ m + m.T @ g for g, m in zip(Gt, Mt)]
+        X = _stein_least_squares(Mt, R)
+        residual += max(float(np.linalg.norm(X - m.T @ X @ m - r, 2)) for m, r in zip(Mt, R))
+        Q[i], Qa[i] = X, _arb_mat(X)
+        for d in loop.delays:
+            YQY[(i, d)] = Ya[d].transpose() * Qa[i] * Ya[d]
+    how = (f"parameter-dependent affine P(u) = W'(I + sum_i u_i Q_i)W (Q_i: first-order cancellation by least "
+           f"squares over the delays), W: {cert.how}")
+    return _AffineCertificate(cert, Q, Qa, YQY, residual, how)
+
+
+def _affine_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
+    """``Q(u) > 0`` on the box, proved in balls: Gershgorin on ``Q(c) + sum_i t_i Q_i`` (``t_i`` the balls
+    ``[-h_i, h_i]``), or Weyl's inequality ``lambda_min(Q(c) + E) >= lambda_min(Q(c)) - ||E||_2`` with
+    ``lambda_min(Q(c))`` bounded below by Gershgorin on ``Q(c)`` and ``||E||_2 <= sum_i h_i ||Q_i||_F``."""
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    n = aff.base.W.shape[0]
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * arb(float(c[i]))
+    E = arb_mat(n, n)
+    spread = arb(0)
+    for i, q in aff.Qa.items():
+        if h[i] > 0:
+            E = E + q * arb(0, float(h[i]))
+            fro = arb(0)
+            for a in range(n):
+                for b in range(n):
+                    fro += q[a, b] * q[a, b]
+            spread += arb(float(h[i])) * fro.sqrt()
+    if _positive_margin(Qc + E)[0]:
+        return True
+    # every Gershgorin disc of Q(c) lies to the right of the spread: lambda_min(Q(c)) > sum_i h_i ||Q_i||_F
+    for a in range(n):
+        off = arb(0)
+        for b in range(n):
+            if b != a:
+                off += Qc[a, b].abs_upper()
+        if not bool(Qc[a, a] - off - spread > 0):
+            return False
+    return True
+
+
+def _affine_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dict[int, arb_mat]:
+    """Ball enclosures, for every delay, of ``Z' S(d; u) Z`` with ``S = P(u) - M(d; u)' P(u) M(d; u)`` over the
+    box: ``Y' Q(u) Y - K(u)' Q(u) K(u)`` (``Y = W Z``, ``K = W M Z``).  With ``c`` the box's centre,
+    ``t_i = u_i - c_i`` in ``[-h_i, h_i]``, ``Q(u) = Q(c) + dQ``, ``dQ = sum_i t_i Q_i`` (exactly: ``Q`` is affine)
+    and ``K(u) = K(c) + dK``, ``dK = sum_i t_i G_i`` with every entry of ``G_i`` in the enclosure of ``dK/du_i``
+    over the box (the mean-value theorem, entrywise: :func:`_K_slopes`),
+
+        Y'QY - K'QK = [Y'Q(c)Y - K(c)'Q(c)K(c)]
+                      + sum_i t_i [Y'Q_iY - K(c)'Q_i K(c) - K(c)'Q(c) G_i - G_i'Q(c) K(c)]
+                      - [K(c)' dQ dK + dK' dQ K(c) + dK' Q(u) dK],
+
+    an identity for every ``u`` of the box.  Each first-order coefficient is formed as a ball matrix before
+    it is scaled by the ball ``t_i``: where ``Q_i`` cancels the first-order term it is small, and what is
+    left is the slopes' spread over the box and the second-order terms."""
+    cert = aff.base
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    centre, G = (_second_order_K_slopes if _curvature_supported(loop.spec) else _K_slopes)(loop, cert, lo, hi)
+    n = cert.W.shape[0]
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * arb(float(c[i]))
+    out = {}
+    for d in loop.delays:
+        Kc = centre.K[d]
+        KcT = Kc.transpose()
+        YQcY = cert.D0[d]
+        for i in aff.Qa:
+            if c[i] != 0:
+                YQcY = YQcY + aff.YQY[(i, d)] * arb(float(c[i]))
+        KQc = KcT * Qc
+        S = YQcY - KQc * Kc
+        dK = arb_mat(Kc.nrows(), Kc.ncols())
+        dQ = arb_mat(n, n)
+        for i, Gi in G[d].items():
+            t = arb(0, float(h[i]))
+            cross = KQc * Gi
+            first = aff.YQY[(i, d)] - KcT * aff.Qa[i] * Kc - (cross + cross.transpose())
+            S = S + first * t
+            dK = dK + Gi * t
+            dQ = dQ + aff.Qa[i] * t
+        second = KcT * dQ * dK
+        out[d] = S - (second + second.transpose() + dK.transpose() * (Qc + dQ) * dK)
     return out
 
+
+def _quadratic_certificate(loop: _Loop, aff: _AffineCertificate) -> _AffineCertificate:
+    """The affine certificate with second-order terms: ``Q(u) = I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij``,
+    each ``Q_ij`` cancelling the second-order term of ``S(d; u) = Q(u) - Mt(u)' Q(u) Mt(u)`` at nominal in the
+    least-squares sense over the delays: ``Q_ij - Mt' Q_ij Mt = R_ij`` with, for ``i < j``,
+    ``R_ij = Gt_i'Gt_j + Gt_j'Gt_i + Mt'Ht_ij + Ht_ij'Mt + Gt_i'Q_j Mt + Mt'Q_j Gt_i + Gt_j'Q_i Mt + Mt'Q_i Gt_j``
+    and for ``i = j`` ``R_ii = Gt_i'Gt_i + (Mt'Ht_ii + Ht_ii'Mt) / 2 + Gt_i'Q_i Mt + Mt'Q_i Gt_i`` (``Gt``, ``Ht``
+    the first and second derivatives of ``Mt = W M W^-1`` by central differences with step
+    :data:`QUADRATIC_STEP`).  Floating point: a candidate; the proof (:func:`_quadratic_S`) holds for any
+    ``Q_ij``."""
+    cert = aff.base
+    W = cert.W
+    Wi = np.linalg.inv(W)
+    moving = sorted(aff.Q)
+    m = len(loop.box.sigma)
+    step = QUADRATIC_STEP
+
+    def Mt_at(u: Array) -> list[Array]:
+        Mu = deployed_loops(loop, _factors(loop, u))
+        return [W @ Mu[d] @ Wi for d in loop.delays]
+
+    def unit(i: int) -> Array:
+        e = np.zeros(m)
+        e[i] = step
+        return e
+
+    M0 = Mt_at(np.zeros(m))
+    G = {}
+    for i in moving:
+        p, q = Mt_at(unit(i)), Mt_at(-unit(i))
+        G[i] = [(a - b) / (2 * step) for a, b in zip(p, q)]
+    Q2, Q2a, YQ2Y = {}, {}, {}
+    Ya = {d: cert.Wa * cert.Za[d] for d in loop.delays}
+    for a, i in enumerate(moving):
+        Qi = aff.Q[i]
+        for j in moving[a:]:
+            Qj = aff.Q[j]
+            if i == j:
+                p, q = Mt_at(unit(i)), Mt_at(-unit(i))
+                H = [(x - 2 * y + z) / step ** 2 for x, y, z in zip(p, M0, q)]
+                R = [g.T @ g + 0.5 * (mt.T @ hh + hh.T @ mt) + g.T @ Qi @ mt + mt.T @ Qi @ g
+                     for mt, g, hh in zip(M0, G[i], H)]
+            else:
+                e = [Mt_at(si * unit(i) + sj * unit(j)) for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
+                H = [(w - x - y + z) / (4 * step ** 2) for w, x, y, z in zip(*e)]
+                R = [gi.T @ gj + gj.T @ gi + mt.T @ hh + hh.T @ mt + gi.T @ Qj @ mt + mt.T @ Qj @ gi
+                     + gj.T @ Qi @ mt + mt.T @ Qi @ gj for mt, gi, gj, hh in zip(M0, G[i], G[j], H)]
+            X = _stein_least_squares(M0, R)
+            Q2[(i, j)], Q2a[(i, j)] = X, _arb_mat(X)
+            for d in loop.delays:
+                YQ2Y[(i, j, d)] = Ya[d].transpose() * Q2a[(i, j)] * Ya[d]
+    how = aff.how.replace("parameter-dependent affine P(u) = W'(I + sum_i u_i Q_i)W (Q_i: first-order "
+                          "cancellation by least squares over the delays)",
+                          "parameter-dependent quadratic P(u) = W'(I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij)W "
+                          "(Q_i, Q_ij: first- and second-order cancellation by least squares over the delays)")
+    return dataclasses.replace(aff, Q2=Q2, Q2a=Q2a, YQ2Y=YQ2Y, how=how, centres={})
+
+
+def _recentred(aff: _AffineCertificate, c: Array, moving: Sequence[int], YY: dict[int, arb_mat] | None = None
+               ) -> tuple[arb_mat, dict[int, arb_mat], dict[int, arb_mat], dict[int, dict[int, arb_mat]]]:
+    """``Q(c + t) = Q(c) + sum_i t_i Q'_i + sum_{i<=j} t_i t_j Q_ij``: ``Q(c)`` and the ``Q'_i`` (moving ``i``) in
+    balls, and the same for ``Y(d)' Q Y(d)`` (``YY[d] = Y'Y = D0``): ``Y'Q(c)Y`` and ``Y'Q'_iY`` per delay."""
+    n = aff.base.W.shape[0]
+    ball = {i: arb(float(c[i])) for i in aff.Q}
+    Qc = _arb_mat(np.eye(n))
+    for i, q in aff.Qa.items():
+        if c[i] != 0:
+            Qc = Qc + q * ball[i]
+    Qp = {i: aff.Qa[i] for i in moving}
+    for (i, j), q in aff.Q2a.items():
+        if c[i] != 0 and c[j] != 0:
+            Qc = Qc + q * (ball[i] * ball[j])
+        if i == j and i in Qp and c[i] != 0:
+            Qp[i] = Qp[i] + q * (2 * ball[i])
+        elif i != j:
+            if i in Qp and c[j] != 0:
+                Qp[i] = Qp[i] + q * ball[j]
+            if j in Qp and c[i] != 0:
+                Qp[j] = Qp[j] + q * ball[i]
+    YQc: dict[int, arb_mat] = {}
+    YQp: dict[int, dict[int, arb_mat]] = {}
+    for d in (YY or {}):
+        acc = YY[d]
+        for i in aff.Q:
+            if c[i] != 0:
+                acc = acc + aff.YQY[(i, d)] * ball[i]
+        per = {i: aff.YQY[(i, d)] for i in moving}
+        for (i, j) in aff.Q2a:
+            y = aff.YQ2Y[(i, j, d)]
+            if c[i] != 0 and c[j] != 0:
+                acc = acc + y * (ball[i] * ball[j])
+            if i == j and i in per and c[i] != 0:
+                per[i] = per[i] + y * (2 * ball[i])
+            elif i != j:
+                if i in per and c[j] != 0:
+                    per[i] = per[i] + y * ball[j]
+                if j in per and c[i] != 0:
+                    per[j] = per[j] + y * ball[i]
+        YQc[d], YQp[d] = acc, per
+    return Qc, Qp, YQc, YQp
+
+
+def _pair_ball(h: Array, i: int, j: int) -> arb:
+    """The ball of ``t_i t_j`` over ``|t| <= h``: ``[-h_i h_j, h_i h_j]``, and ``[0, h_i^2]`` for ``i = j``."""
+    if i == j:
+        half = 0.5 * float(h[i]) ** 2
+        return arb(half, half)
+    return arb(0, float(h[i]) * float(h[j]))
+
+
+def _quadratic_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dict[int, arb_mat]:
+    """Ball enclosures, for every delay, of ``Z' S(d; u) Z = Y'Q(u)Y - K(u)'Q(u)K(u)`` over the box for the
+    quadratic ``Q(u)``, from the second-order Taylor form of ``K`` (:func:`_K_taylor`):
+    ``K(c + t) = K(c) + L + R``, ``L = sum_i t_i G_i(c)`` exactly, ``R = 1/2 sum_ij t_i t_j H_ij`` with every
+    entry of ``H_ij`` in the enclosure of ``d2K/du_i du_j`` over the box (Taylor's theorem with the Lagrange
+    remainder, entrywise), and ``Q(c + t) = Q(c) + dQ1 + dQ2`` (:func:`_recentred`).  Then, an identity for
+    every ``u`` of the box,
+
+        Y'QY - K'QK = [Y'Q(c)Y - K(c)'Q(c)K(c)] + sum_i t_i F_i + sum_{i<=j} t_i t_j (Y'Q_ijY - C_ij) - T3,
+
+    ``F_i = Y'Q'_iY - K(c)'Q'_iK(c) - K(c)'Q(c)G_i - G_i'Q(c)K(c)``, ``C_ij`` the second-order coefficient of
+    ``K'QK`` (``K(c)'Q_ijK(c)``, ``K(c)'Q'_iG_j + G_j'Q'_iK(c)`` and the same with ``i, j`` swapped,
+    ``G_i'Q(c)G_j + G_j'Q(c)G_i`` and ``K(c)'Q(c)H_ij + H_ij'Q(c)K(c)``; for ``i = j`` each once and the
+    ``H`` term halved) and ``T3`` the rest (third order and up:
+    ``K(c)'dQ2 L + L'dQ2 K(c) + L'(dQ1 + dQ2)L + K(c)'(dQ1 + dQ2)R + R'(dQ1 + dQ2)K(c) + L'QR + R'QL + R'QR``).
+    Every coefficient is formed as a ball matrix before it is scaled by its ball ``t_i`` or ``t_i t_j``."""
+    cert = aff.base
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    centre, Gc, H = _K_taylor(loop, cert, lo, hi)
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    Qc, Qp, YQc, YQp = _recentred(aff, c, moving, cert.D0)
+    n = cert.W.shape[0]
+    t = {i: arb(0, float(h[i])) for i in moving}
+    pairs = [(i, j) for a, i in enumerate(moving) for j in moving[a:]]
+    tt = {(i, j): _pair_ball(h, i, j) for i, j in pairs}
+    dQ1, dQ2 = arb_mat(n, n), arb_mat(n, n)
+    for i in moving:
+        dQ1 = dQ1 + Qp[i] * t[i]
+    for (i, j) in pairs:
+        if (i, j) in aff.Q2a:
+            dQ2 = dQ2 + aff.Q2a[(i, j)] * tt[(i, j)]
+    dQ = dQ1 + dQ2
+    Qu = Qc + dQ
+    key = (c.tobytes(), tuple(moving))
+    fixed = aff.centres.get(key)
+    if fixed is None:
+        # what depends on the centre alone (not on the box's width): the centre's value and the coefficients
+        # without the second derivatives, kept for the next box with this centre (the search's whole boxes)
+        fixed = {}
+        for d in loop.delays:
+            Kc = centre.K[d]
+            KcT = Kc.transpose()
+            KQc = KcT * Qc
+            A = {i: KcT * Qp[i] for i in moving}
+            QcG = {i: Qc * Gc[d][i] for i in moving}
+            F = {}
+            for i in moving:
+                cross = KQc * Gc[d][i]
+                F[i] = YQp[d][i] - A[i] * Kc - (cross + cross.transpose())
+            C0 = {}
+            for (i, j) in pairs:
+                Gi, Gj = Gc[d][i], Gc[d][j]
+                X = A[i] * Gi if i == j else A[i] * Gj + A[j] * Gi + Gi.transpose() * QcG[j]
+                C = X + X.transpose() + (Gi.transpose() * QcG[i] if i == j else arb_mat(n, n))
+                if (i, j) in aff.Q2a:
+                    C0[(i, j)] = aff.YQ2Y[(i, j, d)] - KcT * aff.Q2a[(i, j)] * Kc - C
+                else:
+                    C0[(i, j)] = -C
+            fixed[d] = (YQc[d] - KQc * Kc, KQc, F, C0)
+        aff.centres.clear()
+        aff.centres[key] = fixed
+    out = {}
+    for d in loop.delays:
+        S, KQc, F, C0 = fixed[d]
+        Kc = centre.K[d]
+        KcT = Kc.transpose()
+        L = arb_mat(n, n)
+        for i in moving:
+            S = S + F[i] * t[i]
+            L = L + Gc[d][i] * t[i]
+        R = arb_mat(n, n)
+        for (i, j) in pairs:
+            Hij = H[d][(i, j)]
+            KQH = KQc * Hij
+            if i == j:
+                S = S + (C0[(i, j)] - (KQH + KQH.transpose()) * arb(0.5)) * tt[(i, j)]
+                R = R + Hij * (tt[(i, j)] * arb(0.5))
+            else:
+                S = S + (C0[(i, j)] - (KQH + KQH.transpose())) * tt[(i, j)]
+                R = R + Hij * tt[(i, j)]
+        LT, RT = L.transpose(), R.transpose()
+        T3 = KcT * dQ2 * L
+        T3 = T3 + T3.transpose() + LT * dQ * L
+        KdR = KcT * dQ * R
+        LQR = LT * Qu * R
+        T3 = T3 + KdR + KdR.transpose() + LQR + LQR.transpose() + RT * Qu * R
+        out[d] = S - T3
+    return out
+
+
+def _quadratic_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
+    """``Q(u) > 0`` on the box for the quadratic ``Q``: :func:`_positive_margin` on ``Q(c) + dQ1 + dQ2`` in balls
+    (the ``t_i t_j`` balls of :func:`_pair_ball`)."""
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    moving = [int(i) for i in np.flatnonzero(hi > lo)]
+    Qc, Qp, _, _ = _recentred(aff, c, moving)
+    E = arb_mat(Qc.nrows(), Qc.ncols())
+    for i in moving:
+        E = E + Qp[i] * arb(0, float(h[i]))
+    for (i, j), q in aff.Q2a.items():
+        if h[i] > 0 and h[j] > 0:
+            E = E + q * _pair_ball(h, i, j)
+    return _positive_margin(Qc + E)[0]
+
+
+def _affine_margin(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> tuple[bool, float]:
+    """The affine function on one sub-box: (proved, smallest Gershgorin lower bound).  Proved when ``Q(u) > 0``
+    on the box (:func:`_affine_positive`) and Gershgorin shows every ``Z' S(d; u) Z`` of
+    :func:`_affine_S` positive definite: then ``V_u(z) = z' P(u) z`` is positive and decreases on every
+    ``M(d; u)``, for every ``u`` of the box."""
+    if aff.Q2:
+        ok, v = _margin_of(loop, _quadratic_S(loop, aff, lo, hi))
+        return (ok and _quadratic_positive(aff, lo, hi)), v
+    ok, v = _margin_of(loop, _affine_S(loop, aff, lo, hi))
+    if not ok:
+        return False, v
+    return _affine_positive(aff, lo, hi), v
+
+
+def _affine_screen(loop: _Loop, aff: _AffineCertificate, points: Sequence[Array]) -> bool:
+    """Floating point: some point where ``Q(u)`` is not positive definite or ``V_u`` does not decrease on some
+    delay (no proof on a box containing it can succeed)."""
+    W = aff.base.W
+    Wi = np.linalg.inv(W)
+    for u in points:
+        Qu = aff.Q_at(u)
+        try:
+            L = np.linalg.cholesky(Qu).T
+        except np.linalg.LinAlgError:
+            return True
+        Li = np.linalg.inv(L)
+        Mu = deployed_loops(loop, _factors(loop, u))
+        if any(float(np.linalg.norm(L @ W @ A @ Wi @ Li, 2)) >= 1.0 for A in Mu.values()):
+            return True
+    return False
+
+
+def affine_work(loop: _Loop) -> float:
+    """The affine certificate's work measure: pairs of moving parameters x joint dimension^3 (the second
+    derivatives of the slopes, :func:`_second_order_K_slopes`, are the bulk)."""
+    m = float(np.count_nonzero(loop.box.sigma > 0))
+    return 0.5 * m * (m + 1) * float(loop.dim) ** 3
+
+
+def _affine_choice(loop: _Loop, design: Design, M: dict[int, Array], slopes: Sequence[dict[int, Array]],
+                   common: _Certificate, k_probe: float
+                   ) -> tuple[_AffineCertificate, float, float, bool, list[dict[str, Any]]]:
+    """The affine certificate to search with: built on the common candidate's ``W`` and on the
+    :data:`AFFINE_CANDIDATES` candidates with the largest first-order forecast among all that contract at
+    nominal (not only the best-contracting ones the common function chooses among: the affine function
+    cancels most of the first-order term, so a slower nominal contraction with a smaller sensitivity can
+    reach further), each proved once on the whole box ``|u| <= k_probe``.  The one whose quadratic model
+    ``k_root = k_probe sqrt(m0 / (m0 - v))`` (``m0`` the centre's Gershgorin value, ``v`` the box's) is largest
+    is chosen: (certificate, m0, k_root, whether it proved ``k_probe``, the probes as attempts)."""
+    moving = loop.box.sigma > 0
+    zero = np.zeros(len(loop.box.sigma))
+    lo, hi = np.where(moving, -k_probe, 0.0), np.where(moving, k_probe, 0.0)
+    scored = []
+    for W, how in _candidate_list(loop, design, M):
+        c, k1 = _first_order_k(W, M, slopes)
+        if c < 1.0 and not np.array_equal(W, common.W):
+            scored.append((k1, W, how))
+    scored.sort(key=lambda x: -x[0])
+    picks: list[tuple[Array, str, _Certificate | None]] = [(common.W, common.how, common)]
+    picks += [(W, how, None) for _, W, how in scored[:AFFINE_CANDIDATES]]
+    best: tuple[_AffineCertificate, float, float, bool] | None = None
+    attempts = []
+    for W, how, cert in picks:
+        aff = _affine_certificate(loop, cert if cert is not None else _certificate(loop, W, how), M, slopes)
+        m0 = _affine_margin(loop, aff, zero, zero)[1]
+        ok, v = _affine_margin(loop, aff, lo, hi)
+        root = k_probe * float(np.sqrt(m0 / (m0 - v))) if m0 > 0 and v < m0 else (np.inf if m0 > 0 else 0.0)
+        attempts.append({"k": k_probe, "proved": ok, "sub_boxes": 1, "screened": False, "certificate": "affine",
+                         "probe": how})
+        if best is None or root > best[2]:
+            best = (aff, m0, root, ok)
+    assert best is not None
+    return (*best, attempts)
+
+
+def _affine_search(loop: _Loop, aff: _AffineCertificate, order: Array, k_start: float, k_gate: float,
+                   k_floor: float, m0: float, proved: float, direction: Array | None
+                   ) -> tuple[float, list[dict[str, Any]], int]:
+    """The largest ``k`` (above ``k_floor``, at most ``k_gate``) at which :func:`_affine_margin` proves the box
+    ``|u| <= k``: (k, attempts, sub-boxes examined).  ``proved``: a ``k`` already proved (0: none).  From
+    ``k_start``, a ``k`` whose box holds a float point where the affine function does not decrease
+    (:func:`_affine_screen` at the destabilising direction of either sign and seeded random vertices) is
+    skipped without a proof; after a whole-box proof with Gershgorin value ``v`` the next ``k`` is the root of
+    the quadratic model ``m0 (1 - (k / k_root)^2)`` through ``v`` (``m0`` the centre's value), within
+    ``[1 / K_DESCENT, AFFINE_MODEL_CAP]`` of ``k`` going down and ``[1 / AFFINE_MODEL_CAP, K_DESCENT]`` going
+    up; once a proved and a failed ``k`` bracket the reach, geometric bisection with up to
+    :data:`AFFINE_BOX_BUDGET` sub-boxes.  Stops at ``k_floor`` (the common function's ``k``: nothing to gain
+    below it)."""
+    m = len(loop.box.sigma)
+    moving = loop.box.sigma > 0
+    rng = np.random.default_rng(np.random.SeedSequence([AFFINE_SCREEN_SEED, m]))
+    dirs = [np.where(moving, np.sign(rng.standard_normal(m)), 0.0) for _ in range(AFFINE_SCREEN_VERTICES)]
+    if direction is not None and np.any(direction):
+        dirs = [direction, -direction] + dirs
+    attempts: list[dict[str, Any]] = []
+    boxes, lo_k, hi_k = 0, proved, None
+    k = min(k_start, k_gate)
+    floor = max(k_floor, K_FLOOR)
+    bisections = 0
+
+    def margin(lo: Array, hi: Array) -> tuple[bool, float]:
+        return _affine_margin(loop, aff, lo, hi)
+
+    for _ in range(AFFINE_STEPS):
+        bracketed = lo_k > 0.0 and hi_k is not None
+        if bracketed and (bisections >= AFFINE_BISECTIONS or hi_k / lo_k < AFFINE_RATIO_TARGET):
+            break
+        if lo_k == 0.0 and k <= floor:
+            break
+        skip = _affine_screen(loop, aff, [k * s for s in dirs])
+        v = None
+        if skip:
+            ok, used = False, 0
+        elif not bracketed:
+            ok, v = margin(np.where(moving, -k, 0.0), np.where(moving, k, 0.0))
+            used = 1
+        else:
+            ok, used = _prove_box(loop, aff.base, k, order, AFFINE_BOX_BUDGET, margin=margin)
+        bisections += 1 if bracketed and not skip else 0
+        boxes += used
+        attempts.append({"k": k, "proved": ok, "sub_boxes": used, "screened": skip, "certificate": "affine"})
+        if ok:
+            lo_k = max(lo_k, k)
+        else:
+            hi_k = k if hi_k is None else min(hi_k, k)
+        if lo_k > 0.0 and hi_k is not None:
+            k = float(np.sqrt(lo_k * hi_k))
+            continue
+        root = k * float(np.sqrt(m0 / (m0 - v))) if v is not None and m0 > 0 and v < m0 else None
+        if ok:
+            if k >= k_gate:
+                break
+            k = min(k_gate, k * (float(np.clip(root / k, 1.0 / AFFINE_MODEL_CAP, K_DESCENT)) if root
+                                 else K_DESCENT))
+        else:
+            k *= float(np.clip(root / k, 1.0 / K_DESCENT, AFFINE_MODEL_CAP)) if root else 1.0 / K_DESCENT
+    return lo_k, attempts, boxes
 
 def mean_value_work(loop: _Loop) -> float:
     """The mean-value form's work measure: moving parameters x joint dimension^3."""
     return float(np.count_nonzero(loop.box.sigma > 0)) * float(loop.dim) ** 3
 
 
+def _scaled_dominance(S: arb_mat) -> tuple[bool, float]:
+    """Whether ``D S D`` is strictly diagonally dominant with a positive diagonal for the positive diagonal
+    ``D = diag(x)``, ``x`` the float solution of ``B x = 1`` with ``B`` the comparison matrix (``B_ii`` the
+    lower end of ``S_ii``, ``B_ij = -|S_ij|`` upper ends): checked in balls row by row,
+    ``S_ii x_i - sum_j!=i |S_ij| x_j > 0`` (then every symmetric member of ``S`` is positive definite: Gershgorin
+    on ``D S D``, a congruence); and the smallest ``(row) / x_i`` (for reading).  ``x`` is only a choice
+    (exists with ``x > 0`` exactly when ``B`` is a nonsingular M-matrix); plain Gershgorin is ``x = 1``."""
+    n = S.nrows()
+    B = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = float(S[i, i].lower()) if i == j else -float(S[i, j].abs_upper())
+    try:
+        x = np.linalg.solve(B, np.ones(n))
+    except np.linalg.LinAlgError:
+        return False, -np.inf
+    if not np.all(np.isfinite(x)) or np.any(x <= 0):
+        return False, -np.inf
+    proved, worst = True, np.inf
+    for i in range(n):
+        v = S[i, i] * arb(float(x[i]))
+        for j in range(n):
+            if j != i:
+                v -= S[i, j].abs_upper() * arb(float(x[j]))
+        proved = proved and bool(v > 0)
+        worst = min(worst, float(v.lower()) / float(x[i]))
+    return proved, worst
+
+
+def _positive_margin(S: arb_mat) -> tuple[bool, float]:
+    """Every symmetric member of ``S`` positive definite: Gershgorin, or when it fails the scaled diagonal
+    dominance of :func:`_scaled_dominance`; (proved, value for reading: the test that proved it, else
+    Gershgorin's)."""
+    ok, v = _gershgorin_margin(S)
+    if ok:
+        return ok, v
+    ok2, v2 = _scaled_dominance(S)
+    return (True, v2) if ok2 else (False, v)
+
+
 def _margin_of(loop: _Loop, S: dict[int, arb_mat]) -> tuple[bool, float]:
-    """Gershgorin on the enclosures ``S(d)`` for every delay (stops at the first delay not proved)."""
+    """:func:`_positive_margin` on the enclosures ``S(d)`` for every delay (stops at the first delay not
+    proved)."""
     proved, out = True, np.inf
     for d in loop.delays:
-        ok, v = _gershgorin_margin(S[d])
+        ok, v = _positive_margin(S[d])
         proved, out = proved and ok, min(out, v)
         if not proved:
             break
     return proved, out
 
 
-def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int, mean_value: bool = True
-               ) -> tuple[bool, int]:
-    """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined)."""
+def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: int, mean_value: bool = True,
+               margin: Callable[[Array, Array], tuple[bool, float]] | None = None) -> tuple[bool, int]:
+    """Prove the decrease on the box |u| <= k by adaptive bisection; (proved, sub-boxes examined).  ``margin``
+    proves one sub-box (default: the common function's :func:`_box_margin`)."""
+    if margin is None:
+        def margin(lo: Array, hi: Array) -> tuple[bool, float]:
+            return _box_margin(loop, cert, lo, hi, mean_value)
     moving = loop.box.sigma > 0
     lo0 = np.where(moving, -k, 0.0)
     hi0 = np.where(moving, k, 0.0)
@@ -1124,7 +1881,7 @@ def _prove_box(loop: _Loop, cert: _Certificate, k: float, order: Array, budget: 
         examined += 1
         if examined > budget:
             return False, examined - 1
-        if _box_margin(loop, cert, lo, hi, mean_value)[0]:
+        if margin(lo, hi)[0]:
             continue
         w = (hi - lo) * order
         i = int(np.argmax(w))
@@ -1175,6 +1932,15 @@ class RobustMargin:
     stage_seconds: dict[str, float]
     search_evaluations: int
     mean_value: bool = True
+    #: which certificate proves k_proven: "common" (one quadratic function for the whole box), "affine" or
+    #: "quadratic" (a Lyapunov matrix affine or quadratic in the parameters); the k the common and the
+    #: parameter-dependent one proved (k_proven_affine, whichever its degree), and what became of the latter
+    certificate: str = "common"
+    k_proven_common: float = 0.0
+    k_proven_affine: float | None = None
+    affine: str = "not tried"
+    #: the common function's candidate (``candidate`` names the certificate that proves k_proven)
+    common_candidate: str = ""
 
     @property
     def ratio(self) -> float | None:
@@ -1218,7 +1984,8 @@ def _cache_key(spec: PlantSpec, design: Design, delays: Sequence[int], k_max: fl
     for c in design.local:
         for a in (c.A, c.B, c.C, c.D):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS)).encode())
+    h.update(repr((list(delays), k_max, BOX_BUDGET, K_BISECTIONS, AFFINE_BISECTIONS, AFFINE_BOX_BUDGET,
+                   AFFINE_CANDIDATES, AFFINE_PROBE)).encode())
     return h.hexdigest()
 
 
@@ -1274,6 +2041,7 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         attempts: list[dict[str, Any]] = []
         boxes = 0
         k_proven = 0.0
+        k_common, k_affine, kind, how, affine_note, t_affine = 0.0, None, "common", cert.how, "not tried", 0.0
         mean_value = mean_value_work(loop) <= MEAN_VALUE_WORK_LIMIT
         if vacuous is None and nominal_stable and cert.contraction < 1.0:
             k_hi = found["k"] if found is not None else k_max
@@ -1302,7 +2070,8 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 ok, used = (False, 0) if skip else _prove_box(loop, cert, k_try, order,
                                                               BOX_BUDGET if lo_k > 0 else 1, mean_value)
                 boxes += used
-                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip})
+                attempts.append({"k": k_try, "proved": ok, "sub_boxes": used, "screened": skip,
+                                 "certificate": "common"})
                 if ok:
                     lo_k = k_proven = k_try
                 else:
@@ -1319,13 +2088,54 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
                 if nxt < K_FLOOR:
                     break
                 k_try = nxt
+            k_common = k_proven
+            # The parameters are constant in time (only the delay switches), so the Lyapunov matrix may
+            # depend on them: the affine P(u), tried when the common function falls short of the gate.
+            if k_proven >= ROBUST_REQUIRED_K:
+                affine_note = "not tried: the common function reaches the gate"
+            elif not mean_value or affine_work(loop) > AFFINE_WORK_LIMIT:
+                affine_note = f"not tried: work {affine_work(loop):.3g} above {AFFINE_WORK_LIMIT:.3g}"
+            elif not slopes:
+                affine_note = "not tried: no slopes"
+            else:
+                t_aff = time.perf_counter()
+                # the candidates are probed at a k above the common one (it is the k to beat) and scored by
+                # their quadratic models; the search starts at the chosen one's model root
+                k_probe = AFFINE_PROBE * max(k_common, k_forecast, K_FLOOR)
+                aff, m0, root, probe_ok, att = _affine_choice(loop, design, M, slopes, cert, min(k_probe, k_gate))
+                attempts += att
+                boxes += len(att)
+                probed = min(k_probe, k_gate) if probe_ok else 0.0
+                start = root if np.isfinite(root) else k_gate
+                if _curvature_supported(spec):
+                    # the second-order terms on the chosen W: the search is the quadratic function's (its
+                    # proved k is a proved k of the same kind of certificate, a parameter-dependent P(u))
+                    aff = _quadratic_certificate(loop, aff)
+                    k_affine, att, used = _affine_search(
+                        loop, aff, order, QUADRATIC_START * start, k_gate, max(k_common, probed), m0, 0.0,
+                        None if found is None else found["direction"])
+                    for a in att:
+                        a["certificate"] = "quadratic"
+                    if probed > k_affine:
+                        k_affine, aff = probed, dataclasses.replace(aff, Q2={}, Q2a={}, YQ2Y={}, centres={})
+                else:
+                    k_affine, att, used = _affine_search(
+                        loop, aff, order, start, k_gate, k_common, m0, probed,
+                        None if found is None else found["direction"])
+                attempts += att
+                boxes += used
+                affine_note = (f"{aff.kind}: proved k {k_affine:.4g}" if k_affine > 0
+                               else "nothing above the common k proved")
+                if k_affine > k_proven:
+                    k_proven, kind, how = k_affine, aff.kind, aff.how
+                t_affine = time.perf_counter() - t_aff
         elif vacuous is not None:
             # Nothing moves: the nominal decrease alone (a point box).
             m = len(box.sigma)
             boxes = 1
             attempts.append({"k": 0.0, "proved": _box_margin(loop, cert, np.zeros(m), np.zeros(m))[0],
                              "sub_boxes": 1})
-        t_proof = time.perf_counter() - t_proof
+        t_proof = time.perf_counter() - t_proof - t_affine
     finally:
         ctx.prec = old
     fac = None
@@ -1336,10 +2146,12 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
         unstable_factors=fac, unstable_sequence=None if found is None else found["sequence"],
         unstable_growth=None if found is None else float(found["growth"]),
         moving=moving, fixed=fixed, vacuous=vacuous, sub_boxes=boxes, attempts=attempts,
-        nominal_contraction=cert.contraction, candidate=cert.how, seconds=time.perf_counter() - t0,
+        nominal_contraction=cert.contraction, candidate=how, seconds=time.perf_counter() - t0,
         dimension=loop.dim, state_fields=loop.fields,
-        stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof},
-        search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value))
+        stage_seconds={"search": t_search, "candidate": t_cand, "proof": t_proof, "affine": t_affine},
+        search_evaluations=0 if found is None else int(found["evaluations"]), mean_value=bool(mean_value),
+        certificate=kind, k_proven_common=float(k_common), k_proven_affine=None if k_affine is None
+        else float(k_affine), affine=affine_note, common_candidate=cert.how)
     _CACHE[key] = out
     return out
 
@@ -1363,7 +2175,15 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                 "decrease is proved on an adaptive subdivision of the box in outward-rounded ball arithmetic "
                 "(python-flint arb: parameter balls, arb_mat.exp for the ZOH, lifting and observer in balls, "
                 "Gershgorin on a congruence; the direct enclosure, and a mean-value one from ball slopes when "
-                "mean_value_form is true); k_unstable from a search for a destabilising parameter vector and "
+                "mean_value_form is true); when that falls short of required_k, also a parameter-dependent "
+                "quadratic function V_u(z) = z'P(u)z with P(u) quadratic in u (certificate_kind 'quadratic', "
+                "when the spreads move only the continuous A and B: a second-order Taylor form of the loop in "
+                "balls) or affine in u ('affine': the slopes' mean-value form), P(u) > 0 and "
+                "P(u) - M(d; u)'P(u)M(d; u) > 0 proved in balls for every delay and every u of the box (Gershgorin "
+                "or scaled diagonal dominance): for parameters constant in time this is still a proof of "
+                "stability under arbitrary delay switching for every plant of the box (not for parameters that "
+                "vary in time); k_proven is the larger of the proved k (k_proven_common, k_proven_affine); "
+                "k_unstable from a search for a destabilising parameter vector and "
                 "periodic delay sequence (a counterexample, in floating point)"),
         tolerances={"required_k": required_k, "box_budget": BOX_BUDGET, "arb_prec_bits": ARB_PREC},
         numbers={"k_proven": m.k_proven, "k_unstable": m.k_unstable, "bracket_ratio": m.ratio,
@@ -1374,6 +2194,9 @@ def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | 
                  "attempt_sub_boxes": [a["sub_boxes"] for a in m.attempts],
                  "nominal_contraction": m.nominal_contraction,
                  "lyapunov_candidate": m.candidate, "dimension": m.dimension, "state_fields": m.state_fields,
-                 "mean_value_form": m.mean_value,
+                 "mean_value_form": m.mean_value, "certificate_kind": m.certificate,
+                 "k_proven_common": m.k_proven_common, "k_proven_affine": m.k_proven_affine,
+                 "affine_certificate": m.affine, "common_candidate": m.common_candidate,
+                 "attempt_certificate": [a.get("certificate", "common") for a in m.attempts],
                  "problems": problems},
     )
