@@ -523,3 +523,29 @@ def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_
     C[0, 0] = 0.7 ** 2 * (n - 1) - 0.1  # the Schur complement -0.1: indefinite
     assert np.linalg.eigvalsh(C)[0] < 0.0
     assert not rp._positive_margin(arb_mat(C.tolist()))[0]
+
+
+def test_verify_tries_the_parameter_dependent_certificates_only_when_the_gate_requires_robust(rig, paper_design):
+    """As an informational entry (the default gate) ``robust`` is the common function's bracket and says
+    that nothing else was tried; a gate that requires ``robust`` gets the parameter-dependent proof, whose
+    k is at least the common one's (a larger family of Lyapunov functions, proved on the same boxes)."""
+    import json
+
+    from maglevctl.certify.gates import DEFAULT_REQUIRED
+    from maglevctl.certify.robust_proof import NOT_REQUIRED_NOTE
+    from maglevctl.certify.stage import verify_design
+    from maglevctl.io.design_h5 import design_arrays_sha256
+
+    # the rig build's own certificate, written by `pipeline` with the default gate
+    cert = json.loads(paper_design.with_name("design.certificate.json").read_text())
+    informational = {c["name"]: c for c in cert["checks"]}["robust"]["numbers"]
+    assert informational["affine_certificate"] == NOT_REQUIRED_NOTE
+    assert informational["certificate_kind"] == "common"
+
+    spec, design = rig
+    got = verify_design(design, design_arrays_sha256(paper_design), None, required=DEFAULT_REQUIRED + ("robust",),
+                        informational=False)
+    required = got.checks["robust"].numbers
+    assert required["affine_certificate"] != NOT_REQUIRED_NOTE
+    assert required["k_proven"] >= required["k_proven_common"] == informational["k_proven"] > 0
+    assert not got.checks["robust"].passed  # the rig is still far from the gate's 1 sigma

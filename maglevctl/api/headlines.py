@@ -46,7 +46,8 @@ def _bracket_headline(n: dict[str, Any]) -> str:
     ku = n["k_unstable"]
     head = (f"PROVEN, output feedback, over the box: k in [{fmt(n['k_proven'], 3, 'g')}, "
             f"{'none found' if ku is None else fmt(ku, 3, 'g')}] standard deviations "
-            f"({n['sub_boxes']} sub-boxes, {len(n['moving_parameters'])} parameters moving"
+            f"({n.get('certificate_kind', 'common')} Lyapunov function, {n['sub_boxes']} sub-boxes, "
+            f"{len(n['moving_parameters'])} parameters moving"
             + (f", fixed at nominal: {', '.join(n['fixed_at_nominal'])}" if n["fixed_at_nominal"] else "") + ")")
     if ku is None:
         return head

@@ -1518,41 +1518,33 @@ def _recentred(aff: _AffineCertificate, c: Array, moving: Sequence[int], YY: dic
     balls, and the same for ``Y(d)' Q Y(d)`` (``YY[d] = Y'Y = D0``): ``Y'Q(c)Y`` and ``Y'Q'_iY`` per delay."""
     n = aff.base.W.shape[0]
     ball = {i: arb(float(c[i])) for i in aff.Q}
-    Qc = _arb_mat(np.eye(n))
-    for i, q in aff.Qa.items():
-        if c[i] != 0:
-            Qc = Qc + q * ball[i]
-    Qp = {i: aff.Qa[i] for i in moving}
-    for (i, j), q in aff.Q2a.items():
-        if c[i] != 0 and c[j] != 0:
-            Qc = Qc + q * (ball[i] * ball[j])
-        if i == j and i in Qp and c[i] != 0:
-            Qp[i] = Qp[i] + q * (2 * ball[i])
-        elif i != j:
-            if i in Qp and c[j] != 0:
-                Qp[i] = Qp[i] + q * ball[j]
-            if j in Qp and c[i] != 0:
-                Qp[j] = Qp[j] + q * ball[i]
+
+    def recentre(value: arb_mat, linear: dict[int, arb_mat], quadratic: dict[tuple[int, int], arb_mat]
+                 ) -> tuple[arb_mat, dict[int, arb_mat]]:
+        """``f(c)`` and the slopes ``f'_i(c)`` (moving ``i``) of ``f(u) = value + sum_i u_i linear[i] +
+        sum_{i<=j} u_i u_j quadratic[(i, j)]``, in balls."""
+        for i, q in linear.items():
+            if c[i] != 0:
+                value = value + q * ball[i]
+        slopes = {i: linear[i] for i in moving}
+        for (i, j), q in quadratic.items():
+            if c[i] != 0 and c[j] != 0:
+                value = value + q * (ball[i] * ball[j])
+            if i == j and i in slopes and c[i] != 0:
+                slopes[i] = slopes[i] + q * (2 * ball[i])
+            elif i != j:
+                if i in slopes and c[j] != 0:
+                    slopes[i] = slopes[i] + q * ball[j]
+                if j in slopes and c[i] != 0:
+                    slopes[j] = slopes[j] + q * ball[i]
+        return value, slopes
+
+    Qc, Qp = recentre(_arb_mat(np.eye(n)), aff.Qa, aff.Q2a)
     YQc: dict[int, arb_mat] = {}
     YQp: dict[int, dict[int, arb_mat]] = {}
     for d in (YY or {}):
-        acc = YY[d]
-        for i in aff.Q:
-            if c[i] != 0:
-                acc = acc + aff.YQY[(i, d)] * ball[i]
-        per = {i: aff.YQY[(i, d)] for i in moving}
-        for (i, j) in aff.Q2a:
-            y = aff.YQ2Y[(i, j, d)]
-            if c[i] != 0 and c[j] != 0:
-                acc = acc + y * (ball[i] * ball[j])
-            if i == j and i in per and c[i] != 0:
-                per[i] = per[i] + y * (2 * ball[i])
-            elif i != j:
-                if i in per and c[j] != 0:
-                    per[i] = per[i] + y * ball[j]
-                if j in per and c[i] != 0:
-                    per[j] = per[j] + y * ball[i]
-        YQc[d], YQp[d] = acc, per
+        YQc[d], YQp[d] = recentre(YY[d], {i: aff.YQY[(i, d)] for i in aff.Q},
+                                  {ij: aff.YQ2Y[(ij[0], ij[1], d)] for ij in aff.Q2a})
     return Qc, Qp, YQc, YQp
 
 
@@ -2004,15 +1996,19 @@ def _largest_k(spec: PlantSpec, box: _Box) -> float:
 
 
 def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None = None,
-                  k_max: float | None = None) -> RobustMargin:
-    """``[k_proven, k_unstable]`` of the deployed loop (cached per spec, design and delays)."""
+                  k_max: float | None = None, parameter_dependent: bool = True) -> RobustMargin:
+    """``[k_proven, k_unstable]`` of the deployed loop (cached per spec, design and delays).
+
+    ``parameter_dependent``: also try the parameter-dependent certificates (affine or quadratic P(u))
+    when the common function falls short of the gate; False: the common function's k alone (the
+    parameter-dependent search costs about 30-40 s on the rig's designs against about 3 s)."""
     r = design.remote
     assert r is not None and design.kalman is not None
     delays = sorted(r.A_star) if delays is None else sorted(delays)
     box = _parameter_box(spec)
     if k_max is None:
         k_max = _largest_k(spec, box)
-    key = _cache_key(spec, design, delays, k_max)
+    key = _cache_key(spec, design, delays, k_max) + ("" if parameter_dependent else ":common")
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
@@ -2093,6 +2089,8 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
             # depend on them: the affine P(u), tried when the common function falls short of the gate.
             if k_proven >= ROBUST_REQUIRED_K:
                 affine_note = "not tried: the common function reaches the gate"
+            elif not parameter_dependent:
+                affine_note = NOT_REQUIRED_NOTE
             elif not mean_value or affine_work(loop) > AFFINE_WORK_LIMIT:
                 affine_note = f"not tried: work {affine_work(loop):.3g} above {AFFINE_WORK_LIMIT:.3g}"
             elif not slopes:
@@ -2156,10 +2154,17 @@ def robust_margin(spec: PlantSpec, design: Design, delays: Sequence[int] | None 
     return out
 
 
+#: What the check says of the parameter-dependent certificates when it was not asked to try them.
+NOT_REQUIRED_NOTE = ("not tried: robust is informational here (not in the gate); verify --require ...,robust "
+                     "also tries the parameter-dependent certificates")
+
+
 def robust_proof_check(spec: PlantSpec, design: Design, delays: Sequence[int] | None = None,
-                       required_k: float = ROBUST_REQUIRED_K) -> CheckResult:
-    """The ``robust`` check: passes when ``k_proven >= required_k`` on a box that moves (not vacuous)."""
-    m = robust_margin(spec, design, delays)
+                       required_k: float = ROBUST_REQUIRED_K, parameter_dependent: bool = True) -> CheckResult:
+    """The ``robust`` check: passes when ``k_proven >= required_k`` on a box that moves (not vacuous).
+
+    ``parameter_dependent``: :func:`robust_margin`'s (verify passes True when the gate requires ``robust``)."""
+    m = robust_margin(spec, design, delays, parameter_dependent=parameter_dependent)
     problems = []
     if m.vacuous:
         problems.append(f"vacuous: {m.vacuous}; nothing is proven about robustness")

@@ -215,7 +215,10 @@ def verify_design(
     checks["observer"] = deployed.observer_check(design, fam)
     checks["robust_sampled"] = deployed.robust_check(spec, design)
     if wanted("robust"):
-        checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star))
+        # The parameter-dependent certificates (tens of seconds) only when the gate asks for the proof;
+        # as an informational entry the common function's bracket is reported, and says so.
+        checks["robust"] = robust_proof_check(spec, design, sorted(fam.A_star),
+                                              parameter_dependent="robust" in required)
     if wanted("offset_sampled"):
         checks["offset_sampled"] = offset_sampled_check(spec, design, sorted(fam.A_star))
     if wanted("attenuation_output"):

@@ -410,6 +410,8 @@ def _robust_bracket(cert: Any) -> list[dict[str, Any]]:
               [("k_proven", num(n["k_proven"], 6), "σ"), ("k_unstable", value(n["k_unstable"], 6), "σ"),
                ("k_unstable / k_proven", value(n["bracket_ratio"], 6), ""),
                ("sub-boxes", num(n["sub_boxes"]), ""),
+               ("Lyapunov function", value(n.get("certificate_kind")), ""),
+               ("parameter-dependent certificate", value(n.get("affine_certificate")), ""),
                ("vacuous", value(n["vacuous"]), ""),
                ("unstable delay sequence", value(n["unstable_delay_sequence"]), ""),
                ("growth per period", value(n["unstable_growth_per_period"], 6), "")])]
