@@ -8,11 +8,14 @@ simulation of the lifted loop (the rebuilt plant, the runtime controller, a peri
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from maglevctl.io.design_h5 import read_design
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -530,6 +533,7 @@ def test_verify_tries_the_parameter_dependent_certificates_only_when_the_gate_re
     that nothing else was tried; a gate that requires ``robust`` gets the parameter-dependent proof, whose
     k is at least the common one's (a larger family of Lyapunov functions, proved on the same boxes)."""
     import json
+    import re
 
     from maglevctl.certify.gates import DEFAULT_REQUIRED
     from maglevctl.certify.robust_proof import NOT_REQUIRED_NOTE
@@ -549,3 +553,9 @@ def test_verify_tries_the_parameter_dependent_certificates_only_when_the_gate_re
     assert required["affine_certificate"] != NOT_REQUIRED_NOTE
     assert required["k_proven"] >= required["k_proven_common"] == informational["k_proven"] > 0
     assert not got.checks["robust"].passed  # the rig is still far from the gate's 1 sigma
+    # docs/verify.md's table quotes both k of the plain design, to their three digits
+    text = (ROOT / "docs" / "verify.md").read_text()
+    m = re.search(r"\| rig, plain \(theta [0-9.]+ 1/s\) \| ([0-9.]+) (\w+) \(common ([0-9.]+);", text)
+    assert m, "the robust table's row changed"
+    assert float(m.group(1)) == float(f"{required['k_proven']:.3g}") and m.group(2) == required["certificate_kind"]
+    assert float(m.group(3)) == float(f"{informational['k_proven']:.3g}")
