@@ -24,7 +24,8 @@ def verify(
         None, "--require",
         help="Comma-separated gating checks [default: model_match,spectral_radius,lyapunov_exact,mean_square,"
              "robust_sampled,attenuation,amplitude,observer,fallback]. Names: spectral_radius, lyapunov_float, "
-             "lyapunov_exact, mean_square, jsr, observer, out_of_grid, model_match, robust (proven bracket), "
+             "lyapunov_exact, mean_square, jsr, observer, out_of_grid, model_match, robust (proven bracket; required, it "
+             "also tries the parameter-dependent Lyapunov functions: tens of seconds), "
              "robust_sampled, attenuation, amplitude, offset_sampled, attenuation_output, amplitude_output, late_packet, mean_square_exact, "
              "lyapunov_delay_dependent, fallback.",
     ),
