@@ -43,7 +43,7 @@ def _designs(argv: list[str]):
 
 
 def main(argv: list[str]) -> None:
-    from maglevctl.certify import deployed, robust_proof
+    from maglevctl.certify import deployed, robust_loop, robust_proof
     from maglevctl.io.specs import load_spec_file
 
     spec_path = SPEC
@@ -53,7 +53,7 @@ def main(argv: list[str]) -> None:
     rows = []
     for name, design in _designs(argv):
         # warm the imports and the runtime probe once, outside the timings
-        robust_proof.build_loop(spec, design, sorted(design.remote.A_star))
+        robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
         t0 = time.perf_counter()
         deployed.robust_check(spec, design)
         t_sampled = time.perf_counter() - t0

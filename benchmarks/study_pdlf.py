@@ -7,7 +7,7 @@ Run from the repository root::
 
 (default: /tmp/s14/rig/design.h5 and design_integral.h5 of plants/triple_maglev.yaml).
 
-``P0 = W'W`` is the check's own candidate (``robust_proof._lyapunov_candidate``).  ``P_i`` cancels, as well as
+``P0 = W'W`` is the check's own candidate (``robust_balls._lyapunov_candidate``).  ``P_i`` cancels, as well as
 one matrix can for every delay at once, the first-order term of ``S_d(u) = P(u) - M_d(u)' P(u) M_d(u)`` at
 nominal: ``P_i - M_d' P_i M_d = G_di' P0 M_d + M_d' P0 G_di`` (``G_di = dM_d/du_i`` by central differences),
 solved by least squares over the delays in ``P0``-scaled coordinates (``Q_i = W^-T P_i W^-1``), optionally
@@ -69,7 +69,7 @@ def affine_terms(Mt: list[np.ndarray], Gt: list[list[np.ndarray]], weights: list
 def stein_ls(Mt: list[np.ndarray], R: list[np.ndarray]) -> np.ndarray:
     """The symmetric least-squares solution of ``X - Mt_d' X Mt_d = R_d`` over the delays (the check's own
     conjugate gradients)."""
-    from maglevctl.certify.robust_proof import _stein_least_squares
+    from maglevctl.certify.robust_affine import _stein_least_squares
 
     return _stein_least_squares(Mt, R)
 
@@ -78,7 +78,7 @@ def quadratic_terms(loop, W: np.ndarray, Q1: list[np.ndarray], step: float = 1e-
     """``Q_ij`` (``i <= j``) of ``Q(u) = I + sum_i u_i Q_i + sum_{i<=j} u_i u_j Q_ij`` cancelling the second-order
     term of ``S_d(u)`` at nominal in the least-squares sense over the delays, from the second derivatives
     of ``M_d`` by central differences (step ``step`` in u)."""
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_loop
 
     Wi = np.linalg.inv(W)
     moving = list(np.flatnonzero(loop.box.sigma > 0))
@@ -86,7 +86,7 @@ def quadratic_terms(loop, W: np.ndarray, Q1: list[np.ndarray], step: float = 1e-
     delays = loop.delays
 
     def Mt_at(u):
-        Mu = rp.deployed_loops(loop, rp._factors(loop, u))
+        Mu = robust_loop.deployed_loops(loop, robust_loop._factors(loop, u))
         return [W @ Mu[d] @ Wi for d in delays]
 
     M0 = Mt_at(np.zeros(m))
@@ -122,15 +122,15 @@ def contraction(L: np.ndarray, mats: list[np.ndarray]) -> float:
 
 
 def study(spec, design, name: str) -> None:
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
     t0 = time.perf_counter()
-    loop = rp.build_loop(spec, design, sorted(design.remote.A_star))
+    loop = robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
     box = loop.box
-    M = rp.deployed_loops(loop, box.base)
-    slopes = rp._slopes_float(loop)
-    W, how, k1 = rp._lyapunov_candidate(loop, design, M, slopes)
-    found = rp._search_unstable(loop, rp._largest_k(spec, box))
+    M = robust_loop.deployed_loops(loop, box.base)
+    slopes = robust_balls._slopes_float(loop)
+    W, how, k1 = robust_balls._lyapunov_candidate(loop, design, M, slopes)
+    found = robust_loop._search_unstable(loop, robust_proof._largest_k(spec, box))
     Wi = np.linalg.inv(W)
     delays = loop.delays
     Mt = [W @ M[d] @ Wi for d in delays]
@@ -178,7 +178,7 @@ def study(spec, design, name: str) -> None:
         for s in dirs:
             u = np.zeros(len(box.sigma))
             u[moving] = k * s
-            Mu = rp.deployed_loops(loop, rp._factors(loop, u))
+            Mu = robust_loop.deployed_loops(loop, robust_loop._factors(loop, u))
             mats = [W @ Mu[d] @ Wi for d in delays]
             worst0 = max(worst0, contraction(np.eye(loop.dim), mats))
             for key in names:

@@ -55,16 +55,16 @@ def _growth(spec, design, scenario, sequence, periods: int = 400) -> float:
 def _assert_deployed_loop_is_the_runtime(spec, design, scenario) -> None:
     """M(d; p) of the proof at the scenario equals the runtime controller closed around the fast-rate
     rebuild of the perturbed plant, for every delay."""
-    from maglevctl.certify import robust_proof
+    from maglevctl.certify import robust_loop
     from maglevctl.certify.deployed import _drop_inert, runtime_joint_loops
     from maglevctl.certify.rebuild import simulate_lifted
     from maglevctl.plant.uncertainty import perturbed_spec
 
-    loop = robust_proof.build_loop(spec, design, design.remote.delays)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
     fam = simulate_lifted(perturbed_spec(spec, scenario), design.local, design.remote.delays)
     ref, fields, sizes = runtime_joint_loops(design.remote, design.kalman, fam.A_star, fam.B_star, fam.C_star)
     ref, _, _, _ = _drop_inert(ref, fields, sizes, fam.n_psi)
-    got = robust_proof.deployed_loops(loop, scenario.as_vector())
+    got = robust_loop.deployed_loops(loop, scenario.as_vector())
     for d in design.remote.delays:
         np.testing.assert_allclose(got[d], ref[d], rtol=0, atol=1e-9 * np.max(np.abs(ref[d])))
 
@@ -104,23 +104,23 @@ def test_counterexample_just_above_k_unstable_grows_in_simulation(rig):
 def test_proven_box_holds_at_its_vertices(rig):
     """Spot check of soundness: at random vertices of the proven box the loop is stable under every
     delay sequence of length <= 3 (spectral radii of the products, numpy)."""
-    from maglevctl.certify import robust_proof
+    from maglevctl.certify import robust_loop, robust_proof
 
     spec, design = rig
     m = robust_proof.robust_margin(spec, design)
-    loop = robust_proof.build_loop(spec, design, design.remote.delays)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
     rng = np.random.default_rng(3)
-    seqs = robust_proof._sequences(loop.delays, 3)
+    seqs = robust_loop._sequences(loop.delays, 3)
     for _ in range(4):
         u = m.k_proven * np.sign(rng.standard_normal(16))
-        g, _ = robust_proof._worst_growth(robust_proof.deployed_loops(loop, 1.0 + loop.box.sigma * u), seqs)
+        g, _ = robust_loop._worst_growth(robust_loop.deployed_loops(loop, 1.0 + loop.box.sigma * u), seqs)
         assert g < 1.0
 
 
 def test_fragile_gain_fails_the_gate(rig):
     """A gain scaled to just inside the nominal stability limit: k_unstable < 1 (confirmed by simulation),
     so k_proven < 1 and a gate requiring ``robust`` refuses it."""
-    from maglevctl.certify import robust_proof
+    from maglevctl.certify import robust_loop, robust_proof
     from maglevctl.io.certificate import build_certificate
 
     spec, design = rig
@@ -130,9 +130,9 @@ def test_fragile_gain_fails_the_gate(rig):
 
     def nominal_growth(a):
         d = scaled(a)
-        loop = robust_proof.build_loop(spec, d, d.remote.delays)
-        return robust_proof._worst_growth(robust_proof.deployed_loops(loop, np.ones(16)),
-                                          robust_proof._sequences(loop.delays, 2))[0]
+        loop = robust_loop.build_loop(spec, d, d.remote.delays)
+        return robust_loop._worst_growth(robust_loop.deployed_loops(loop, np.ones(16)),
+                                          robust_loop._sequences(loop.delays, 2))[0]
 
     lo, hi = 1.0, 4.0
     assert nominal_growth(lo) < 1.0 < nominal_growth(hi)
@@ -194,17 +194,17 @@ def test_ball_enclosure_contains_the_plants_of_its_box(rig):
     expm, in floating point) lie inside the arb balls computed for that sub-box."""
     from flint import arb_mat
 
-    from maglevctl.certify import robust_proof
+    from maglevctl.certify import robust_balls, robust_loop
 
     spec, design = rig
-    loop = robust_proof.build_loop(spec, design, design.remote.delays)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
     rng = np.random.default_rng(5)
     lo, hi = -0.5 * np.ones(16), 0.3 * np.ones(16)
-    AN, S_prev, S_new = robust_proof._enclosed_lifting(loop, lo, hi)
+    AN, S_prev, S_new = robust_balls._enclosed_lifting(loop, lo, hi)
     n_chi = loop.n_chi
     for _ in range(3):
         u = rng.uniform(lo, hi)
-        As, Bs = robust_proof._lifted_float(loop, 1.0 + loop.box.sigma * u)
+        As, Bs = robust_loop._lifted_float(loop, 1.0 + loop.box.sigma * u)
         for d in loop.delays:
             assert AN.contains(arb_mat(As[d][:n_chi, :n_chi].tolist()))
             assert S_prev[d].contains(arb_mat(As[d][:n_chi, n_chi:].tolist()))
@@ -230,20 +230,20 @@ def test_lifting_slopes_enclose_finite_differences_of_the_float_lifting(rig):
     truncation error)."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
     from maglevctl.certify.dual_balls import dual_inputs
 
     spec, design = rig
-    loop = rp.build_loop(spec, design, design.remote.delays)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
     lo, hi = _box(loop, -0.2, 0.1)
     moving = [int(i) for i in np.flatnonzero(hi > lo)]
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        f = rp._box_factors(loop, lo, hi)
-        fast = rp._enclosed_fast(loop, f)
-        _, _, _, pw, terms = rp._lift(loop, fast.A0, fast.B0)
-        slopes = rp._lifting_slopes(loop, dual_inputs(f, loop.box.sigma, moving), moving, fast, pw, terms)
+        f = robust_balls._box_factors(loop, lo, hi)
+        fast = robust_balls._enclosed_fast(loop, f)
+        _, _, _, pw, terms = robust_balls._lift(loop, fast.A0, fast.B0)
+        slopes = robust_balls._lifting_slopes(loop, dual_inputs(f, loop.box.sigma, moving), moving, fast, pw, terms)
     finally:
         ctx.prec = old
     n_chi, h = loop.n_chi, 1e-5
@@ -252,7 +252,7 @@ def test_lifting_slopes_enclose_finite_differences_of_the_float_lifting(rig):
         u = rng.uniform(lo + h, hi - h)
         e = np.zeros_like(u)
         e[i] = h
-        (Ap, Bp), (Am, Bm) = (rp._lifted_float(loop, 1.0 + loop.box.sigma * (u + s * e)) for s in (1, -1))
+        (Ap, Bp), (Am, Bm) = (robust_loop._lifted_float(loop, 1.0 + loop.box.sigma * (u + s * e)) for s in (1, -1))
         for d in loop.delays:
             dA, dB = (Ap[d] - Am[d]) / (2 * h), (Bp[d] - Bm[d]) / (2 * h)
             tol = 1e-6 * max(1.0, float(np.max(np.abs(dA))))
@@ -267,23 +267,23 @@ def _assert_mean_value_encloses(spec, design) -> None:
     for the sub-box (to 1e-9 of the matrix's size, the float side's rounding)."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
-    loop = rp.build_loop(spec, design, design.remote.delays)
-    M = rp.deployed_loops(loop, loop.box.base)
-    W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
-    cert = rp._certificate(loop, W, how)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
+    M = robust_loop.deployed_loops(loop, loop.box.base)
+    W, how, _ = robust_balls._lyapunov_candidate(loop, design, M, robust_balls._slopes_float(loop))
+    cert = robust_balls._certificate(loop, W, how)
     lo, hi = _box(loop, -0.01, 0.03)
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        S = rp._mean_value_S(loop, cert, lo, hi)
+        S = robust_balls._mean_value_S(loop, cert, lo, hi)
     finally:
         ctx.prec = old
     rng = np.random.default_rng(23)
     points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
     for u in points:
-        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Mp = robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
         for d in loop.delays:
             WZ = W @ cert.Z[d]
             K = W @ Mp[d] @ cert.Z[d]
@@ -302,47 +302,47 @@ def test_mean_value_form_proves_a_box_the_direct_enclosure_cannot(rig):
     contract in floating point with the certificate's W (an independent evaluation by numpy)."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
     spec, design = rig
-    m = rp.robust_margin(spec, design)
-    loop = rp.build_loop(spec, design, design.remote.delays)
-    M = rp.deployed_loops(loop, np.ones(len(loop.box.sigma)))
-    W, how, _ = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
+    m = robust_proof.robust_margin(spec, design)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
+    M = robust_loop.deployed_loops(loop, np.ones(len(loop.box.sigma)))
+    W, how, _ = robust_balls._lyapunov_candidate(loop, design, M, robust_balls._slopes_float(loop))
     assert how == m.common_candidate
-    cert = rp._certificate(loop, W, how)
+    cert = robust_balls._certificate(loop, W, how)
     k = max(a["k"] for a in m.attempts if a["proved"] and a["sub_boxes"] == 1 and a["certificate"] == "common")
     lo, hi = _box(loop, -k, k)
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        direct = rp._box_margin(loop, cert, lo, hi, mean_value=False)[0]
-        both = rp._box_margin(loop, cert, lo, hi)[0]
+        direct = robust_balls._box_margin(loop, cert, lo, hi, mean_value=False)[0]
+        both = robust_balls._box_margin(loop, cert, lo, hi)[0]
     finally:
         ctx.prec = old
     assert both and not direct
     rng = np.random.default_rng(29)
     for _ in range(8):
         u = np.where(rng.random(lo.size) < 0.5, lo, hi)
-        assert rp._max_norm(W, list(rp.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0
+        assert robust_balls._max_norm(W, list(robust_loop.deployed_loops(loop, 1.0 + loop.box.sigma * u).values())) < 1.0
 
 
 def _affine_parts(spec, design, candidate: str | None = None):
     """The loop, a certificate and the affine one on it, made as robust_margin makes them: on the W that
     ``candidate`` (a RobustMargin's affine candidate text) names, or on the common function's W."""
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_affine, robust_balls, robust_loop
 
-    loop = rp.build_loop(spec, design, design.remote.delays)
-    M = rp.deployed_loops(loop, loop.box.base)
-    slopes = rp._slopes_float(loop)
-    W, how, _ = rp._lyapunov_candidate(loop, design, M, slopes)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
+    M = robust_loop.deployed_loops(loop, loop.box.base)
+    slopes = robust_balls._slopes_float(loop)
+    W, how, _ = robust_balls._lyapunov_candidate(loop, design, M, slopes)
     if candidate is not None:
         named = candidate.split("W: ", 1)[1]
-        W, how = next((W, how) for W, how in [(W, how)] + rp._candidate_list(loop, design, M) if how == named)
-    cert = rp._certificate(loop, W, how)
-    aff = rp._affine_certificate(loop, cert, M, slopes)
+        W, how = next((W, how) for W, how in [(W, how)] + robust_balls._candidate_list(loop, design, M) if how == named)
+    cert = robust_balls._certificate(loop, W, how)
+    aff = robust_affine._affine_certificate(loop, cert, M, slopes)
     if candidate is not None and candidate.startswith("parameter-dependent quadratic"):
-        aff = rp._quadratic_certificate(loop, aff)
+        aff = robust_affine._quadratic_certificate(loop, aff)
     return loop, cert, aff
 
 
@@ -350,13 +350,13 @@ def _float_decrease(loop, aff, u) -> tuple[float, float]:
     """numpy, at one parameter vector: (smallest eigenvalue of P(u), smallest over the delays of the smallest
     eigenvalue of P(u) - M(d; u)' P(u) M(d; u)), P(u) = W'Q(u)W, both in W-coordinates (Q(u) and
     Q(u) - Mt'Q(u)Mt, Mt = W M W^-1: congruent, so the signs are those of P and S)."""
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_loop
 
     W = aff.base.W
     Wi = np.linalg.inv(W)
     Q = aff.Q_at(u)
     worst = np.inf
-    for A in rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u).values():
+    for A in robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * u).values():
         Mt = W @ A @ Wi
         S = Q - Mt.T @ Q @ Mt
         worst = min(worst, float(np.linalg.eigvalsh(0.5 * (S + S.T))[0]))
@@ -376,10 +376,10 @@ def test_the_parameter_dependent_certificate_raises_k_proven_and_holds_at_the_ve
     destabilising direction (both signs) P(u) > 0 and P(u) - M(d; u)'P(u)M(d; u) > 0 for every delay
     (numpy's eigenvalues), and the loop is stable under every delay sequence of length <= 3 (spectral radii
     of the products)."""
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_loop, robust_proof
 
     spec, design = rig
-    m = rp.robust_margin(spec, design)
+    m = robust_proof.robust_margin(spec, design)
     assert m.certificate == "quadratic" and m.candidate.startswith("parameter-dependent quadratic")
     assert m.k_proven == m.k_proven_affine and m.k_proven > m.k_proven_common > 0.0
     loop, _, aff = _affine_parts(spec, design, m.candidate)
@@ -388,11 +388,11 @@ def test_the_parameter_dependent_certificate_raises_k_proven_and_holds_at_the_ve
     s = _search_direction(loop, m)
     points = [m.k_proven * s, -m.k_proven * s] + [m.k_proven * np.where(moving, np.sign(rng.standard_normal(16)), 0.0)
                                                  for _ in range(6)]
-    seqs = rp._sequences(loop.delays, 3)
+    seqs = robust_loop._sequences(loop.delays, 3)
     for u in points:
         p_min, s_min = _float_decrease(loop, aff, u)
         assert p_min > 0.0 and s_min > 0.0
-        assert rp._worst_growth(rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u), seqs)[0] < 1.0
+        assert robust_loop._worst_growth(robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * u), seqs)[0] < 1.0
 
 
 def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
@@ -401,23 +401,23 @@ def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
     sub-box, and so do central differences of K = W M Z inside the second-order slopes."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_affine, robust_balls, robust_loop, robust_proof
 
     spec, design = rig
     loop, cert, aff = _affine_parts(spec, design)
     lo, hi = _box(loop, -0.01, 0.04)
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        S = rp._affine_S(loop, aff, lo, hi)
-        _, G = rp._second_order_K_slopes(loop, cert, lo, hi)
+        S = robust_affine._affine_S(loop, aff, lo, hi)
+        _, G = robust_balls._second_order_K_slopes(loop, cert, lo, hi)
     finally:
         ctx.prec = old
     rng = np.random.default_rng(43)
     points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
     W, h = cert.W, 1e-6
     for u in points:
-        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Mp = robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
         Q = aff.Q_at(u)
         for d in loop.delays:
             Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
@@ -428,7 +428,7 @@ def test_the_affine_enclosure_contains_the_decrease_at_points_of_its_box(rig):
                 continue
             e = np.zeros(16)
             e[i] = h
-            Mu, Ml = (rp.deployed_loops(loop, loop.box.base + loop.box.sigma * (u + sg * e)) for sg in (1, -1))
+            Mu, Ml = (robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * (u + sg * e)) for sg in (1, -1))
             for d in loop.delays:
                 g = W @ ((Mu[d] - Ml[d]) / (2 * h)) @ cert.Z[d]
                 assert _within(G[d][i], g, 1e-6 * max(1.0, float(np.max(np.abs(g)))))
@@ -441,25 +441,25 @@ def test_the_quadratic_enclosure_contains_the_decrease_at_points_of_its_box(rig)
     centre's cached parts)."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_affine, robust_loop, robust_proof
 
     spec, design = rig
     loop, cert, aff = _affine_parts(spec, design)
-    quad = rp._quadratic_certificate(loop, aff)
+    quad = robust_affine._quadratic_certificate(loop, aff)
     rng = np.random.default_rng(59)
     lo, hi = _box(loop, -0.02, 0.08)
     lo[rng.random(lo.size) < 0.3] = -0.08
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        first = rp._quadratic_S(loop, quad, lo, hi)
-        again = rp._quadratic_S(loop, quad, lo, hi)
+        first = robust_affine._quadratic_S(loop, quad, lo, hi)
+        again = robust_affine._quadratic_S(loop, quad, lo, hi)
     finally:
         ctx.prec = old
     points = [np.where(rng.random(lo.size) < 0.5, lo, hi) for _ in range(3)] + [rng.uniform(lo, hi) for _ in range(3)]
     W = cert.W
     for u in points + [0.5 * (lo + hi)]:
-        Mp = rp.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
+        Mp = robust_loop.deployed_loops(loop, loop.box.base + loop.box.sigma * u)
         Q = quad.Q_at(u)
         for d in loop.delays:
             Y, K = W @ cert.Z[d], W @ Mp[d] @ cert.Z[d]
@@ -475,10 +475,10 @@ def test_the_parameter_dependent_certificate_fails_where_its_function_does_not_d
     numpy (one must exist), the ball proof of that box is refused."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_affine, robust_proof
 
     spec, design = rig
-    m = rp.robust_margin(spec, design)
+    m = robust_proof.robust_margin(spec, design)
     loop, _, aff = _affine_parts(spec, design, m.candidate)
     moving = loop.box.sigma > 0
     rng = np.random.default_rng(47)
@@ -488,9 +488,9 @@ def test_the_parameter_dependent_certificate_fails_where_its_function_does_not_d
              if any(min(_float_decrease(loop, aff, k * v)) <= 0.0 for v in signs))
     lo, hi = _box(loop, -k, k)
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        assert not rp._affine_margin(loop, aff, lo, hi)[0]
+        assert not robust_affine._affine_margin(loop, aff, lo, hi)[0]
     finally:
         ctx.prec = old
 
@@ -502,7 +502,7 @@ def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_
     eigenvalue (numpy) are refused by both tests."""
     from flint import arb, arb_mat
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls
 
     n = 6
     A = np.eye(n)
@@ -510,10 +510,10 @@ def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_
     A[0, 0] = 3.0  # row 0: 3 < 5 * 0.7, not dominant; positive definite (Schur complement 3 - 5 * 0.49 > 0)
     assert np.linalg.eigvalsh(A)[0] > 0.0
     S = arb_mat(A.tolist())
-    assert not rp._gershgorin_margin(S)[0]
-    assert rp._scaled_dominance(S)[0] and rp._positive_margin(S)[0]
+    assert not robust_balls._gershgorin_margin(S)[0]
+    assert robust_balls._scaled_dominance(S)[0] and robust_balls._positive_margin(S)[0]
     wide = arb_mat([[arb(float(x), 0.01) for x in row] for row in A])
-    assert rp._positive_margin(wide)[0]
+    assert robust_balls._positive_margin(wide)[0]
     rng = np.random.default_rng(53)
     for _ in range(20):
         X = rng.standard_normal((n, n))
@@ -521,11 +521,11 @@ def test_the_scaled_dominance_test_proves_what_gershgorin_cannot_and_refuses_an_
         if np.linalg.eigvalsh(B)[0] >= 0.0:
             continue
         Sb = arb_mat(B.tolist())
-        assert not rp._scaled_dominance(Sb)[0] and not rp._positive_margin(Sb)[0]
+        assert not robust_balls._scaled_dominance(Sb)[0] and not robust_balls._positive_margin(Sb)[0]
     C = A.copy()
     C[0, 0] = 0.7 ** 2 * (n - 1) - 0.1  # the Schur complement -0.1: indefinite
     assert np.linalg.eigvalsh(C)[0] < 0.0
-    assert not rp._positive_margin(arb_mat(C.tolist()))[0]
+    assert not robust_balls._positive_margin(arb_mat(C.tolist()))[0]
 
 
 def test_verify_tries_the_parameter_dependent_certificates_only_when_the_gate_requires_robust(rig, paper_design):

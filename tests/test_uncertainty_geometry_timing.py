@@ -224,22 +224,22 @@ def test_the_enclosures_contain_the_decrease_at_points_of_their_box(design, spre
     plants (scipy's expm at the moved period) inside the direct enclosure."""
     from flint import ctx
 
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
     from tests.test_robust_proof import _assert_mean_value_encloses, _box, _within
 
     spec = _only(**spreads)
     _assert_mean_value_encloses(spec, design)
-    loop = rp.build_loop(spec, design, design.remote.delays)
+    loop = robust_loop.build_loop(spec, design, design.remote.delays)
     lo, hi = _box(loop, -0.5, 0.3)
     old = ctx.prec
-    ctx.prec = rp.ARB_PREC
+    ctx.prec = robust_proof.ARB_PREC
     try:
-        fast = rp._enclosed_fast(loop, rp._box_factors(loop, lo, hi))
+        fast = robust_balls._enclosed_fast(loop, robust_balls._box_factors(loop, lo, hi))
     finally:
         ctx.prec = old
     rng = np.random.default_rng(3)
     for _ in range(3):
-        _, A0, B0 = rp.fast_loop(loop, loop.box.base + loop.box.sigma * rng.uniform(lo, hi))
+        _, A0, B0 = robust_loop.fast_loop(loop, loop.box.base + loop.box.sigma * rng.uniform(lo, hi))
         # to the float side's own rounding (entries that do not move are balls of radius ~0)
         assert _within(fast.A0, A0, 1e-12 * float(np.max(np.abs(A0))))
         assert _within(fast.B0, B0, 1e-12 * float(np.max(np.abs(B0))))

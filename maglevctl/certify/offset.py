@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from maglevctl.certify.robust_proof import build_loop, deployed_loops, fast_loop, measurement_maps
+from maglevctl.certify.robust_loop import build_loop, deployed_loops, fast_loop, measurement_maps
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec

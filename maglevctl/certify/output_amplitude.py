@@ -43,7 +43,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from maglevctl.certify import exact
 from maglevctl.certify.deployed import _exact_blocks, _scaled_identity
 from maglevctl.certify.offset import load_loop, load_parts
-from maglevctl.certify.robust_proof import _float_output_map, build_loop
+from maglevctl.certify.robust_loop import _float_output_map, build_loop
 from maglevctl.domain.checks import CheckResult
 from maglevctl.domain.design import Array, Design
 from maglevctl.domain.spec import PlantSpec
