@@ -253,21 +253,23 @@ def study(spec, design, name: str, second: bool) -> list[str]:
     eye = [np.eye(loop.dim)]
     fams = []
     order = 2 if second else 1
+    q = "quadratic" if second else "affine"
 
     def add(*args):
         f = Family(*args)
         fams.append(f)
         say(f"  family `{f.name}`: terms {f.seconds:.1f} s")
 
-    add("common P=I, quadratic (study_pdlf baseline)", "common", eye, der, order, False)
+    add(f"common P=I, {q} (study_pdlf baseline)", "common", eye, der, order, False)
     add("common SDP P, constant", "common", nominal["common"], der, 0, False)
-    add("common SDP P, quadratic", "common", nominal["common"], der, order, False)
+    add(f"common SDP P, {q}", "common", nominal["common"], der, order, False)
     for kind in ("last", "next"):
         add(f"{kind}: SDP P_j, constant", kind, nominal[kind], der, 0, False)
-        add(f"{kind}: P_j = I, switched quadratic terms", kind, eye * m, der, order, False)
-        add(f"{kind}: SDP P_j, affine", kind, nominal[kind], der, 1, False)
-        add(f"{kind}: SDP P_j, quadratic", kind, nominal[kind], der, order, False)
-        add(f"{kind}: SDP P_j, quadratic, S-weighted", kind, nominal[kind], der, order, True)
+        add(f"{kind}: P_j = I, switched {q} terms", kind, eye * m, der, order, False)
+        if second:
+            add(f"{kind}: SDP P_j, affine", kind, nominal[kind], der, 1, False)
+        add(f"{kind}: SDP P_j, {q}", kind, nominal[kind], der, order, False)
+        add(f"{kind}: SDP P_j, {q}, S-weighted", kind, nominal[kind], der, order, True)
     moving = np.array(der.moving)
     rng = np.random.default_rng(SEED)
     signs = [np.sign(rng.standard_normal(len(moving))) for _ in range(VERTICES)]
@@ -302,6 +304,30 @@ def study(spec, design, name: str, second: bool) -> list[str]:
     return lines
 
 
+def pointwise(spec, design, name: str, kinds: list[str]) -> None:
+    """The best margin of each kind at single parameter points at 1 sigma (the search's direction, one random
+    vertex): what a function re-solved at every point could have, with no interpolation in ``u``."""
+    from maglevctl.certify import robust_proof as rp
+
+    loop = rp.build_loop(spec, design, sorted(design.remote.A_star))
+    M = rp.deployed_loops(loop, loop.box.base)
+    W, how, k1 = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
+    found = rp._search_unstable(loop, rp._largest_k(spec, loop.box))
+    der = Derivatives(loop, W, False)
+    moving = np.array(der.moving)
+    rng = np.random.default_rng(SEED)
+    signs = [np.sign(rng.standard_normal(len(moving))) for _ in range(VERTICES)]
+    for label, s in (("direction", found["direction"][moving]), ("vertex 0", signs[0])):
+        u = np.zeros(der.m)
+        u[moving] = s
+        Mu = der.at(u)
+        m = len(Mu)
+        for kind in kinds:
+            P, t, dt = nominal_sdp(Mu, constraints(kind, m), n_modes(kind, m))
+            print(f"**{name}** pointwise at 1 sigma, {label}: `{kind}` margin t = {t:.4g}, Clarabel {dt:.1f} s",
+                  flush=True)
+
+
 def main(argv: list[str]) -> None:
     from maglevctl.io.design_h5 import read_design
     from maglevctl.io.specs import load_spec_file
@@ -310,6 +336,10 @@ def main(argv: list[str]) -> None:
     if argv[:1] == ["--affine"]:
         second, argv = False, argv[1:]
     spec = load_spec_file(SPEC).spec
+    if argv[:1] == ["--pointwise"]:
+        for path in argv[1:] or DEFAULT:
+            pointwise(spec, read_design(path), Path(path).name, ["common", "next"])
+        return
     for path in argv or DEFAULT:
         study(spec, read_design(path), Path(path).name, second)
 
