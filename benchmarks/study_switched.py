@@ -28,6 +28,10 @@ Reported per ``k``: the smallest ``lambda_min(P_i(u)^-1/2 S(u) P_i(u)^-1/2)`` ov
 vertices of ``|u| <= k`` and the search's destabilising direction (both signs); ``-inf`` when some
 ``P_j(u)`` is not positive definite.  The reach: the largest ``k`` of the list with every value positive.
 Everything floating point: a forecast, never a proof.
+
+``--fine``: only the families with nominal ``P_j = I`` (no SDP), on a finer list of ``k``.  ``--pointwise``:
+the nominal SDP re-solved at single parameter points at 1 sigma (the search's direction, the first random
+vertex) for ``common`` and ``next``: the margin a function re-fitted at each point could have.
 """
 
 from __future__ import annotations
@@ -218,7 +222,10 @@ class Family:
         return worst
 
 
-def study(spec, design, name: str, second: bool) -> list[str]:
+FINE = (0.1, 0.125, 0.15, 0.175, 0.2, 0.25, 0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7)
+
+
+def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str]:
     from maglevctl.certify import robust_proof as rp
 
     lines = []
@@ -243,7 +250,7 @@ def study(spec, design, name: str, second: bool) -> list[str]:
         f"setup and derivatives {time.perf_counter() - t0:.1f} s")
     # nominal SDPs
     nominal = {}
-    for kind in ("common", "last", "next"):
+    for kind in () if fine else ("common", "last", "next"):
         P, t, dt = nominal_sdp(Mt, constraints(kind, m), n_modes(kind, m))
         nominal[kind] = P
         cond = max(float(np.linalg.cond(p)) for p in P)
@@ -261,9 +268,13 @@ def study(spec, design, name: str, second: bool) -> list[str]:
         say(f"  family `{f.name}`: terms {f.seconds:.1f} s")
 
     add(f"common P=I, {q} (study_pdlf baseline)", "common", eye, der, order, False)
-    add("common SDP P, constant", "common", nominal["common"], der, 0, False)
-    add(f"common SDP P, {q}", "common", nominal["common"], der, order, False)
-    for kind in ("last", "next"):
+    if fine:
+        for kind in ("last", "next"):
+            add(f"{kind}: P_j = I, switched {q} terms", kind, eye * m, der, order, False)
+    else:
+        add("common SDP P, constant", "common", nominal["common"], der, 0, False)
+        add(f"common SDP P, {q}", "common", nominal["common"], der, order, False)
+    for kind in () if fine else ("last", "next"):
         add(f"{kind}: SDP P_j, constant", kind, nominal[kind], der, 0, False)
         add(f"{kind}: P_j = I, switched {q} terms", kind, eye * m, der, order, False)
         if second:
@@ -276,7 +287,8 @@ def study(spec, design, name: str, second: bool) -> list[str]:
     dirs = [found["direction"][moving], -found["direction"][moving]] + signs
     table = {f.name: [] for f in fams}
     t1 = time.perf_counter()
-    for k in KS:
+    ks = FINE if fine else KS
+    for k in ks:
         worst = {f.name: np.inf for f in fams}
         for s in dirs:
             u = np.zeros(der.m)
@@ -286,14 +298,14 @@ def study(spec, design, name: str, second: bool) -> list[str]:
                 worst[f.name] = min(worst[f.name], f.margin(u, Mu))
         for f in fams:
             table[f.name].append(worst[f.name])
-    say(f"  sampling {len(dirs)} points x {len(KS)} k: {time.perf_counter() - t1:.1f} s")
+    say(f"  sampling {len(dirs)} points x {len(ks)} k: {time.perf_counter() - t1:.1f} s")
     say("")
-    say("| family | reach | " + " | ".join(f"k={k}" for k in KS) + " |")
-    say("|---|---|" + "---|" * len(KS))
+    say("| family | reach | " + " | ".join(f"k={k}" for k in ks) + " |")
+    say("|---|---|" + "---|" * len(ks))
     for f in fams:
         vals = table[f.name]
         reach = 0.0
-        for k, v in zip(KS, vals):
+        for k, v in zip(ks, vals):
             if v > 0:
                 reach = k
             else:
@@ -332,7 +344,9 @@ def main(argv: list[str]) -> None:
     from maglevctl.io.design_h5 import read_design
     from maglevctl.io.specs import load_spec_file
 
-    second = True
+    second, fine = True, False
+    if argv[:1] == ["--fine"]:
+        fine, argv = True, argv[1:]
     if argv[:1] == ["--affine"]:
         second, argv = False, argv[1:]
     spec = load_spec_file(SPEC).spec
@@ -341,7 +355,7 @@ def main(argv: list[str]) -> None:
             pointwise(spec, read_design(path), Path(path).name, ["common", "next"])
         return
     for path in argv or DEFAULT:
-        study(spec, read_design(path), Path(path).name, second)
+        study(spec, read_design(path), Path(path).name, second, fine)
 
 
 if __name__ == "__main__":
