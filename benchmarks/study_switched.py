@@ -8,7 +8,7 @@ Run from the repository root::
 
 (default: /tmp/s14/rig/design.h5 and design_integral.h5 of plants/triple_maglev.yaml).
 
-Coordinates: the check's candidate ``W`` (``robust_proof._lyapunov_candidate``), ``Mt_d = W M_d W^-1``.
+Coordinates: the check's candidate ``W`` (``robust_balls._lyapunov_candidate``), ``Mt_d = W M_d W^-1``.
 A family is a list of constraints ``(i, j, d)``: ``S = P_i - Mt_d' P_j Mt_d > 0``:
 
 - ``common``: one ``P``, ``(0, 0, d)`` for every delay ``d``;
@@ -124,8 +124,6 @@ class Derivatives:
     """``Mt_d(u)`` slopes ``G[a][d]`` and second derivatives ``H[(a, b)][d]`` at nominal (central differences)."""
 
     def __init__(self, loop, W: np.ndarray, second: bool):
-        from maglevctl.certify import robust_proof as rp
-
         self.loop, self.W, self.Wi = loop, W, np.linalg.inv(W)
         self.moving = list(np.flatnonzero(loop.box.sigma > 0))
         self.m = len(loop.box.sigma)
@@ -149,9 +147,9 @@ class Derivatives:
                 self.H[(a, b)] = [(w - x1 - y + z) / (4 * STEP ** 2) for w, x1, y, z in zip(pp, pm, mp, mm)]
 
     def at(self, u: np.ndarray) -> list[np.ndarray]:
-        from maglevctl.certify import robust_proof as rp
+        from maglevctl.certify import robust_loop
 
-        Mu = rp.deployed_loops(self.loop, rp._factors(self.loop, u))
+        Mu = robust_loop.deployed_loops(self.loop, robust_loop._factors(self.loop, u))
         return [self.W @ Mu[d] @ self.Wi for d in self.loop.delays]
 
 
@@ -226,7 +224,7 @@ FINE = (0.1, 0.125, 0.15, 0.175, 0.2, 0.25, 0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65
 
 
 def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str]:
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
     lines = []
 
@@ -235,12 +233,12 @@ def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str
         lines.append(s)
 
     t0 = time.perf_counter()
-    loop = rp.build_loop(spec, design, sorted(design.remote.A_star))
+    loop = robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
     box = loop.box
-    M = rp.deployed_loops(loop, box.base)
-    slopes = rp._slopes_float(loop)
-    W, how, k1 = rp._lyapunov_candidate(loop, design, M, slopes)
-    found = rp._search_unstable(loop, rp._largest_k(spec, box))
+    M = robust_loop.deployed_loops(loop, box.base)
+    slopes = robust_balls._slopes_float(loop)
+    W, how, k1 = robust_balls._lyapunov_candidate(loop, design, M, slopes)
+    found = robust_loop._search_unstable(loop, robust_proof._largest_k(spec, box))
     der = Derivatives(loop, W, second)
     Mt = der.M0
     m = len(Mt)
@@ -319,12 +317,12 @@ def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str
 def pointwise(spec, design, name: str, kinds: list[str]) -> None:
     """The best margin of each kind at single parameter points at 1 sigma (the search's direction, one random
     vertex): what a function re-solved at every point could have, with no interpolation in ``u``."""
-    from maglevctl.certify import robust_proof as rp
+    from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
-    loop = rp.build_loop(spec, design, sorted(design.remote.A_star))
-    M = rp.deployed_loops(loop, loop.box.base)
-    W, how, k1 = rp._lyapunov_candidate(loop, design, M, rp._slopes_float(loop))
-    found = rp._search_unstable(loop, rp._largest_k(spec, loop.box))
+    loop = robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
+    M = robust_loop.deployed_loops(loop, loop.box.base)
+    W, how, k1 = robust_balls._lyapunov_candidate(loop, design, M, robust_balls._slopes_float(loop))
+    found = robust_loop._search_unstable(loop, robust_proof._largest_k(spec, loop.box))
     der = Derivatives(loop, W, False)
     moving = np.array(der.moving)
     rng = np.random.default_rng(SEED)
