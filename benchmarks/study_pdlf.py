@@ -121,16 +121,25 @@ def contraction(L: np.ndarray, mats: list[np.ndarray]) -> float:
     return max(float(np.linalg.norm(L @ A @ Li, 2)) for A in mats)
 
 
-def study(spec, design, name: str) -> None:
+def nominal_setup(spec, design):
+    """The check's loop, its nominal matrices, slopes, candidate ``W`` and the counterexample search's result
+    (the parts study_switched.py starts from too)."""
     from maglevctl.certify import robust_balls, robust_loop, robust_proof
 
-    t0 = time.perf_counter()
     loop = robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
     box = loop.box
     M = robust_loop.deployed_loops(loop, box.base)
     slopes = robust_balls._slopes_float(loop)
     W, how, k1 = robust_balls._lyapunov_candidate(loop, design, M, slopes)
     found = robust_loop._search_unstable(loop, robust_proof._largest_k(spec, box))
+    return loop, box, M, slopes, W, how, k1, found
+
+
+def study(spec, design, name: str) -> None:
+    from maglevctl.certify import robust_loop
+
+    t0 = time.perf_counter()
+    loop, box, M, slopes, W, how, k1, found = nominal_setup(spec, design)
     Wi = np.linalg.inv(W)
     delays = loop.delays
     Mt = [W @ M[d] @ Wi for d in delays]

@@ -43,6 +43,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from study_pdlf import nominal_setup  # noqa: E402 (the same starting point)
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -224,8 +227,6 @@ FINE = (0.1, 0.125, 0.15, 0.175, 0.2, 0.25, 0.3, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65
 
 
 def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str]:
-    from maglevctl.certify import robust_balls, robust_loop, robust_proof
-
     lines = []
 
     def say(s: str) -> None:
@@ -233,12 +234,7 @@ def study(spec, design, name: str, second: bool, fine: bool = False) -> list[str
         lines.append(s)
 
     t0 = time.perf_counter()
-    loop = robust_loop.build_loop(spec, design, sorted(design.remote.A_star))
-    box = loop.box
-    M = robust_loop.deployed_loops(loop, box.base)
-    slopes = robust_balls._slopes_float(loop)
-    W, how, k1 = robust_balls._lyapunov_candidate(loop, design, M, slopes)
-    found = robust_loop._search_unstable(loop, robust_proof._largest_k(spec, box))
+    loop, box, M, slopes, W, how, k1, found = nominal_setup(spec, design)
     der = Derivatives(loop, W, second)
     Mt = der.M0
     m = len(Mt)
