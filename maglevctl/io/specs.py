@@ -1,4 +1,4 @@
-"""The only place plant spec files are read (docs/method.md, "The layers").
+"""The only place plant spec files are read (docs/method.md §9, "Layers").
 
 :func:`load_spec_file` returns a validated :class:`~maglevctl.domain.spec.load.LoadedSpec`
 or raises :class:`~maglevctl.domain.errors.SpecError` with one line naming the field
