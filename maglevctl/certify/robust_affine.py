@@ -189,10 +189,7 @@ def _affine_positive(aff: _AffineCertificate, lo: Array, hi: Array) -> bool:
     ``lambda_min(Q(c))`` bounded below by Gershgorin on ``Q(c)`` and ``||E||_2 <= sum_i h_i ||Q_i||_F``."""
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     n = aff.base.W.shape[0]
-    Qc = _arb_mat(np.eye(n))
-    for i, q in aff.Qa.items():
-        if c[i] != 0:
-            Qc = Qc + q * arb(float(c[i]))
+    Qc, _, _, _ = _recentred(aff, c, [int(i) for i in np.flatnonzero(hi > lo)])
     E = arb_mat(n, n)
     spread = arb(0)
     for i, q in aff.Qa.items():
@@ -234,18 +231,12 @@ def _affine_S(loop: _Loop, aff: _AffineCertificate, lo: Array, hi: Array) -> dic
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     centre, G = (_second_order_K_slopes if _curvature_supported(loop.spec) else _K_slopes)(loop, cert, lo, hi)
     n = cert.W.shape[0]
-    Qc = _arb_mat(np.eye(n))
-    for i, q in aff.Qa.items():
-        if c[i] != 0:
-            Qc = Qc + q * arb(float(c[i]))
+    Qc, _, YQc, _ = _recentred(aff, c, [int(i) for i in np.flatnonzero(hi > lo)], cert.D0)
     out = {}
     for d in loop.delays:
         Kc = centre.K[d]
         KcT = Kc.transpose()
-        YQcY = cert.D0[d]
-        for i in aff.Qa:
-            if c[i] != 0:
-                YQcY = YQcY + aff.YQY[(i, d)] * arb(float(c[i]))
+        YQcY = YQc[d]
         KQc = KcT * Qc
         S = YQcY - KQc * Kc
         dK = arb_mat(Kc.nrows(), Kc.ncols())
